@@ -1,0 +1,189 @@
+"""The robot description: geometry, head and camera, reach regions, timings (DESIGN 2.3).
+
+Loaded from TOML into frozen dataclasses and validated here, at the edge, so the rest of the
+code can trust it. Units: metres, degrees, seconds; robot frame (x forward, y left, z up,
+z = 0 on the table top).
+"""
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+DEFAULT_ROBOT = Path(__file__).with_name("gazebot.toml")
+
+ACTIONS = ("moveToObject", "moveToTable", "moveToContainer", "graspObject", "releaseObject", "noAction")
+
+
+class DescriptionError(ValueError):
+    """A robot description that cannot be used; the message says which field and why."""
+
+
+@dataclass(frozen=True)
+class Table:
+    x: tuple[float, float]
+    y: tuple[float, float]
+    thickness: float
+
+
+@dataclass(frozen=True)
+class Objects:
+    diameter: float
+    length: float
+    mass: float
+    spawn_x: tuple[float, float]
+    spawn_y: tuple[float, float]
+    min_separation: float
+
+
+@dataclass(frozen=True)
+class Containers:
+    size: tuple[float, float, float]
+    wall: float
+    left: tuple[float, float]
+    right: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class Head:
+    position: tuple[float, float, float]
+    pan_limits: tuple[float, float]
+    tilt_limits: tuple[float, float]
+    home_fixation: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class Camera:
+    width: int
+    height: int
+    fov: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class Arm:
+    name: str
+    home: tuple[float, float, float]
+    reach_y: tuple[float, float]
+    container: str
+
+    def reaches(self, xy) -> bool:
+        """Whether a landmark at table position xy is within this arm's reach region."""
+        return self.reach_y[0] <= float(xy[1]) <= self.reach_y[1]
+
+
+@dataclass(frozen=True)
+class Hand:
+    radius: float
+    hover_height: float
+    grasp_clearance: float
+    controller_sd: float
+    threshold_floor: float
+
+
+@dataclass(frozen=True)
+class Robot:
+    name: str
+    version: int
+    table: Table
+    objects: Objects
+    containers: Containers
+    head: Head
+    camera: Camera
+    arms: dict[str, Arm]
+    hand: Hand
+    actions: dict[str, tuple[float, float]]   # Sec. 3.1: action -> (mean, sd) seconds
+    min_duration: float
+    saccade: float                             # Sec. 5.3
+    decision: float                            # Sec. 5.3
+    physics_rate_hz: int
+    fall_z: float
+
+    @property
+    def fixation_cost(self) -> float:
+        """Sim seconds one fixation takes: deciding where to look, then the saccade (Sec. 5.3)."""
+        return self.decision + self.saccade
+
+    def landmark_height(self, kind: str) -> float:
+        """Height of a landmark's centre above the table top (objects stand, containers rest)."""
+        return self.objects.length / 2 if kind == "object" else self.containers.size[2] / 2
+
+
+def _pair(d: dict, key: str, where: str) -> tuple[float, float]:
+    v = d.get(key)
+    if not (isinstance(v, list) and len(v) == 2 and all(isinstance(x, (int, float)) for x in v)):
+        raise DescriptionError(f"{where}.{key} must be a list of two numbers, got {v!r}")
+    return (float(v[0]), float(v[1]))
+
+
+def _num(d: dict, key: str, where: str, positive: bool = True) -> float:
+    v = d.get(key)
+    if not isinstance(v, (int, float)) or isinstance(v, bool):
+        raise DescriptionError(f"{where}.{key} must be a number, got {v!r}")
+    if positive and v <= 0:
+        raise DescriptionError(f"{where}.{key} must be > 0, got {v!r}")
+    return float(v)
+
+
+def load_robot(path: str | Path = DEFAULT_ROBOT) -> Robot:
+    """Load and validate a robot description TOML file."""
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise DescriptionError(f"robot description {path} does not exist") from None
+    except tomllib.TOMLDecodeError as e:
+        raise DescriptionError(f"robot description {path} is not valid TOML: {e}") from None
+    return parse_robot(raw, str(path))
+
+
+def parse_robot(raw: dict, where: str = "robot") -> Robot:
+    try:
+        t, o, c, h, cam, hand, act, gz, ph = (raw[k] for k in (
+            "table", "objects", "containers", "head", "camera", "hand", "actions", "gaze", "physics"))
+        arms_raw = raw["arms"]
+    except KeyError as e:
+        raise DescriptionError(f"{where}: missing section [{e.args[0]}]") from None
+    actions = {}
+    for a in ACTIONS:
+        mean, sd = _pair(act, a, "actions")
+        if mean <= 0 or sd < 0:
+            raise DescriptionError(f"actions.{a} needs mean > 0 and sd >= 0, got {[mean, sd]}")
+        actions[a] = (mean, sd)
+    arms = {}
+    for side in ("left", "right"):
+        if side not in arms_raw:
+            raise DescriptionError(f"{where}: missing section [arms.{side}]")
+        a = arms_raw[side]
+        home = a.get("home")
+        if not (isinstance(home, list) and len(home) == 3):
+            raise DescriptionError(f"arms.{side}.home must be [x, y, z]")
+        arms[side] = Arm(side, tuple(float(v) for v in home), _pair(a, "reach_y", f"arms.{side}"),
+                         str(a.get("container", f"container-{side}")))
+    fov = _pair(cam, "fov", "camera")
+    if not (0 < fov[0] < 180 and 0 < fov[1] < 180):
+        raise DescriptionError(f"camera.fov must be two angles in (0, 180), got {fov}")
+    pos = h.get("position")
+    if not (isinstance(pos, list) and len(pos) == 3):
+        raise DescriptionError("head.position must be [x, y, z]")
+    size = c.get("size")
+    if not (isinstance(size, list) and len(size) == 3 and all(s > 0 for s in size)):
+        raise DescriptionError("containers.size must be three positive numbers")
+    return Robot(
+        name=str(raw.get("name", "robot")), version=int(raw.get("version", 1)),
+        table=Table(_pair(t, "x", "table"), _pair(t, "y", "table"), _num(t, "thickness", "table")),
+        objects=Objects(_num(o, "diameter", "objects"), _num(o, "length", "objects"), _num(o, "mass", "objects"),
+                        _pair(o, "spawn_x", "objects"), _pair(o, "spawn_y", "objects"),
+                        _num(o, "min_separation", "objects")),
+        containers=Containers(tuple(float(s) for s in size), _num(c, "wall", "containers"),
+                              _pair(c, "left", "containers"), _pair(c, "right", "containers")),
+        head=Head(tuple(float(v) for v in pos), _pair(h, "pan_limits", "head"), _pair(h, "tilt_limits", "head"),
+                  _pair(h, "home_fixation", "head")),
+        camera=Camera(int(_num(cam, "width", "camera")), int(_num(cam, "height", "camera")), fov),
+        arms=arms,
+        hand=Hand(_num(hand, "radius", "hand"), _num(hand, "hover_height", "hand"),
+                  _num(hand, "grasp_clearance", "hand", positive=False), _num(hand, "controller_sd", "hand", positive=False),
+                  _num(hand, "threshold_floor", "hand")),
+        actions=actions, min_duration=_num(act, "min_duration", "actions"),
+        saccade=_num(gz, "saccade", "gaze"), decision=_num(gz, "decision", "gaze"),
+        physics_rate_hz=int(_num(ph, "rate_hz", "physics")), fall_z=_num(ph, "fall_z", "physics", positive=False),
+    )
