@@ -1,0 +1,60 @@
+"""msgpack codec with numpy arrays as an extension type (DESIGN 2.1).
+
+Ext type 1 carries an array as msgpack([dtype str, shape list, raw bytes]); only plain numeric
+dtypes are allowed, so a payload can never make the decoder build arbitrary objects.
+"""
+from __future__ import annotations
+
+import msgpack
+import numpy as np
+
+NDARRAY_EXT = 1
+_ALLOWED = {"<f8", "<f4", "<i8", "<i4", "<u8", "<u4", "|u1", "|i1", "|b1", "<i2", "<u2"}
+
+
+class DecodeError(ValueError):
+    """Bytes that are not a gazelab payload."""
+
+
+def _default(obj):
+    if isinstance(obj, np.ndarray):
+        arr = np.ascontiguousarray(obj)
+        dt = arr.dtype.newbyteorder("<") if arr.dtype.byteorder == ">" else arr.dtype
+        arr = arr.astype(dt, copy=False)
+        return msgpack.ExtType(NDARRAY_EXT, msgpack.packb([dt.str, list(arr.shape), arr.tobytes()]))
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"cannot encode {type(obj).__name__}")
+
+
+def _ext_hook(code, data):
+    if code != NDARRAY_EXT:
+        raise DecodeError(f"unknown msgpack extension type {code}")
+    try:
+        dtype, shape, raw = msgpack.unpackb(data)
+    except Exception as e:  # noqa: BLE001 - any failure here is a malformed payload
+        raise DecodeError(f"malformed array extension: {e}") from None
+    if dtype not in _ALLOWED:
+        raise DecodeError(f"array dtype {dtype!r} not allowed")
+    if not (isinstance(shape, list) and all(isinstance(s, int) and s >= 0 for s in shape)):
+        raise DecodeError(f"bad array shape {shape!r}")
+    dt = np.dtype(dtype)
+    if int(np.prod(shape, dtype=np.int64)) * dt.itemsize != len(raw):
+        raise DecodeError(f"array of shape {shape} and dtype {dtype} does not fit {len(raw)} bytes")
+    return np.frombuffer(raw, dtype=dt).reshape(shape).copy()
+
+
+def encode(msg: dict) -> bytes:
+    return msgpack.packb(msg, default=_default, use_bin_type=True)
+
+
+def decode(data: bytes) -> dict:
+    try:
+        msg = msgpack.unpackb(bytes(data), ext_hook=_ext_hook, raw=False, strict_map_key=True)
+    except DecodeError:
+        raise
+    except Exception as e:  # noqa: BLE001
+        raise DecodeError(f"not msgpack: {e}") from None
+    if not isinstance(msg, dict):
+        raise DecodeError(f"payload must be a map, got {type(msg).__name__}")
+    return msg

@@ -1,0 +1,102 @@
+"""Key expressions (DESIGN 2.1): gazelab/<trial>/<service>/<topic>.
+
+One trial's traffic lives under its own prefix, so it never reaches another trial's services.
+"""
+from __future__ import annotations
+
+import re
+
+ROOT = "gazelab"
+_ID = re.compile(r"^[A-Za-z0-9_.-]+$")
+
+
+def _check(part: str) -> str:
+    if not _ID.match(part):
+        raise ValueError(f"key part {part!r} may only hold letters, digits, '_', '.', '-'")
+    return part
+
+
+def trial(trial_id: str) -> str:
+    """Prefix of all traffic of one trial."""
+    return f"{ROOT}/{_check(trial_id)}"
+
+
+def trial_all(trial_id: str) -> str:
+    return f"{trial(trial_id)}/**"
+
+
+# -- simulator / robot driver -------------------------------------------------------------
+def sim_event(t: str) -> str:       # sim -> memory, arms, gaze: one event of the discrete-event clock
+    return f"{trial(t)}/sim/event"
+
+
+def sim_frame(t: str) -> str:       # sim -> perception: a camera frame taken at the end of a fixation
+    return f"{trial(t)}/sim/frame"
+
+
+def sim_log(t: str) -> str:         # sim -> results store: event-log records (fixations, actions, outcomes)
+    return f"{trial(t)}/sim/log"
+
+
+def sim_summary(t: str) -> str:     # sim -> orchestrator: the trial's scored summary at its end
+    return f"{trial(t)}/sim/summary"
+
+
+# -- perception, memory, arms, gaze -------------------------------------------------------
+def observations(t: str) -> str:    # perception -> memory
+    return f"{trial(t)}/perception/observations"
+
+
+def beliefs(t: str) -> str:         # memory -> perception, arms, gaze (pushed after every event)
+    return f"{trial(t)}/memory/beliefs"
+
+
+def belief_query(t: str) -> str:    # memory queryable: beliefs consistent with observation seq >= N
+    return f"{trial(t)}/memory/query"
+
+
+def arm_command(t: str, arm: str) -> str:   # arm -> sim (and gaze: the arm's state and target)
+    return f"{trial(t)}/arm/{_check(arm)}/command"
+
+
+def arm_commands(t: str) -> str:
+    return f"{trial(t)}/arm/*/command"
+
+
+def gaze_command(t: str) -> str:    # gaze -> sim: where to look next
+    return f"{trial(t)}/gaze/command"
+
+
+# -- control and errors -------------------------------------------------------------------
+def control(t: str) -> str:         # orchestrator -> all services of the trial: start / stop
+    return f"{trial(t)}/@control"
+
+
+def ready(t: str, service: str) -> str:   # service -> orchestrator: joined the trial
+    return f"{trial(t)}/@ready/{_check(service)}"
+
+
+def ready_all(t: str) -> str:
+    return f"{trial(t)}/@ready/*"
+
+
+def errors(t: str) -> str:          # any service -> orchestrator: a rejected message or a failure
+    return f"{trial(t)}/@errors"
+
+
+# -- workers (long-lived processes, DESIGN 2.6) ----------------------------------------------
+def worker_token(kind: str, worker_id: str) -> str:   # liveliness token of a worker process
+    return f"{ROOT}/@workers/{_check(kind)}/{_check(worker_id)}"
+
+
+def workers(kind: str = "*") -> str:
+    return f"{ROOT}/@workers/{kind}/*"
+
+
+def worker_assign(kind: str, worker_id: str) -> str:  # orchestrator -> worker: join a trial / leave it
+    return f"{worker_token(kind, worker_id)}/assign"
+
+
+def parse_worker_token(key: str) -> tuple[str, str]:
+    parts = str(key).split("/")
+    return parts[2], parts[3]

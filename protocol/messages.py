@@ -1,0 +1,190 @@
+"""Message schemas and their validation (DESIGN 2.1; documented in PROTOCOL.md).
+
+Every payload is a map with `v` (the schema version) and `type`. `validate(msg, expected_type)`
+checks a decoded map against its schema and raises `InvalidMessage` saying what was wrong;
+services call it on every receipt, count and report what fails, and go on.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, Callable
+
+import numpy as np
+
+SCHEMA_VERSION = 1
+
+ARMS = ("left", "right")
+ACTIONS = ("moveToObject", "moveToTable", "moveToContainer", "graspObject", "releaseObject", "noAction")
+ARM_POSITIONS = ("onObject", "onTable", "onContainer", "outsideTable")
+HAND_STATUS = ("grasping", "empty")
+TABLE_STATUS = ("objectsOnTable", "empty")
+KINDS = ("object", "container")
+
+
+class InvalidMessage(ValueError):
+    """A payload that does not match its schema; str() says which field and why."""
+
+
+Check = Callable[[Any, str], None]
+
+
+def _fail(path: str, why: str):
+    raise InvalidMessage(f"{path}: {why}")
+
+
+def integer(lo: int | None = 0) -> Check:
+    def check(x, p):
+        if not isinstance(x, int) or isinstance(x, bool):
+            _fail(p, f"expected an integer, got {type(x).__name__}")
+        if lo is not None and x < lo:
+            _fail(p, f"must be >= {lo}, got {x}")
+    return check
+
+
+def number(lo: float | None = None) -> Check:
+    def check(x, p):
+        if not isinstance(x, (int, float)) or isinstance(x, bool) or not math.isfinite(x):
+            _fail(p, f"expected a finite number, got {x!r}")
+        if lo is not None and x < lo:
+            _fail(p, f"must be >= {lo}, got {x}")
+    return check
+
+
+def text(choices: tuple[str, ...] | None = None) -> Check:
+    def check(x, p):
+        if not isinstance(x, str):
+            _fail(p, f"expected a string, got {type(x).__name__}")
+        if choices is not None and x not in choices:
+            _fail(p, f"{x!r} is not one of {', '.join(choices)}")
+    return check
+
+
+def boolean(x, p):
+    if not isinstance(x, bool):
+        _fail(p, f"expected true/false, got {x!r}")
+
+
+def optional(inner: Check) -> Check:
+    def check(x, p):
+        if x is not None:
+            inner(x, p)
+    check.optional = True
+    return check
+
+
+def vector(n: int) -> Check:
+    def check(x, p):
+        if not isinstance(x, (list, tuple)) or len(x) != n:
+            _fail(p, f"expected a list of {n} numbers")
+        for i, v in enumerate(x):
+            number()(v, f"{p}[{i}]")
+    return check
+
+
+def array(ndim: int, last: int | None = None) -> Check:
+    def check(x, p):
+        if not isinstance(x, np.ndarray) or x.dtype.kind != "f":
+            _fail(p, "expected a float array")
+        if x.ndim != ndim or (last is not None and x.shape[-1] != last):
+            _fail(p, f"expected an array of {ndim} axes{'' if last is None else f' ending in {last}'}, got shape {x.shape}")
+        if not np.all(np.isfinite(x)):
+            _fail(p, "array holds non-finite values")
+    return check
+
+
+def listof(inner: Check, max_len: int = 10_000) -> Check:
+    def check(x, p):
+        if not isinstance(x, list):
+            _fail(p, f"expected a list, got {type(x).__name__}")
+        if len(x) > max_len:
+            _fail(p, f"list longer than {max_len}")
+        for i, v in enumerate(x):
+            inner(v, f"{p}[{i}]")
+    return check
+
+
+def mapping(fields: dict[str, Check], extra: bool = False) -> Check:
+    def check(x, p):
+        if not isinstance(x, dict):
+            _fail(p, f"expected a map, got {type(x).__name__}")
+        for k, c in fields.items():
+            if k not in x:
+                if getattr(c, "optional", False):
+                    continue
+                _fail(f"{p}.{k}", "missing")
+            c(x[k], f"{p}.{k}")
+        if not extra:
+            unknown = set(x) - set(fields)
+            if unknown:
+                _fail(p, f"unknown field(s) {', '.join(sorted(map(str, unknown)))}")
+    return check
+
+
+def anymap(x, p):
+    if not isinstance(x, dict):
+        _fail(p, f"expected a map, got {type(x).__name__}")
+
+
+ARM_RESULT = mapping({
+    "arm": text(ARMS), "action": text(ACTIONS), "outcome": text(("success", "failure")),
+    "arm_position": text(ARM_POSITIONS), "hand_status": text(HAND_STATUS),
+    "landmark": optional(text()), "offset_m": optional(number(0.0)),
+})
+WORLD_EVENT = mapping({"t": number(0.0), "kind": text(("placed", "fallen", "spawned")),
+                       "landmark": text(), "container": optional(text())})
+DETECTION = mapping({"landmark": text(), "kind": text(KINDS), "u": number(), "v": number()})
+OBSERVATION = mapping({"landmark": text(), "kind": text(KINDS), "omega": vector(2),
+                       "geometry": vector(5), "new": boolean})
+BELIEF = mapping({"id": text(), "kind": text(KINDS), "particles": array(2, 2), "last_seen": number()})
+
+_HEAD = {"v": integer(1), "type": text()}
+
+SCHEMAS: dict[str, Check] = {
+    # orchestrator -> services
+    "control": mapping({**_HEAD, "command": text(("start", "stop"))}),
+    "assign": mapping({**_HEAD, "trial": text(), "role": text(), "config": anymap}),
+    "release": mapping({**_HEAD, "trial": text()}),
+    "ready": mapping({**_HEAD, "service": text(), "worker": text()}),
+    # simulator
+    "event": mapping({**_HEAD, "seq": integer(), "t": number(0.0),
+                      "kind": text(("start", "frame", "arm", "end")),
+                      "acting": listof(text(ARMS), 2), "arm_results": listof(ARM_RESULT, 2),
+                      "world": listof(WORLD_EVENT), "frame": boolean}),
+    "frame": mapping({**_HEAD, "seq": integer(), "t": number(0.0), "pan": number(), "tilt": number(),
+                      "fixation": vector(3), "fov": vector(2), "detections": listof(DETECTION)}),
+    "log": mapping({**_HEAD, "seq": integer(), "t": number(0.0), "source": text(), "kind": text(),
+                    "data": anymap}),
+    "summary": mapping({**_HEAD, "summary": anymap}),
+    # perception, memory, arms, gaze
+    "observations": mapping({**_HEAD, "seq": integer(), "t": number(0.0), "fixation": vector(3),
+                             "observations": listof(OBSERVATION)}),
+    "beliefs": mapping({**_HEAD, "seq": integer(), "t": number(0.0), "landmarks": listof(BELIEF)}),
+    "arm_command": mapping({**_HEAD, "seq": integer(), "arm": text(ARMS), "action": text(ACTIONS),
+                            "landmark": optional(text()), "target": optional(vector(2)),
+                            "state": mapping({"armPosition": text(ARM_POSITIONS), "handStatus": text(HAND_STATUS),
+                                              "tableStatus": text(TABLE_STATUS)}),
+                            "values": anymap}),
+    "gaze_command": mapping({**_HEAD, "seq": integer(), "target": vector(3), "landmark": optional(text()),
+                             "strategy": text()}),
+    "error": mapping({**_HEAD, "service": text(), "error": text(), "fatal": boolean, "count": integer()}),
+}
+
+
+def make(type_: str, **fields) -> dict:
+    """A message of the given type with the current schema version."""
+    return {"v": SCHEMA_VERSION, "type": type_, **fields}
+
+
+def validate(msg: Any, expected: str | tuple[str, ...]) -> dict:
+    """Check a decoded payload; returns it, or raises InvalidMessage saying what was wrong."""
+    if not isinstance(msg, dict):
+        raise InvalidMessage(f"payload must be a map, got {type(msg).__name__}")
+    v = msg.get("v")
+    if v != SCHEMA_VERSION:
+        raise InvalidMessage(f"schema version {v!r} not supported (this build speaks v{SCHEMA_VERSION})")
+    typ = msg.get("type")
+    allowed = (expected,) if isinstance(expected, str) else expected
+    if typ not in allowed:
+        raise InvalidMessage(f"message type {typ!r} where {' or '.join(allowed)} was expected")
+    SCHEMAS[typ](msg, typ)
+    return msg
