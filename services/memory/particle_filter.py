@@ -1,0 +1,78 @@
+"""Particle filters over a landmark's table position (Sec. 3.2, 3.4.1; Thrun et al. 2008).
+
+The functions work on batches so that the same code serves the visual memory (one real
+observation per landmark) and the gaze models (many imagined observations per landmark):
+particles have shape (..., J, 2) with J particles of (x, y) in metres.
+
+* `update`: weight(g^j) = p(ω | g^j), draw J particles with replacement with probability
+  proportional to weight, then add noise "according to the OM" (Sec. 3.4.1).
+* `diffuse`: forgetting, N(0, sd) added to every particle (Sec. 3.4.1, unseen for 1.5 s).
+* `spread`: dist(G), the average Euclidean distance of the particles to their mean (Sec. 3.5.1).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def uniform(rng: np.random.Generator, x: tuple[float, float], y: tuple[float, float], n: int) -> np.ndarray:
+    """A new landmark: particles spread uniformly over the table (Sec. 3.4.1). -> (n, 2)"""
+    return np.column_stack([rng.uniform(x[0], x[1], n), rng.uniform(y[0], y[1], n)])
+
+
+def normalised_weights(log_weights: np.ndarray) -> np.ndarray:
+    """Weights ∝ exp(log p(ω|g)), normalised over the last axis, robust to underflow. (..., J)"""
+    lw = log_weights - np.max(log_weights, axis=-1, keepdims=True)
+    w = np.exp(lw)
+    return w / np.sum(w, axis=-1, keepdims=True)
+
+
+def resample(rng: np.random.Generator, particles: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Multinomial resampling with replacement, batched over leading axes.
+
+    particles (..., J, 2), weights (..., J) summing to 1 -> (..., J, 2).
+    """
+    lead = weights.shape[:-1]
+    j = weights.shape[-1]
+    w = weights.reshape(-1, j)
+    rows = w.shape[0]
+    cdf = np.cumsum(w, axis=1)
+    cdf[:, -1] = 1.0
+    u = rng.random((rows, j))
+    # one searchsorted over all rows: offset row r's values by r so rows never mix
+    offs = np.arange(rows)[:, None]
+    idx = np.searchsorted((cdf + offs).ravel(), (u + offs).ravel(), side="right").reshape(rows, j) - offs * j
+    idx = np.minimum(idx, j - 1)
+    flat = particles.reshape(rows, j, 2)
+    out = np.take_along_axis(flat, idx[:, :, None], axis=1)
+    return out.reshape(*lead, j, 2)
+
+
+def jitter(rng: np.random.Generator, particles: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """Add N(0, cov) to every particle; cov (..., 2, 2) broadcast over the particle axis."""
+    chol = np.linalg.cholesky(cov + 1e-12 * np.eye(2))
+    z = rng.standard_normal(particles.shape)
+    return particles + np.einsum("...ij,...pj->...pi", chol, z)
+
+
+def update(rng: np.random.Generator, particles: np.ndarray, log_likelihood: np.ndarray,
+           jitter_cov: np.ndarray) -> np.ndarray:
+    """One observation update (Sec. 3.4.1): weight by p(ω|g^j), resample, jitter by the OM.
+
+    particles (..., J, 2); log_likelihood (..., J) = log p(ω | g^j); jitter_cov (..., 2, 2).
+    """
+    return jitter(rng, resample(rng, particles, normalised_weights(log_likelihood)), jitter_cov)
+
+
+def diffuse(rng: np.random.Generator, particles: np.ndarray, sd: float) -> np.ndarray:
+    """Forgetting (Sec. 3.4.1): add N(0, sd) per axis to every particle."""
+    return particles + rng.normal(0.0, sd, particles.shape)
+
+
+def mean(particles: np.ndarray) -> np.ndarray:
+    """mean(G): the centre of the particle cloud. (..., J, 2) -> (..., 2)"""
+    return particles.mean(axis=-2)
+
+
+def spread(particles: np.ndarray) -> np.ndarray:
+    """dist(G) of Sec. 3.5.1: average Euclidean distance to mean(G). (..., J, 2) -> (...)"""
+    return np.linalg.norm(particles - mean(particles)[..., None, :], axis=-1).mean(axis=-1)

@@ -1,0 +1,61 @@
+"""Memory service: keeps the visual memory and publishes beliefs after every sim event.
+
+reads:  sim/event (every event, in seq order), perception/observations (for frame events)
+writes: memory/beliefs (seq n = the memory after applying event n)
+"""
+from __future__ import annotations
+
+from protocol import keys
+from services.memory.visual_memory import VisualMemory
+from services.perception.observation_model import default_model
+from services.runtime.service import SeqBuffer, Service
+
+
+class MemoryService(Service):
+    name = "memory"
+
+    def __init__(self, *a, om=None, **kw):
+        super().__init__(*a, **kw)
+        r, c = self.robot, self.config
+        self.vm = VisualMemory(r.table.x, r.table.y, c.particles, om or default_model(), c.noise,
+                               c.forget_after_s, c.forget_sd_m, self.rng)
+        self.events = SeqBuffer(keep=64)
+        self.obs = SeqBuffer(keep=64)
+        self.next_seq = 0
+
+    def inputs(self):
+        return {keys.sim_event(self.trial): ("event", self.on_event),
+                keys.observations(self.trial): ("observations", self.on_observations)}
+
+    def on_event(self, msg):
+        self.events.put(msg)
+        self._catch_up()
+
+    def on_observations(self, msg):
+        self.obs.put(msg)
+        self._catch_up()
+
+    def _catch_up(self):
+        while True:
+            ev = self.events.get(self.next_seq)
+            if ev is None:
+                return
+            ob = self.obs.get(self.next_seq) if ev["frame"] else None
+            if ev["frame"] and ob is None:
+                return
+            self.apply(ev, ob)
+            self.events.pop(self.next_seq)
+            self.obs.pop(self.next_seq)
+            self.next_seq += 1
+
+    def apply(self, ev: dict, ob: dict | None):
+        t = ev["t"]
+        self.vm.advance(t)
+        for w in ev["world"]:
+            if w["kind"] in ("placed", "fallen"):
+                self.vm.remove(w["landmark"])
+        if ob is not None:
+            self.vm.observe(t, ob["observations"])
+        self.send(keys.beliefs(self.trial), "beliefs", seq=ev["seq"], t=t, landmarks=[
+            {"id": lm.id, "kind": lm.kind, "particles": lm.particles, "last_seen": lm.last_seen}
+            for lm in self.vm.landmarks.values()])

@@ -1,0 +1,74 @@
+"""The visual memory VM = <(e_i, pos(e_i))> of Sec. 3.2, each pos(e_i) a particle filter.
+
+Pure logic, no I/O. The four operations of Sec. 3.2 / 3.4.1:
+  new landmark seen  -> particles uniform over the table, then updated with the observation;
+  landmark seen      -> weight by p(ω|g) from the OM, resample with replacement, jitter by the OM;
+  unseen for 1.5 s   -> N(0, 1.0 cm) added (forgetting), once per 1.5 s unseen;
+  placed or fallen   -> removed.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from services.memory import particle_filter as pf
+
+
+@dataclass
+class Landmark:
+    id: str
+    kind: str
+    particles: np.ndarray   # (J, 2)
+    last_seen: float
+    forgotten: int = 0      # forgetting steps applied since last seen
+
+
+class VisualMemory:
+    def __init__(self, table_x, table_y, n_particles: int, om, noise_factor: float,
+                 forget_after_s: float, forget_sd_m: float, rng: np.random.Generator):
+        self.table_x, self.table_y = tuple(table_x), tuple(table_y)
+        self.n = n_particles
+        self.om = om
+        self.noise_factor = noise_factor
+        self.forget_after = forget_after_s
+        self.forget_sd = forget_sd_m
+        self.rng = rng
+        self.landmarks: dict[str, Landmark] = {}
+
+    def advance(self, t: float):
+        """Forgetting up to time t: each full 1.5 s unseen adds N(0, 1 cm) (Sec. 3.4.1)."""
+        for lm in self.landmarks.values():
+            due = int(np.floor((t - lm.last_seen) / self.forget_after + 1e-9))
+            k = due - lm.forgotten
+            if k > 0:
+                lm.particles = pf.diffuse(self.rng, lm.particles, self.forget_sd * np.sqrt(k))
+                lm.forgotten = due
+
+    def observe(self, t: float, observations: list[dict]):
+        """Apply one frame's observations (landmark, kind, omega, geometry) at time t."""
+        if not observations:
+            return
+        for ob in observations:
+            if ob["landmark"] not in self.landmarks:
+                self.landmarks[ob["landmark"]] = Landmark(
+                    ob["landmark"], ob["kind"], pf.uniform(self.rng, self.table_x, self.table_y, self.n), t)
+        ids = [ob["landmark"] for ob in observations]
+        omega = np.array([ob["omega"] for ob in observations], dtype=float)          # (L, 2)
+        geometry = np.array([ob["geometry"] for ob in observations], dtype=float)    # (L, 5)
+        particles = np.stack([self.landmarks[i].particles for i in ids])              # (L, J, 2)
+        bins = self.om.bins(geometry)                                                  # (L,)
+        loglik = self.om.log_likelihood(omega, particles, bins, self.noise_factor)    # (L, J)
+        _, cov = self.om.density(bins, self.noise_factor)                              # (L, 2, 2)
+        updated = pf.update(self.rng, particles, loglik, cov)
+        for i, lid in enumerate(ids):
+            lm = self.landmarks[lid]
+            lm.particles = updated[i]
+            lm.last_seen = t
+            lm.forgotten = 0
+
+    def remove(self, landmark: str):
+        self.landmarks.pop(landmark, None)
+
+    def means(self) -> dict[str, np.ndarray]:
+        return {k: pf.mean(v.particles) for k, v in self.landmarks.items()}

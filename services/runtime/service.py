@@ -1,0 +1,99 @@
+"""The shell every service shares: subscribe to its inputs, validate each receipt, dispatch.
+
+A service lists what it reads in `inputs()` (key -> (message type, handler)) and writes with
+`send()`. A message that fails to decode or validate is counted, reported on the trial's
+@errors key with what was wrong, and dropped; the service goes on. An exception inside a
+handler is a bug or a broken invariant: it is reported as fatal, which fails the trial.
+"""
+from __future__ import annotations
+
+import traceback
+from typing import Callable
+
+from protocol import keys
+from protocol.codec import DecodeError, decode, encode
+from protocol.config import TrialConfig
+from protocol.messages import InvalidMessage, make, validate
+from robots.description import Robot, load_robot
+
+Handler = Callable[[dict], None]
+
+
+class Service:
+    name = "service"
+
+    def __init__(self, trial_id: str, config: TrialConfig, bus, robot: Robot | None = None):
+        self.trial = trial_id
+        self.config = config
+        self.bus = bus
+        self.robot = robot or (load_robot(config.robot) if config.robot else load_robot())
+        self.rng = config.rng(self.name)
+        self.rejected = 0
+        self.failed: str | None = None
+        self._handles = []
+
+    # -- wiring ------------------------------------------------------------------------
+    def inputs(self) -> dict[str, tuple[str, Handler]]:
+        return {}
+
+    def attach(self):
+        for key, (typ, handler) in self.inputs().items():
+            self._handles.append(self.bus.subscribe(key, self._dispatcher(typ, handler)))
+        self.on_attach()
+
+    def detach(self):
+        for h in self._handles:
+            self.bus.unsubscribe(h)
+        self._handles.clear()
+
+    def on_attach(self):
+        """Called once the subscriptions exist."""
+
+    def _dispatcher(self, typ: str, handler: Handler):
+        def dispatch(key: str, payload: bytes):
+            if self.failed:
+                return
+            try:
+                msg = validate(decode(payload), typ)
+            except (DecodeError, InvalidMessage) as e:
+                self.reject(f"{key}: {e}")
+                return
+            try:
+                handler(msg)
+            except Exception as e:  # noqa: BLE001 - reported as a fatal trial error, never swallowed
+                self.fail(f"{type(e).__name__}: {e}", detail=traceback.format_exc(limit=6))
+        return dispatch
+
+    # -- output ------------------------------------------------------------------------
+    def send(self, key: str, type_: str, **fields):
+        self.bus.publish(key, encode(make(type_, **fields)))
+
+    def reject(self, why: str):
+        self.rejected += 1
+        self.send(keys.errors(self.trial), "error", service=self.name, error=why, fatal=False, count=self.rejected)
+
+    def fail(self, why: str, detail: str = ""):
+        self.failed = why
+        self.send(keys.errors(self.trial), "error", service=self.name,
+                  error=f"{why}{' | ' + detail.strip().splitlines()[-3] if detail else ''}", fatal=True,
+                  count=self.rejected)
+
+
+class SeqBuffer:
+    """Messages keyed by sequence number, for 'at least seq N' reads (DESIGN 2.2)."""
+
+    def __init__(self, keep: int = 4):
+        self._by_seq: dict[int, dict] = {}
+        self.keep = keep
+
+    def put(self, msg: dict):
+        self._by_seq[msg["seq"]] = msg
+        if len(self._by_seq) > self.keep:
+            for s in sorted(self._by_seq)[: len(self._by_seq) - self.keep]:
+                del self._by_seq[s]
+
+    def get(self, seq: int) -> dict | None:
+        return self._by_seq.get(seq)
+
+    def pop(self, seq: int) -> dict | None:
+        return self._by_seq.pop(seq, None)

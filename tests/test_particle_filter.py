@@ -1,0 +1,62 @@
+"""The particle filter against the exact Gaussian posterior in a linear-Gaussian case (Sec. 3.4.1)."""
+import numpy as np
+from scipy.stats import multivariate_normal
+
+from services.memory import particle_filter as pf
+
+
+def test_update_matches_exact_gaussian_posterior():
+    rng = np.random.default_rng(0)
+    J = 40_000
+    m0, P0 = np.array([0.40, 0.10]), np.array([[4e-4, 1e-4], [1e-4, 2e-4]])        # prior (m, m^2)
+    mu, S = np.array([0.002, -0.001]), np.array([[1e-4, -2e-5], [-2e-5, 5e-5]])       # OM offset density
+    omega = np.array([0.415, 0.095])
+    particles = rng.multivariate_normal(m0, P0, J)
+    loglik = multivariate_normal(mu, S).logpdf(omega - particles)                      # log p(ω|g)
+    jit = np.diag([1e-6, 1e-6])
+    post = pf.update(rng, particles, loglik, jit)
+    # exact posterior of g given ω = g + v, v ~ N(mu, S)
+    P = np.linalg.inv(np.linalg.inv(P0) + np.linalg.inv(S))
+    m = P @ (np.linalg.inv(P0) @ m0 + np.linalg.inv(S) @ (omega - mu))
+    assert np.allclose(post.mean(0), m, atol=4 * np.sqrt(np.diag(P).max() / 2000))
+    assert np.allclose(np.cov(post.T), P + jit, rtol=0.15, atol=2e-7)
+    # and the posterior is tighter than the prior: the observation was informative
+    assert np.trace(np.cov(post.T)) < 0.5 * np.trace(P0)
+
+
+def test_update_is_batched_over_leading_axes():
+    rng = np.random.default_rng(1)
+    parts = rng.normal(size=(3, 4, 200, 2))
+    ll = -np.sum((parts - 0.5) ** 2, axis=-1) * 50
+    out = pf.update(rng, parts, ll, np.tile(np.eye(2) * 1e-8, (3, 4, 1, 1)))
+    assert out.shape == parts.shape
+    # every row resampled from its own particles only, towards (0.5, 0.5)
+    assert np.all(np.linalg.norm(out.mean(-2) - 0.5, axis=-1) < np.linalg.norm(parts.mean(-2) - 0.5, axis=-1))
+
+
+def test_resampling_draws_only_existing_particles_in_proportion_to_weight():
+    rng = np.random.default_rng(2)
+    parts = np.array([[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]])
+    w = np.array([0.7, 0.0, 0.3])
+    out = pf.resample(rng, np.repeat(parts[None], 4000, 0).reshape(4000, 3, 2), np.tile(w, (4000, 1)))
+    vals = out[..., 0].ravel()
+    assert not np.any(vals == 1.0)
+    assert abs(np.mean(vals == 0.0) - 0.7) < 0.02
+
+
+def test_weights_survive_underflow():
+    w = pf.normalised_weights(np.array([-1e6, -1e6 - 1, -2e6]))
+    assert np.isfinite(w).all() and abs(w.sum() - 1) < 1e-12 and w[0] > w[1] > w[2]
+
+
+def test_diffusion_adds_forgetting_noise_of_the_given_sd():
+    rng = np.random.default_rng(3)
+    parts = np.zeros((100_000, 2))
+    out = pf.diffuse(rng, parts, 0.01)
+    assert abs(out.std() - 0.01) < 2e-4
+
+
+def test_spread_is_mean_distance_to_mean():
+    parts = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+    assert pf.spread(parts) == 1.0
+    assert np.allclose(pf.mean(parts), 0)

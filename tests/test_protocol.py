@@ -1,0 +1,97 @@
+"""Codec round trip and rejection of malformed payloads (DESIGN 2.1)."""
+import msgpack
+import numpy as np
+import pytest
+
+from protocol import keys
+from protocol.codec import DecodeError, decode, encode
+from protocol.config import ConfigError, TrialConfig, parse_fov
+from protocol.messages import InvalidMessage, make, validate
+
+
+def beliefs_msg(**over):
+    m = make("beliefs", seq=3, t=1.5, landmarks=[
+        {"id": "obj-1", "kind": "object", "particles": np.arange(10.0).reshape(5, 2), "last_seen": 1.0}])
+    m.update(over)
+    return m
+
+
+def test_codec_round_trips_numpy_arrays_bit_for_bit():
+    arr = np.random.default_rng(0).normal(size=(300, 2))
+    out = decode(encode({"a": arr, "b": np.int64(3), "c": [1.5, "x"], "d": arr.astype(np.float32)}))
+    assert out["a"].dtype == np.float64 and np.array_equal(out["a"], arr)
+    assert out["b"] == 3 and out["c"] == [1.5, "x"]
+    assert out["d"].dtype == np.float32
+
+
+def test_codec_round_trips_big_endian_arrays_as_values():
+    arr = np.arange(6, dtype=">f8").reshape(3, 2)
+    assert np.array_equal(decode(encode({"a": arr}))["a"], arr)
+
+
+@pytest.mark.parametrize("payload", [
+    b"\xc1", b"", msgpack.packb([1, 2, 3]),
+    msgpack.packb({"a": msgpack.ExtType(1, msgpack.packb(["<f8", [10], b"\0" * 8]))}),   # wrong size
+    msgpack.packb({"a": msgpack.ExtType(1, msgpack.packb(["|O", [1], b"\0" * 8]))}),     # object dtype
+    msgpack.packb({"a": msgpack.ExtType(9, b"zz")}),                                       # unknown ext
+])
+def test_decode_rejects_malformed_bytes(payload):
+    with pytest.raises(DecodeError):
+        decode(payload)
+
+
+def test_valid_message_passes_validation():
+    assert validate(decode(encode(beliefs_msg())), "beliefs")["seq"] == 3
+
+
+@pytest.mark.parametrize("over, why", [
+    ({"v": 99}, "schema version"),
+    ({"type": "frame"}, "where beliefs was expected"),
+    ({"seq": -1}, "must be >= 0"),
+    ({"seq": "3"}, "expected an integer"),
+    ({"t": float("nan")}, "finite"),
+    ({"extra": 1}, "unknown field"),
+    ({"landmarks": [{"id": "obj-1", "kind": "cup", "particles": np.zeros((3, 2)), "last_seen": 0.0}]}, "not one of"),
+    ({"landmarks": [{"id": "obj-1", "kind": "object", "particles": np.zeros((3, 3)), "last_seen": 0.0}]}, "ending in 2"),
+    ({"landmarks": [{"id": "obj-1", "kind": "object", "particles": np.full((3, 2), np.inf), "last_seen": 0.0}]}, "non-finite"),
+])
+def test_validation_says_what_was_wrong(over, why):
+    with pytest.raises(InvalidMessage, match=why):
+        validate(decode(encode(beliefs_msg(**over))), "beliefs")
+
+
+def test_missing_field_is_named():
+    m = beliefs_msg()
+    del m["t"]
+    with pytest.raises(InvalidMessage, match=r"beliefs\.t: missing"):
+        validate(m, "beliefs")
+
+
+def test_keys_keep_trials_apart_and_refuse_wildcards():
+    assert keys.sim_event("t1") != keys.sim_event("t2")
+    assert keys.arm_command("t1", "left") == "gazelab/t1/arm/left/command"
+    with pytest.raises(ValueError):
+        keys.sim_event("a/b")
+    with pytest.raises(ValueError):
+        keys.sim_event("*")
+
+
+@pytest.mark.parametrize("bad", [dict(strategy="nope"), dict(task="x"), dict(threshold_cm=0),
+                                 dict(threshold_cm=-1), dict(duration_s=0), dict(fov=(0, 40)), dict(noise=0)])
+def test_trial_config_rejects_bad_settings(bad):
+    with pytest.raises(ConfigError):
+        TrialConfig(**bad)
+
+
+def test_fov_parsing():
+    assert parse_fov("60x40") == (60.0, 40.0)
+    for bad in ("0x40", "60", "axb", "60x200"):
+        with pytest.raises(ConfigError):
+            parse_fov(bad)
+
+
+def test_component_generators_are_seeded_and_distinct():
+    c = TrialConfig(seed=5)
+    assert c.rng("memory").random() == TrialConfig(seed=5).rng("memory").random()
+    assert c.rng("memory").random() != c.rng("gaze").random()
+    assert TrialConfig(seed=6).rng("memory").random() != c.rng("memory").random()
