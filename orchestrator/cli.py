@@ -1,0 +1,123 @@
+"""The `gazelab` command line. Every verb has --help; bad input exits 2 with one line."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import warnings
+
+warnings.filterwarnings("ignore", message=".*libvulkan.*")
+
+
+class UsageError(Exception):
+    """Bad input from the user: printed as one line, exit status 2."""
+
+
+class Parser(argparse.ArgumentParser):
+    def error(self, message):
+        raise UsageError(f"{self.prog}: {message} (see {self.prog} --help)")
+
+
+def _fmt(h):
+    return argparse.ArgumentDefaultsHelpFormatter(h, max_help_position=32)
+
+
+def build_parser() -> Parser:
+    p = Parser(prog="gazelab", formatter_class=_fmt,
+               description="Gaze control for manipulation (Nunez-Varela & Wyatt 2013): run trials of a simulated "
+                           "two-armed robot whose one gaze chooses where to look, store them, learn its models.")
+    sub = p.add_subparsers(dest="verb", required=True, parser_class=Parser)
+
+    t = sub.add_parser("trial", formatter_class=_fmt, help="run one trial and store it",
+                       description="Run one pick & place trial (Sec. 1.2, 3) and store it in the results store.")
+    t.add_argument("--task", default="pickplace", help="task: pickplace")
+    t.add_argument("--strategy", default="roundrobin", help="gaze strategy: random, roundrobin")
+    t.add_argument("--threshold", type=float, default=1.0, help="reach/grasp threshold, cm (Sec. 4.1)")
+    t.add_argument("--noise", type=float, default=1.0, help="observation-noise factor (Sec. 4.2)")
+    t.add_argument("--fov", default="60x40", help="field of view HxV, degrees (Sec. 4.3)")
+    t.add_argument("--seed", type=int, default=1, help="trial seed: the same seed gives the same trial")
+    t.add_argument("--duration", type=float, default=300.0, help="simulated seconds")
+    t.add_argument("--transport", choices=("local", "zenoh"), default="local",
+                   help="local: all services in this process; zenoh: each its own process via a router")
+    t.add_argument("--db", default="results.db", help="SQLite results store")
+    t.add_argument("--json", action="store_true", help="print the summary as JSON")
+
+    s = sub.add_parser("sweep", formatter_class=_fmt, help="run a named sweep of trials and print its table",
+                       description="Run a sweep of trials in parallel and print mean objects placed per strategy.")
+    s.add_argument("name", nargs="?", default="quick", help="sweep: quick")
+    s.add_argument("--trials", type=int, default=3, help="trials per strategy")
+    s.add_argument("--duration", type=float, default=120.0, help="simulated seconds per trial")
+    s.add_argument("--workers", type=int, default=2, help="trials run at once")
+    s.add_argument("--db", default="results.db", help="SQLite results store")
+
+    sv = sub.add_parser("serve", formatter_class=_fmt, help="run one long-lived worker joined to a router",
+                        description="A worker process: declares its liveliness and serves trials as assigned.")
+    sv.add_argument("kind", choices=("sim", "perception", "memory", "arm", "gaze"), help="service kind")
+    sv.add_argument("--connect", default="tcp/127.0.0.1:7447", help="router endpoint")
+    sv.add_argument("--id", default=None, help="worker id (default: kind-host-pid)")
+    sv.add_argument("--lease-ms", type=int, default=3000, help="Zenoh lease: how soon a frozen worker is seen gone")
+
+    r = sub.add_parser("router", formatter_class=_fmt, help="run a Zenoh router",
+                       description="A Zenoh router (the same Zenoh runtime in router mode).")
+    r.add_argument("--listen", default="tcp/127.0.0.1:7447", help="endpoint to listen on")
+
+    le = sub.add_parser("learn", formatter_class=_fmt, help="the offline learning phase",
+                        description="Learn the artefacts of the offline phase: the arms' Q-table (Sec. 3.3) or the "
+                                    "observation model (Sec. 3.4.1). Writes a versioned file.")
+    le.add_argument("what", choices=("qtable", "om"), help="what to learn")
+    le.add_argument("--task", default="pickplace", help="task (qtable)")
+    le.add_argument("--out", default=None, help="output file (default: the shipped artefact's name in the cwd)")
+    le.add_argument("--seed", type=int, default=0, help="seed")
+    le.add_argument("--episodes", type=int, default=None, help="Q-learning episodes (qtable)")
+
+    rs = sub.add_parser("results", formatter_class=_fmt, help="query the results store",
+                        description="List, show or query stored trials.")
+    rs.add_argument("action", choices=("list", "show", "query"), help="list | show ID | query SQL")
+    rs.add_argument("arg", nargs="?", default=None, help="trial id (show) or SQL (query)")
+    rs.add_argument("--db", default="results.db", help="SQLite results store")
+    return p
+
+
+def main(argv=None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        return _run(args)
+    except UsageError as e:
+        print(str(e), file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("gazelab: interrupted", file=sys.stderr)
+        return 130
+
+
+def _run(args) -> int:
+    from protocol.config import ConfigError
+    from orchestrator.store import StoreError
+
+    try:
+        if args.verb == "trial":
+            from orchestrator.commands import cmd_trial
+            return cmd_trial(args)
+        if args.verb == "sweep":
+            from orchestrator.commands import cmd_sweep
+            return cmd_sweep(args)
+        if args.verb == "serve":
+            from orchestrator.worker import serve
+            return serve(args.kind, args.connect, args.id, args.lease_ms)
+        if args.verb == "router":
+            from orchestrator.worker import run_router
+            return run_router(args.listen)
+        if args.verb == "learn":
+            from orchestrator.commands import cmd_learn
+            return cmd_learn(args)
+        if args.verb == "results":
+            from orchestrator.commands import cmd_results
+            return cmd_results(args)
+    except (ConfigError, StoreError, UsageError) as e:
+        print(f"gazelab {args.verb}: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,80 @@
+"""A Zenoh router and one worker per role as local OS processes (the embedded default)."""
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+
+from orchestrator.services import KIND_OF_ROLE, ROLES
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _cmd(*args) -> list[str]:
+    return [sys.executable, "-m", "orchestrator.cli", *args]
+
+
+@dataclass
+class LocalCluster:
+    """Start with `with LocalCluster() as c:`; c.endpoint, c.workers (role -> (kind, id)), c.procs."""
+    lease_ms: int = 3000
+    endpoint: str = ""
+    procs: dict[str, subprocess.Popen] = field(default_factory=dict)
+    workers: dict[str, tuple[str, str]] = field(default_factory=dict)
+
+    def __enter__(self):
+        port = free_port()
+        self.endpoint = f"tcp/127.0.0.1:{port}"
+        env = dict(os.environ, PYTHONWARNINGS="ignore")
+        self.procs["router"] = subprocess.Popen(_cmd("router", "--listen", self.endpoint), env=env,
+                                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        tag = f"{os.getpid()}-{port}"
+        for role in ROLES:
+            kind = KIND_OF_ROLE[role]
+            wid = f"{role}-{tag}"
+            self.workers[role] = (kind, wid)
+            self.procs[role] = subprocess.Popen(
+                _cmd("serve", kind, "--connect", self.endpoint, "--id", wid, "--lease-ms", str(self.lease_ms)),
+                env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        return self
+
+    def dead(self) -> list[str]:
+        return [name for name, p in self.procs.items() if p.poll() is not None]
+
+    def stderr_tail(self, name: str, n: int = 3) -> str:
+        p = self.procs[name]
+        if p.poll() is None or p.stderr is None:
+            return ""
+        lines = p.stderr.read().decode(errors="replace").strip().splitlines()
+        return " | ".join(lines[-n:])
+
+    def __exit__(self, *exc):
+        for name, p in self.procs.items():
+            if name != "router" and p.poll() is None:
+                p.terminate()
+        deadline = time.monotonic() + 5
+        for name, p in self.procs.items():
+            if name == "router":
+                continue
+            try:
+                p.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.kill()
+        r = self.procs.get("router")
+        if r is not None and r.poll() is None:
+            r.terminate()
+            try:
+                r.wait(timeout=3)
+            except subprocess.TimeoutExpired:
+                r.kill()
+        for p in self.procs.values():
+            if p.stderr:
+                p.stderr.close()
+        return False

@@ -1,0 +1,50 @@
+"""What the orchestrator hears of a trial: its event log, its summary, its errors."""
+from __future__ import annotations
+
+from protocol import keys
+from protocol.codec import DecodeError, decode
+from protocol.messages import InvalidMessage, validate
+
+
+class Collector:
+    def __init__(self, bus, trial_id: str):
+        self.trial = trial_id
+        self.events: list[dict] = []
+        self.summary: dict | None = None
+        self.errors: list[dict] = []
+        self.fatal: str | None = None
+        self.malformed = 0
+        self.handles = [bus.subscribe(keys.sim_log(trial_id), self._on("log", self._log)),
+                        bus.subscribe(keys.sim_summary(trial_id), self._on("summary", self._summary)),
+                        bus.subscribe(keys.errors(trial_id), self._on("error", self._error))]
+
+    def _on(self, typ, fn):
+        def cb(key, payload):
+            try:
+                fn(validate(decode(payload), typ))
+            except (DecodeError, InvalidMessage):
+                self.malformed += 1
+        return cb
+
+    def _log(self, m):
+        self.events.append({"seq": m["seq"], "t": m["t"], "source": m["source"], "kind": m["kind"], "data": m["data"]})
+
+    def _summary(self, m):
+        self.summary = m["summary"]
+
+    def _error(self, m):
+        self.errors.append(m)
+        if m["fatal"] and self.fatal is None:
+            self.fatal = f"{m['service']}: {m['error']}"
+
+    @property
+    def finished(self) -> bool:
+        return self.summary is not None or self.fatal is not None
+
+    def rejected(self) -> dict[str, int]:
+        """Malformed or unexpected messages counted by each service."""
+        out: dict[str, int] = {}
+        for e in self.errors:
+            if not e["fatal"]:
+                out[e["service"]] = max(out.get(e["service"], 0), e["count"])
+        return out

@@ -1,0 +1,161 @@
+"""Run one trial: every service in this process (`local`) or each in its own OS process joined
+through a Zenoh router (`zenoh`). Same services, same messages, same result for the same seed.
+"""
+from __future__ import annotations
+
+import time
+import uuid
+from dataclasses import dataclass
+
+from protocol import keys
+from protocol.codec import DecodeError, decode, encode
+from protocol.config import TrialConfig
+from protocol.messages import InvalidMessage, make, validate
+from orchestrator.collector import Collector
+from orchestrator.services import ROLES, build
+from services.runtime.bus import LocalBus
+
+
+@dataclass
+class TrialResult:
+    summary: dict
+    events: list[dict]
+    errors: list[dict]
+    transport: str
+
+
+def new_trial_id() -> str:
+    return "t" + uuid.uuid4().hex[:12]
+
+
+def _failed_summary(trial_id: str, config: TrialConfig, error: str, wall: float) -> dict:
+    c = config
+    return {"trial_id": trial_id, "task": c.task, "strategy": c.strategy, "seed": c.seed,
+            "threshold_cm": c.threshold_cm, "noise": c.noise, "fov": f"{c.fov[0]:g}x{c.fov[1]:g}",
+            "objects_placed": None, "fixations": None, "actions": None, "failures": None,
+            "sim_time_s": None, "wall_s": round(wall, 4), "status": "failed", "error": error}
+
+
+def run_local(config: TrialConfig, trial_id: str | None = None) -> TrialResult:
+    trial_id = trial_id or new_trial_id()
+    bus = LocalBus()
+    col = Collector(bus, trial_id)
+    services = [build(role, trial_id, config, bus) for role in ROLES]
+    for s in services:
+        s.attach()
+    t0 = time.perf_counter()
+    bus.publish(keys.control(trial_id), encode(make("control", command="start")))
+    bus.drain(stop=lambda: col.finished)
+    summary = col.summary
+    if col.fatal:
+        summary = _failed_summary(trial_id, config, col.fatal, time.perf_counter() - t0)
+    elif summary is None:
+        sim = services[0]
+        summary = _failed_summary(trial_id, config, f"trial stalled at event {sim.seq}: the sim waits for "
+                                  f"{', '.join(sorted(sim.awaiting)) or 'nothing'}", time.perf_counter() - t0)
+    for s in services:
+        s.detach()
+    return TrialResult(summary, col.events, col.errors, "local")
+
+
+def run_on_workers(session, bus, workers: dict[str, tuple[str, str]], config: TrialConfig,
+                   trial_id: str | None = None, join_timeout_s: float = 60.0,
+                   trial_timeout_s: float | None = None) -> TrialResult:
+    """Run one trial on assigned Zenoh workers (role -> (kind, worker id)), watching their liveliness."""
+    trial_id = trial_id or new_trial_id()
+    col = Collector(bus, trial_id)
+    ready: set[str] = set()
+    gone: list[str] = []
+    role_of = {f"{k}/{w}": r for r, (k, w) in workers.items()}
+
+    def on_ready(key, payload):
+        try:
+            ready.add(validate(decode(payload), "ready")["service"])
+        except (DecodeError, InvalidMessage):
+            col.malformed += 1
+
+    def on_alive(sample):
+        import zenoh
+        kind, wid = keys.parse_worker_token(sample.key_expr)
+        if sample.kind == zenoh.SampleKind.DELETE and f"{kind}/{wid}" in role_of:
+            gone.append(role_of[f"{kind}/{wid}"])
+
+    h_ready = bus.subscribe(keys.ready_all(trial_id), on_ready)
+    live = session.liveliness().declare_subscriber(f"{keys.ROOT}/@workers/**", on_alive)
+    t0 = time.perf_counter()
+    try:
+        for role, (kind, wid) in workers.items():
+            bus.publish(keys.worker_assign(kind, wid), encode(make("assign", trial=trial_id, role=role,
+                                                                    config=config.to_dict())))
+        deadline = time.monotonic() + join_timeout_s
+        while len(ready) < len(workers) and not gone and not col.fatal:
+            if time.monotonic() > deadline:
+                missing = sorted(set(workers) - ready)
+                return _fail(trial_id, config, col, f"workers did not join within {join_timeout_s:.0f} s: {', '.join(missing)}", t0)
+            bus.pump(0.05)
+        t_start = time.perf_counter()
+        if not gone and not col.fatal:
+            bus.publish(keys.control(trial_id), encode(make("control", command="start")))
+        limit = trial_timeout_s or max(120.0, config.duration_s)
+        while not col.finished and not gone:
+            if time.perf_counter() - t_start > limit:
+                return _fail(trial_id, config, col, f"trial did not finish within {limit:.0f} wall seconds", t0)
+            bus.pump(0.05)
+        # drain what is already queued (the last log records travel just before the summary)
+        while bus.pump(0.02):
+            pass
+        if gone and col.summary is None:
+            return _fail(trial_id, config, col, f"worker for {', '.join(gone)} died during the trial", t0)
+        if col.fatal:
+            return _fail(trial_id, config, col, col.fatal, t0)
+        return TrialResult(col.summary, col.events, col.errors, "zenoh")
+    finally:
+        for role, (kind, wid) in workers.items():
+            bus.publish(keys.worker_assign(kind, wid), encode(make("release", trial=trial_id)))
+        bus.unsubscribe(h_ready)
+        for h in col.handles:
+            bus.unsubscribe(h)
+        live.undeclare()
+        bus.forget_publishers(keys.trial(trial_id))
+
+
+def _fail(trial_id, config, col, error, t0) -> TrialResult:
+    return TrialResult(_failed_summary(trial_id, config, error, time.perf_counter() - t0), col.events, col.errors,
+                       "zenoh")
+
+
+def wait_for_workers(session, workers: dict[str, tuple[str, str]], timeout_s: float, cluster=None):
+    """Block until every worker's liveliness token is visible."""
+    want = {f"{keys.ROOT}/@workers/{k}/{w}" for k, w in workers.values()}
+    deadline = time.monotonic() + timeout_s
+    while True:
+        seen = {str(r.ok.key_expr) for r in session.liveliness().get(f"{keys.ROOT}/@workers/**", timeout=1.0) if r.ok}
+        if want <= seen:
+            return
+        if cluster is not None and cluster.dead():
+            name = cluster.dead()[0]
+            raise RuntimeError(f"the {name} process exited at start-up: {cluster.stderr_tail(name) or 'no output'}")
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"workers not up within {timeout_s:.0f} s: {', '.join(sorted(want - seen))}")
+        time.sleep(0.1)
+
+
+def run_zenoh(config: TrialConfig, trial_id: str | None = None, lease_ms: int = 3000) -> TrialResult:
+    import zenoh
+
+    from orchestrator.cluster import LocalCluster
+    from services.runtime.bus import ZenohBus, zenoh_config
+
+    with LocalCluster(lease_ms=lease_ms) as cluster:
+        with zenoh.open(zenoh_config(connect=cluster.endpoint, lease_ms=lease_ms)) as session:
+            bus = ZenohBus(session)
+            wait_for_workers(session, cluster.workers, 60.0, cluster)
+            return run_on_workers(session, bus, cluster.workers, config, trial_id)
+
+
+def run_trial(config: TrialConfig, transport: str = "local", trial_id: str | None = None) -> TrialResult:
+    if transport == "local":
+        return run_local(config, trial_id)
+    if transport == "zenoh":
+        return run_zenoh(config, trial_id)
+    raise ValueError(f"unknown transport {transport!r}; choose local or zenoh")

@@ -1,0 +1,96 @@
+"""A long-lived worker process (`gazelab serve KIND`): joins the router, declares its liveliness
+token gazelab/@workers/<kind>/<id>, and runs one trial service at a time as assigned.
+
+The orchestrator assigns it (role + trial config) on .../assign and releases it when the trial
+ends. One thread runs every handler (messages are queued from Zenoh's threads), so a service
+never sees two messages at once. SIGTERM closes the session cleanly.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import time
+
+from protocol import keys
+from protocol.codec import DecodeError, decode
+from protocol.config import ConfigError, TrialConfig
+from protocol.messages import InvalidMessage, make, validate
+from protocol.codec import encode
+from services.runtime.bus import ZenohBus, zenoh_config
+from orchestrator.services import KIND_OF_ROLE, build
+
+
+def default_worker_id(kind: str) -> str:
+    return f"{kind}-{socket.gethostname()}-{os.getpid()}".replace("/", "-")
+
+
+def serve(kind: str, connect: str, worker_id: str | None = None, lease_ms: int = 3000, once: bool = False):
+    import zenoh
+
+    wid = worker_id or default_worker_id(kind)
+    stop = {"flag": False}
+    signal.signal(signal.SIGTERM, lambda *_: stop.__setitem__("flag", True))
+    signal.signal(signal.SIGINT, lambda *_: stop.__setitem__("flag", True))
+    with zenoh.open(zenoh_config(connect=connect, lease_ms=lease_ms)) as session:
+        bus = ZenohBus(session)
+        current: dict = {}
+        served = {"n": 0}
+
+        def on_assign(key, payload):
+            try:
+                msg = validate(decode(payload), ("assign", "release"))
+            except (DecodeError, InvalidMessage) as e:
+                print(f"gazelab serve {kind}: ignored a malformed assignment: {e}", flush=True)
+                return
+            if msg["type"] == "release":
+                if current.get("trial") == msg["trial"]:
+                    current["service"].detach()
+                    bus.forget_publishers(keys.trial(msg["trial"]))
+                    current.clear()
+                    served["n"] += 1
+                return
+            if current:
+                return      # busy: the orchestrator only assigns idle workers
+            role = msg["role"]
+            if KIND_OF_ROLE.get(role) != kind:
+                print(f"gazelab serve {kind}: cannot take role {role}", flush=True)
+                return
+            try:
+                config = TrialConfig.from_dict(msg["config"])
+            except ConfigError as e:
+                bus.publish(keys.errors(msg["trial"]), encode(make(
+                    "error", service=role, error=f"bad trial config: {e}", fatal=True, count=0)))
+                return
+            svc = build(role, msg["trial"], config, bus)
+            svc.attach()
+            current.update(trial=msg["trial"], service=svc)
+            bus.publish(keys.ready(msg["trial"], role), encode(make("ready", service=role, worker=wid)))
+
+        bus.subscribe(keys.worker_assign(kind, wid), on_assign)
+        token = session.liveliness().declare_token(keys.worker_token(kind, wid))
+        try:
+            while not stop["flag"]:
+                bus.pump(0.1)
+                svc = current.get("service")
+                if svc is not None and hasattr(svc, "check_timeout"):
+                    svc.check_timeout()
+                if once and served["n"] >= 1:
+                    break
+        finally:
+            token.undeclare()
+    return 0
+
+
+def run_router(listen: str, seconds: float | None = None):
+    """A Zenoh router on `listen`, until SIGTERM (or `seconds`)."""
+    import zenoh
+
+    stop = {"flag": False}
+    signal.signal(signal.SIGTERM, lambda *_: stop.__setitem__("flag", True))
+    signal.signal(signal.SIGINT, lambda *_: stop.__setitem__("flag", True))
+    with zenoh.open(zenoh_config(listen=listen, mode="router")):
+        t0 = time.monotonic()
+        while not stop["flag"] and (seconds is None or time.monotonic() - t0 < seconds):
+            time.sleep(0.1)
+    return 0
