@@ -1,0 +1,400 @@
+"""The simulated robot's physical world in SAPIEN 3 (DESIGN 2.3; paper Sec. 1.2, 3.1).
+
+Owns the physics scene (CPU PhysX, collision shapes only, so no GPU or renderer is needed):
+a static table whose top is z = 0, two static open containers (bottom plate + four walls),
+dynamic 4 cm cylinders standing on the table, and two kinematic spherical hands moved along
+minimum-jerk paths. It executes the six manipulation actions of Sec. 3.1 with their success
+rules: reaching and grasping succeed iff the offset between the hand centre and the landmark's
+true centre is within the threshold, raised to the controllers' floor of 0.5 cm; grasping is a
+magnet (Sec. 2.1). Contacts are real: a failed grasp comes down on the object's edge and can
+push it, and a released object falls by physics, into a container, onto the table or off it.
+
+Time is discrete at robot.physics_rate_hz; stretches where no hand moves and every object sleeps
+are skipped (the clock just advances). Same rng seed and call sequence give identical results.
+"""
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from robots.description import ACTIONS, Robot
+
+warnings.filterwarnings("ignore", message="Failed to find system libvulkan")
+import sapien  # noqa: E402  (after the warnings filter: sapien warns about libvulkan at import)
+from sapien import physx  # noqa: E402
+
+from .minjerk import MinJerkPath  # noqa: E402
+
+PRISM_SIDES = 32            # an object is a 32-sided prism standing on its end (a cylinder to 0.1 mm)
+DESCENT_FRACTION = 0.4      # grasp/release: share of the duration spent descending to the magnet/drop point
+PUSH_FRACTION = 0.15        # failed grasp: share spent pressing on down to the push depth
+PUSH_DEPTH = 0.006          # failed grasp: the hand's lowest point goes this far below the object's top, m
+DROP_GAP = 0.005            # release: the held object's bottom stops this far above the surface below, m
+REST_SPEED = 0.01           # an object slower than this (m/s) ...
+REST_SPIN = 0.2             # ... and spinning slower than this (rad/s) is at rest
+TABLE_POINT = (0.22, 0.15)  # moveToTable goal (x, |y|): on the table, clear of spawn region and containers
+FRICTION = (0.6, 0.5)       # static, dynamic; restitution 0 (objects do not bounce)
+
+
+@dataclass
+class _Arm:
+    """One hand's mutable state (internal)."""
+    name: str
+    entity: sapien.Entity
+    body: physx.PhysxRigidDynamicComponent
+    path: MinJerkPath
+    arm_position: str = "outsideTable"
+    action: str | None = None
+    landmark: str | None = None
+    trigger: str | None = None          # 'magnet' | 'detach', due at trigger_t
+    trigger_t: float = 0.0
+    t_end: float = 0.0                  # grasp: when the action ends ...
+    z_back: float = 0.0                 # ... and the height the hand rises back to
+    outcome: bool = True
+    offset: float | None = None
+    held: str | None = None
+    held_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    held_q: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
+
+
+@dataclass
+class _Object:
+    entity: sapien.Entity
+    body: physx.PhysxRigidDynamicComponent
+
+
+class World:
+    """The table-top world of one trial; see the module docstring."""
+
+    def __init__(self, robot: Robot, threshold_m: float, rng: np.random.Generator):
+        self.robot = robot
+        self.threshold = max(float(threshold_m), robot.hand.threshold_floor)   # Sec. 3.1: floor 0.5 cm
+        self.rng = rng
+        self.dt = 1.0 / robot.physics_rate_hz
+        self._k = 0                 # physics steps done; physics time = _k * dt
+        self._clock = 0.0           # sim seconds (>= _k * dt)
+        self.steps_simulated = 0
+        self.steps_skipped = 0
+        self._n_spawned = 0
+        self._objects: dict[str, _Object] = {}
+        h = robot.hand
+        self.z_hover = h.hover_height
+        self.z_engage = robot.objects.length + h.radius + h.grasp_clearance   # hand centre at the magnet point
+        self.z_push = robot.objects.length + h.radius - PUSH_DEPTH            # failed grasp: lowest hand centre
+        self._material = physx.PhysxMaterial(FRICTION[0], FRICTION[1], 0.0)
+        # Objects are PRISM_SIDES-gon prisms, not SAPIEN's cylinder: its custom-geometry contacts
+        # miss a sphere coming down on the rim for some approach directions.
+        ang = 2 * np.pi * np.arange(PRISM_SIDES) / PRISM_SIDES
+        ring = np.stack([np.cos(ang), np.sin(ang)], axis=1) * (robot.objects.diameter / 2)     # (sides, 2)
+        half = robot.objects.length / 2
+        self._prism = np.concatenate([np.c_[ring, np.full(PRISM_SIDES, -half)],
+                                      np.c_[ring, np.full(PRISM_SIDES, half)]]).astype(np.float32)
+        self._prism_volume = 0.5 * PRISM_SIDES * (robot.objects.diameter / 2) ** 2 * np.sin(
+            2 * np.pi / PRISM_SIDES) * robot.objects.length
+
+        # PhysX's persistent contact manifolds (PCM) miss a sphere coming down on the rim of a
+        # cylinder (or a many-sided convex) for some approach directions: build without them.
+        # The config is read when the system is made; put the global back for everyone else.
+        before = physx.get_scene_config()
+        cfg = physx.get_scene_config()
+        cfg.enable_pcm = False
+        physx.set_scene_config(cfg)
+        try:
+            system = physx.PhysxCpuSystem()
+        finally:
+            physx.set_scene_config(before)
+        self.scene = sapien.Scene([system])
+        self.scene.set_timestep(self.dt)
+        self._build_table()
+        self.containers: dict[str, np.ndarray] = {}
+        for side in ("left", "right"):
+            cid = robot.arms[side].container
+            centre = getattr(robot.containers, side)
+            self.containers[cid] = np.array([centre[0], centre[1], robot.landmark_height("container")])
+            self._build_container(cid, centre)
+        self.arms: dict[str, _Arm] = {side: self._build_hand(side) for side in ("left", "right")}
+
+    # ---- building ---------------------------------------------------------------------------
+
+    def _build_table(self) -> None:
+        t = self.robot.table
+        b = self.scene.create_actor_builder()
+        b.add_box_collision(half_size=[(t.x[1] - t.x[0]) / 2, (t.y[1] - t.y[0]) / 2, t.thickness / 2],
+                            material=self._material)
+        table = b.build_static(name="table")
+        table.set_pose(sapien.Pose([(t.x[0] + t.x[1]) / 2, (t.y[0] + t.y[1]) / 2, -t.thickness / 2]))
+
+    def _build_container(self, cid: str, centre) -> None:
+        (sx, sy, sz), w = self.robot.containers.size, self.robot.containers.wall
+        b = self.scene.create_actor_builder()
+        m = self._material
+        b.add_box_collision(sapien.Pose([0, 0, w / 2]), half_size=[sx / 2, sy / 2, w / 2], material=m)
+        for sgn in (-1, 1):
+            b.add_box_collision(sapien.Pose([sgn * (sx - w) / 2, 0, sz / 2]), half_size=[w / 2, sy / 2, sz / 2], material=m)
+            b.add_box_collision(sapien.Pose([0, sgn * (sy - w) / 2, sz / 2]), half_size=[sx / 2 - w, w / 2, sz / 2], material=m)
+        c = b.build_static(name=cid)
+        c.set_pose(sapien.Pose([centre[0], centre[1], 0.0]))
+
+    def _build_hand(self, side: str) -> _Arm:
+        home = self.robot.arms[side].home
+        b = self.scene.create_actor_builder()
+        b.add_sphere_collision(radius=self.robot.hand.radius, material=self._material)
+        e = b.build_kinematic(name=f"hand-{side}")
+        e.set_pose(sapien.Pose(list(home)))
+        body = e.find_component_by_type(physx.PhysxRigidDynamicComponent)
+        return _Arm(side, e, body, MinJerkPath.still(home, 0.0))
+
+    # ---- objects and landmarks --------------------------------------------------------------
+
+    @property
+    def time(self) -> float:
+        """Sim seconds."""
+        return self._clock
+
+    def spawn_object(self) -> str:
+        """A new object standing on the table at a uniform position in spawn_x x ±spawn_y, at least
+        min_separation from every landmark (and every other object); returns its id 'obj-<n>'."""
+        o = self.robot.objects
+        others = [self.containers[c][:2] for c in self.containers] + [self._pos(i)[:2] for i in self._objects]
+        for _ in range(1000):
+            x = self.rng.uniform(*o.spawn_x)
+            y = self.rng.uniform(*o.spawn_y) * (1.0 if self.rng.random() < 0.5 else -1.0)
+            if all(math.hypot(x - p[0], y - p[1]) >= o.min_separation for p in others):
+                break
+        else:
+            raise RuntimeError(f"spawn_object: no free spot at least {o.min_separation} m from the "
+                               f"{len(others)} landmarks after 1000 tries; spawn fewer objects")
+        self._n_spawned += 1
+        oid = f"obj-{self._n_spawned}"
+        body = physx.PhysxRigidDynamicComponent()
+        shape = physx.PhysxCollisionShapeConvexMesh(vertices=self._prism, scale=np.ones(3, dtype=np.float32),
+                                                    material=self._material)
+        shape.set_collision_groups([1, 1, 0, 0])      # what ActorBuilder gives every shape
+        shape.set_density(o.mass / self._prism_volume)
+        body.attach(shape)
+        body.name = oid
+        e = sapien.Entity()
+        e.name = oid
+        e.add_component(body)
+        e.pose = sapien.Pose([x, y, o.length / 2])
+        self.scene.add_entity(e)
+        self._objects[oid] = _Object(e, body)
+        return oid
+
+    def objects(self) -> list[str]:
+        """Ids of the objects still in the world (held ones included)."""
+        return list(self._objects)
+
+    def _pos(self, oid: str) -> np.ndarray:
+        return np.asarray(self._objects[oid].entity.pose.p, dtype=float)
+
+    def _held_ids(self) -> set[str]:
+        return {a.held for a in self.arms.values() if a.held is not None}
+
+    def landmarks(self) -> list[tuple[str, str, np.ndarray]]:
+        """(id, kind, true centre xyz) of every object not held and not yet placed/fallen, then the containers."""
+        held = self._held_ids()
+        out = [(oid, "object", self._pos(oid)) for oid in self._objects if oid not in held]
+        return out + [(cid, "container", c.copy()) for cid, c in self.containers.items()]
+
+    def true_xy(self, landmark_id: str) -> np.ndarray:
+        """True (x, y) of a landmark; KeyError if it is not (or no longer) in the world."""
+        if landmark_id in self.containers:
+            return self.containers[landmark_id][:2].copy()
+        if landmark_id in self._objects:
+            return self._pos(landmark_id)[:2]
+        raise KeyError(f"no landmark {landmark_id!r} in the world (placed, fallen or never spawned)")
+
+    def hand_xy(self, arm: str) -> np.ndarray:
+        return np.array(self.arms[arm].path.position(self._clock)[:2])
+
+    def hand_position(self, arm: str) -> np.ndarray:
+        return np.array(self.arms[arm].path.position(self._clock))
+
+    def held(self, arm: str) -> str | None:
+        return self.arms[arm].held
+
+    def arm_position(self, arm: str) -> str:
+        return self.arms[arm].arm_position
+
+    # ---- actions -----------------------------------------------------------------------------
+
+    def start_action(self, arm: str, action: str, duration: float,
+                     target_xy: np.ndarray | None, landmark: str | None) -> None:
+        """Begin an action at the current time, lasting duration s (see module docstring)."""
+        if action not in ACTIONS:
+            raise ValueError(f"unknown action {action!r}; actions are {ACTIONS}")
+        a = self.arms[arm]
+        t0, T = self._clock, max(float(duration), self.dt)
+        p0 = a.path.position(t0)
+        a.action, a.landmark, a.trigger, a.outcome, a.offset = action, landmark, None, True, None
+        if action in ("moveToObject", "moveToContainer"):
+            if target_xy is None:
+                raise ValueError(f"{action} needs target_xy (the belief mean of {landmark!r})")
+            goal = np.asarray(target_xy, dtype=float) + self.rng.normal(0.0, self.robot.hand.controller_sd, 2)
+            a.path = MinJerkPath.through([p0, (goal[0], goal[1], self.z_hover)], [t0, t0 + T])
+        elif action == "moveToTable":
+            sgn = 1.0 if self.robot.arms[arm].home[1] >= 0 else -1.0
+            a.path = MinJerkPath.through([p0, (TABLE_POINT[0], sgn * TABLE_POINT[1], self.z_hover)], [t0, t0 + T])
+        elif action == "graspObject" and a.held is None:
+            a.path = MinJerkPath.through([p0, (p0[0], p0[1], self.z_engage)], [t0, t0 + DESCENT_FRACTION * T])
+            a.trigger, a.trigger_t, a.outcome = "magnet", t0 + DESCENT_FRACTION * T, False
+            a.t_end, a.z_back = t0 + T, p0[2]
+        elif action == "releaseObject" and a.held is not None:
+            obj = self._objects[a.held]
+            bottom = float(obj.body.compute_global_aabb_tight()[0][2])
+            oxy = self._pos(a.held)[:2]
+            surface = self.robot.containers.size[2] if self._over_container(oxy, outer=True) else 0.0
+            z_drop = p0[2] - max(0.0, bottom - (surface + DROP_GAP))
+            t_mid = t0 + DESCENT_FRACTION * T
+            a.path = MinJerkPath.through([p0, (p0[0], p0[1], z_drop), p0], [t0, t_mid, t0 + T])
+            a.trigger, a.trigger_t = "detach", t_mid
+        else:   # noAction, or a grasp while holding / a release while empty: the hand stays, and fails
+            a.path = MinJerkPath.still(p0, t0)
+            a.outcome = action == "noAction"
+
+    def finish_action(self, arm: str) -> dict:
+        """The action's result, called at its end time (after advance to it)."""
+        a = self.arms[arm]
+        if a.action is None:
+            raise RuntimeError(f"finish_action({arm!r}): no action in progress")
+        if a.trigger is not None:
+            self._fire(a)
+        action, lm = a.action, a.landmark
+        if action in ("moveToObject", "moveToContainer"):
+            hxy = np.array(a.path.end[:2])
+            present = lm is not None and (lm in self.containers or (lm in self._objects and lm not in
+                                          {o.held for o in self.arms.values() if o is not a}))
+            a.offset = float(np.linalg.norm(hxy - self.true_xy(lm))) if present else None
+            a.outcome = a.offset is not None and a.offset <= self.threshold
+            a.arm_position = ("onObject" if action == "moveToObject" else "onContainer") if a.outcome else "onTable"
+        elif action == "moveToTable":
+            a.arm_position = "onTable"
+        a.action = None
+        return {"action": action, "outcome": "success" if a.outcome else "failure",
+                "arm_position": a.arm_position, "hand_status": "grasping" if a.held else "empty",
+                "offset_m": a.offset, "landmark": lm}
+
+    def _over_container(self, xy, outer: bool) -> str | None:
+        """The container whose (outer or inner) footprint contains xy, if any."""
+        (sx, sy, _), w = self.robot.containers.size, self.robot.containers.wall
+        hx, hy = (sx / 2, sy / 2) if outer else (sx / 2 - w, sy / 2 - w)
+        for cid, c in self.containers.items():
+            if abs(xy[0] - c[0]) <= hx and abs(xy[1] - c[1]) <= hy:
+                return cid
+        return None
+
+    def _fire(self, a: _Arm) -> None:
+        """The mid-action event at the bottom of a descent: the magnet, or letting go."""
+        kind, t = a.trigger, a.trigger_t
+        a.trigger = None
+        bottom = a.path.end
+        if kind == "magnet":
+            t_end, z_back = a.t_end, a.z_back
+            lm = a.landmark
+            ok = lm is not None and lm in self._objects and lm not in self._held_ids()
+            a.offset = float(math.hypot(*(np.array(bottom[:2]) - self._pos(lm)[:2]))) if ok else None
+            a.outcome = a.offset is not None and a.offset <= self.threshold
+            up = (bottom[0], bottom[1], z_back)
+            if a.outcome:
+                obj = self._objects[lm]
+                pose = obj.entity.pose
+                a.held, a.held_q = lm, np.array(pose.q, dtype=float)
+                a.held_offset = tuple(float(v) for v in np.asarray(pose.p) - np.array(bottom))
+                obj.body.set_kinematic(True)
+                a.path = MinJerkPath.through([bottom, up], [t, t_end])
+            else:
+                low = (bottom[0], bottom[1], self.z_push)
+                t_low = t + PUSH_FRACTION * (t_end - t) / (1.0 - DESCENT_FRACTION)
+                a.path = MinJerkPath.through([bottom, low, up], [t, t_low, t_end])
+        elif kind == "detach":
+            obj = self._objects[a.held]
+            p = a.path.position(t)
+            obj.entity.set_pose(sapien.Pose([p[i] + a.held_offset[i] for i in range(3)], a.held_q))
+            obj.body.set_kinematic(False)
+            obj.body.set_linear_velocity([0.0, 0.0, 0.0])
+            obj.body.set_angular_velocity([0.0, 0.0, 0.0])
+            obj.body.wake_up()
+            a.held = None
+            a.outcome = True
+
+    # ---- physics -----------------------------------------------------------------------------
+
+    def _quiet(self) -> bool:
+        """Nothing moves: no hand on a path and every free object asleep."""
+        t = self._k * self.dt
+        if any(a.path.t_end > t or a.trigger is not None for a in self.arms.values()):
+            return False
+        held = self._held_ids()
+        return all(o.body.is_sleeping for oid, o in self._objects.items() if oid not in held)
+
+    def _wake_near(self, a: _Arm, p) -> None:
+        """Wake the free objects a low hand (or what it holds) may touch: PhysX does not wake a
+        sleeping body for a kinematic one moving into it."""
+        r = self.robot.hand.radius + self.robot.objects.diameter + 0.01
+        if a.held is not None:
+            r += math.hypot(a.held_offset[0], a.held_offset[1]) + self.robot.objects.diameter / 2
+        held = self._held_ids()
+        for oid, o in self._objects.items():
+            if oid not in held and o.body.is_sleeping:
+                q = o.entity.pose.p
+                if math.hypot(q[0] - p[0], q[1] - p[1]) < r:
+                    o.body.wake_up()
+
+    def advance(self, t_end: float) -> list[dict]:
+        """Step physics up to t_end; the world events on the way, in time order."""
+        if t_end < self._clock - 1e-12:
+            raise ValueError(f"advance({t_end}): the world is already at t = {self._clock}")
+        events: list[dict] = []
+        k_end = int(math.floor(t_end / self.dt + 1e-9))
+        while self._k < k_end:
+            if self._quiet():
+                self.steps_skipped += k_end - self._k
+                self._k = k_end
+                break
+            t = (self._k + 1) * self.dt
+            for a in self.arms.values():
+                if a.trigger is not None and a.trigger_t <= t:
+                    self._fire(a)
+            for a in self.arms.values():
+                p = a.path.position(t)
+                a.body.set_kinematic_target(sapien.Pose(list(p)))
+                if p[2] < self.z_hover - 1e-6:
+                    self._wake_near(a, p)
+                if a.held is not None:
+                    o = a.held_offset
+                    self._objects[a.held].body.set_kinematic_target(
+                        sapien.Pose([p[0] + o[0], p[1] + o[1], p[2] + o[2]], a.held_q))
+            self.scene.step()
+            self._k += 1
+            self.steps_simulated += 1
+            self._check_objects(t, events)
+        self._clock = max(self._clock, float(t_end))
+        return events
+
+    def _check_objects(self, t: float, events: list[dict]) -> None:
+        """Remove objects that fell below fall_z or came to rest inside a container."""
+        held = self._held_ids()
+        rim = self.robot.containers.size[2]
+        for oid in [i for i in self._objects if i not in held]:
+            o = self._objects[oid]
+            if o.body.is_sleeping:
+                p = o.entity.pose.p
+                resting = True
+            else:
+                p = o.entity.pose.p
+                if p[2] >= self.robot.fall_z and p[2] >= rim:
+                    continue
+                resting = (np.linalg.norm(o.body.linear_velocity) < REST_SPEED
+                           and np.linalg.norm(o.body.angular_velocity) < REST_SPIN)
+            if p[2] < self.robot.fall_z:
+                events.append({"t": t, "kind": "fallen", "landmark": oid, "container": None})
+            elif resting and p[2] < rim and (cid := self._over_container(p, outer=False)) is not None:
+                events.append({"t": t, "kind": "placed", "landmark": oid, "container": cid})
+            else:
+                continue
+            self.scene.remove_entity(o.entity)
+            del self._objects[oid]
