@@ -1,0 +1,9 @@
+"""The arm controllers' science (Sec. 3.1, 3.3, 3.4.2): pure numpy, no I/O loop.
+
+* `smdp`: tasks as SMDPs (pick & place; room for Johansson), durations, transition semantics.
+* `learning_env`: the fully observable per-arm task simulator used for learning.
+* `qlearning`: SMDP Q-learning (Eq. 1), `QTable`, the shipped table (`default_qtable`).
+* `value_iteration`: value iteration on the sampled SMDP model, the cross-check.
+* `qmdp`: Q-MDP action selection from particle beliefs (Eq. 2), `success_probability`.
+The Zenoh service around them is `service.py`.
+"""

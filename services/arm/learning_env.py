@@ -1,0 +1,137 @@
+"""The per-arm task simulator for learning under complete observability (Sec. 3.3).
+
+Owns the learning episodes: the hidden world (arm, hand, objects on the arm's side, objects
+still to appear), Gaussian action durations (Sec. 3.1, clipped at robot.min_duration), the
+reward (-1 per action, 0 for the action that leaves all objects in containers) and the
+episode rule. Transitions are `smdp.pickplace_effect`, what the robot does at execution.
+Every episode starts at (outsideTable, empty, objectsOnTable) with n ~ U{1..10} objects
+(Sec. 3.3: "the number of objects appearing on the table is limited to 10").
+
+Episode rules (`RULES`), measured with gamma = 0.9/s, alpha = 0.2, 20 000 episodes:
+* "uniform-start" (a): n objects on the table at the start; the episode ends, reward 0,
+  when the last is placed. 0/4 seeds pick: greedy policy moveToContainer forever
+  (the onContainer self-loop, worth -1/(1-0.9^3.25) = -3.45, beats picking one of several
+  objects: a cycle with -1 on the release is worth about -2.7 + 0.36 V(next)).
+* "sequential" (b): one object at a time, the next appears when one is placed, up to n;
+  reward 0 only for the n-th placement. 0/4 seeds pick (same stall; even holding an
+  object at the container, it keeps moving rather than release).
+* "per-arm-split": (a) with each of the n objects on this arm's side with prob. 1/2
+  (DESIGN: objects spawn on one arm's side). 0/4 seeds pick.
+* "sequential-clear" (c, the default): as (b), but every placement that leaves the table
+  empty, i.e. puts all objects that have appeared into containers, earns 0, not -1; the
+  episode ends with the n-th placement. 24/24 runs (seeds 0-7 x epsilon 0.05/0.1/0.2)
+  pick and place: from the start moveToObject (or, in near-ties, moveToContainer first),
+  graspObject, moveToContainer, releaseObject.
+* "split-clear": per-arm-split with the clear reward (same as per-arm-split: the table
+  clears only at the end); stalls.
+Why "sequential-clear": Sec. 3.3 speaks of objects *appearing* on the table (as in the
+trials, where a new object appears whenever one is placed) and gives reward 0 "when all
+objects are put in the containers", which with one object on the table at a time is every
+placement; it is the only rule measured whose greedy policy does the task.
+
+It never holds an object while another is on the table, so those states are unvisited;
+`fill_unvisited` gives them the single-object values (see there).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from robots.description import Robot
+
+from .smdp import PICKPLACE, PICKPLACE_START, PickPlaceWorld, TaskSMDP, duration_sampler, pickplace_effect
+
+MAX_OBJECTS = 10          # Sec. 3.3: "the number of objects appearing on the table is limited to 10"
+RULES = ("uniform-start", "sequential", "per-arm-split", "sequential-clear", "split-clear")
+
+
+@dataclass(frozen=True)
+class Step:
+    state: int        # s' (state index)
+    reward: float     # r: -1, or 0 for the action that leaves all objects in containers
+    duration: float   # k_a, seconds
+    done: bool        # the episode's last object is in a container (terminal, value 0)
+    event: str | None
+
+
+class PickPlaceLearningEnv:
+    """One arm's pick & place episodes, fully observable; Gymnasium-like reset/step."""
+
+    task: TaskSMDP = PICKPLACE
+
+    def __init__(self, robot: Robot, rule: str = "uniform-start", max_objects: int = MAX_OBJECTS):
+        if rule not in RULES:
+            raise ValueError(f"unknown learning-episode rule {rule!r}; choose one of {RULES}")
+        self.robot, self.rule, self.max_objects = robot, rule, max_objects
+        self._mean, self._sd, self._floor = (a.tolist() for a in duration_sampler(self.task, robot))
+        self._noaction = self.task.actions.index("noAction")
+        self._stays = [a not in ("moveToObject", "noAction") for a in self.task.actions]
+        self._sequential = rule.startswith("sequential")
+        self._zero_on_clear = rule.endswith("clear")
+        self._effects: dict = {}
+        self.world = PickPlaceWorld(*PICKPLACE_START[:2], 0)
+        self.to_appear = 0
+
+    def reset(self, rng: np.random.Generator) -> int:
+        """Start an episode at (outsideTable, empty, objectsOnTable); returns the state index."""
+        n = int(rng.integers(1, self.max_objects + 1))        # objects in this episode
+        if self.rule in ("per-arm-split", "split-clear"):
+            # n objects on the table, each on this arm's side with probability 1/2; at least one.
+            n = max(1, int(rng.binomial(n, 0.5)))
+        if self._sequential:
+            on_table, self.to_appear = 1, n - 1
+        else:
+            on_table, self.to_appear = n, 0
+        self.world = PickPlaceWorld(PICKPLACE_START[0], PICKPLACE_START[1], on_table)
+        return self.task.index(self.world.discrete())
+
+    def step(self, action: int, rng: np.random.Generator) -> Step:
+        """Execute action (index) a: s', r, k_a (Gaussian duration, Sec. 3.1), done."""
+        s, r, k, done, event = self.fast_step(action, float(rng.standard_normal()))
+        return Step(s, r, k, done, event)
+
+    def fast_step(self, action: int, z: float) -> tuple[int, float, float, bool, str | None]:
+        """step() given the duration's standard-normal draw z; plain tuple, for the learning loop."""
+        k = self._mean[action] + self._sd[action] * z
+        if k < self._floor[action]:
+            k = self._floor[action]
+        key = (self.world, action)
+        eff = self._effects.get(key)
+        if eff is None:
+            eff = self._effects[key] = pickplace_effect(self.world, self.task.actions[action])
+        world, event = eff
+        if event is None and world == self.world and self._stays[action]:
+            k = self._mean[self._noaction]       # nothing moves: it takes noAction's time (smdp.stays_put)
+        if event == "lost":   # unreachable from the start state; as in the trials a new object appears
+            world = PickPlaceWorld(world.armPosition, world.handStatus, world.objects_on_table + 1)
+        cleared = event == "placed" and world.objects_on_table == 0
+        done = cleared and self.to_appear == 0
+        if event == "placed" and self.to_appear > 0:           # sequential: the next object appears
+            self.to_appear -= 1
+            world = PickPlaceWorld(world.armPosition, world.handStatus, world.objects_on_table + 1)
+        self.world = world
+        reward = 0.0 if done or (cleared and self._zero_on_clear) else -1.0
+        return self.task.index(world.discrete()), reward, k, done, event
+
+
+def fill_unvisited(q: np.ndarray, visits: np.ndarray) -> tuple[np.ndarray, dict[tuple, tuple]]:
+    """Give never-visited 'holding one, more on the table' states their single-object values.
+
+    With one object on the table at a time, learning never holds an object while another
+    is on the table, yet execution does (objects appear every 60 s). Holding one object,
+    the right steps do not depend on the others: take it to the container and release.
+    So such a state, if unvisited, takes the Q-values of the same state with tableStatus
+    empty. Other unvisited states (an empty table with an empty hand) keep Q = 0, where
+    Q-MDP's tie rule makes noAction win. Returns the new q and {filled: source}.
+    """
+    task = PICKPLACE
+    q = q.copy()
+    filled = {}
+    for arm in task.variables[0][1]:
+        dst, src = (arm, "grasping", "objectsOnTable"), (arm, "grasping", "empty")
+        i, j = task.index(dst), task.index(src)
+        if visits[i].sum() == 0 and visits[j].sum() > 0:
+            q[i] = q[j]
+            filled[dst] = src
+    return q, filled

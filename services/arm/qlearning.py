@@ -1,0 +1,175 @@
+"""SMDP Q-learning of an arm's policy under complete observability (Sec. 3.3, Eq. 1).
+
+Owns `QTable` (the learnt Q-values with how they were made, saved as versioned JSON),
+`learn_qtable` and `default_qtable` (the shipped table in data/).
+
+Eq. (1): Q(s,a) <- Q(s,a) + alpha [r + gamma^{k_a} max_a' Q(s',a') - Q(s,a)], with
+alpha = 0.2, gamma = 0.9 per second and k_a the sampled duration of a (seconds); a
+terminal s' (all objects in containers) has value 0. Exploration is epsilon-greedy.
+"""
+from __future__ import annotations
+
+import functools
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from robots.description import Robot
+
+from .learning_env import PickPlaceLearningEnv, fill_unvisited
+from .smdp import TASKS, TaskSMDP
+
+FORMAT = "gazelab-qtable"
+FORMAT_VERSION = 1
+DATA_DIR = Path(__file__).parent / "data"
+
+ALPHA = 0.2               # Sec. 3.3
+GAMMA = 0.9               # Sec. 3.3, per second of action duration
+EPSILON = 0.1             # our choice (see learn_qtable)
+EPISODES = 20_000         # our choice
+MAX_STEPS = 200           # actions per learning episode before it is cut (bootstrapped, not terminal)
+RULE = "sequential-clear" # learning-episode rule, chosen by measurement: see learning_env
+
+
+@dataclass(frozen=True)
+class QTable:
+    """Q-values of one task's SMDP: q[s, a], with visit counts and provenance (meta)."""
+
+    task: str
+    variables: tuple[tuple[str, tuple[str, ...]], ...]
+    actions: tuple[str, ...]
+    q: np.ndarray            # (n_states, n_actions)
+    visits: np.ndarray       # (n_states, n_actions) updates of each pair during learning
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def smdp(self) -> TaskSMDP:
+        t = TASKS.get(self.task)
+        if t is not None and t.variables == self.variables and t.actions == self.actions:
+            return t
+        return TaskSMDP(self.task, self.variables, self.actions)
+
+    def values(self, state) -> np.ndarray:
+        """Q(s, .) for a state (index, named tuple or dict)."""
+        return self.q[self.smdp.index(state)]
+
+    def value(self, state, action: str | None = None) -> float:
+        """Q(s, a), or V(s) = max_a Q(s, a) when no action is given."""
+        row = self.values(state)
+        return float(row.max() if action is None else row[self.actions.index(action)])
+
+    def best_action(self, state) -> str:
+        """The greedy action; ties break to the action listed first."""
+        return self.actions[int(np.argmax(self.values(state)))]
+
+    def greedy_policy(self) -> dict[tuple, str]:
+        return {tuple(s): self.best_action(s) for s in self.smdp.states()}
+
+    def to_json(self) -> dict:
+        return {"format": FORMAT, "version": FORMAT_VERSION, "task": self.task,
+                "variables": [{"name": n, "values": list(v)} for n, v in self.variables],
+                "actions": list(self.actions), "q": self.q.tolist(), "visits": self.visits.tolist(),
+                "meta": self.meta}
+
+    @classmethod
+    def from_json(cls, d: dict, where: str = "qtable") -> "QTable":
+        if d.get("format") != FORMAT or d.get("version") != FORMAT_VERSION:
+            raise ValueError(f"{where}: not a {FORMAT} v{FORMAT_VERSION} file "
+                             f"(format={d.get('format')!r}, version={d.get('version')!r}); relearn it with `gazelab learn qtable`")
+        variables = tuple((v["name"], tuple(v["values"])) for v in d["variables"])
+        actions = tuple(d["actions"])
+        q, visits = np.asarray(d["q"], dtype=float), np.asarray(d["visits"], dtype=np.int64)
+        n_states = int(np.prod([len(v) for _, v in variables]))
+        if q.shape != (n_states, len(actions)) or visits.shape != q.shape:
+            raise ValueError(f"{where}: q has shape {q.shape}, expected {(n_states, len(actions))}")
+        return cls(d["task"], variables, actions, q, visits, dict(d.get("meta", {})))
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps(self.to_json(), indent=1) + "\n")
+
+    @classmethod
+    def load(cls, path: str | Path) -> "QTable":
+        path = Path(path)
+        try:
+            return cls.from_json(json.loads(path.read_text()), str(path))
+        except FileNotFoundError:
+            raise FileNotFoundError(f"Q-table {path} does not exist; create it with `gazelab learn qtable`") from None
+
+
+def q_learning(env, rng: np.random.Generator, episodes: int, alpha: float = ALPHA, gamma: float = GAMMA,
+               epsilon: float = EPSILON, max_steps: int = MAX_STEPS,
+               progress: Callable[[int, int], None] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Run Eq. (1) on an environment with reset(rng) / step(a, rng); returns (q, visits).
+
+    Q starts at 0, an upper bound on every return (all rewards are <= 0), so untried actions
+    look good and get tried. Greedy ties break at random, so the start does not favour
+    the first action.
+    """
+    n_s, n_a = env.task.n_states, env.task.n_actions
+    q = [[0.0] * n_a for _ in range(n_s)]          # python lists: ~5x faster than numpy rows here
+    visits = np.zeros((n_s, n_a), dtype=np.int64)
+    every = max(1, episodes // 100)
+    block, i = 4096, 4096
+    for ep in range(episodes):
+        s = env.reset(rng)
+        for _ in range(max_steps):
+            if i == block:
+                u, ra, z, ut = (rng.random(block).tolist(), rng.integers(n_a, size=block).tolist(),
+                                rng.standard_normal(block).tolist(), rng.random(block).tolist())
+                i = 0
+            row = q[s]
+            if u[i] < epsilon:
+                a = ra[i]
+            else:
+                m = max(row)
+                best = [j for j in range(n_a) if row[j] == m]
+                a = best[0] if len(best) == 1 else best[int(ut[i] * len(best))]
+            s2, r, k, done, _ = env.fast_step(a, z[i])
+            i += 1
+            target = r if done else r + gamma ** k * max(q[s2])          # Eq. (1)
+            row[a] += alpha * (target - row[a])
+            visits[s, a] += 1
+            if done:
+                break
+            s = s2
+        if progress is not None and ((ep + 1) % every == 0 or ep + 1 == episodes):
+            progress(ep + 1, episodes)
+    q = np.array(q)
+    return q, visits
+
+
+def learn_qtable(robot: Robot, episodes: int = EPISODES, seed: int = 0,
+                 progress: Callable[[int, int], None] | None = None, *, rule: str = RULE,
+                 epsilon: float = EPSILON, alpha: float = ALPHA, gamma: float = GAMMA,
+                 max_steps: int = MAX_STEPS) -> QTable:
+    """Learn the pick & place Q-table by SMDP Q-learning (Eq. 1) in the learning simulator.
+
+    epsilon = 0.1: Q starts at 0, above every return, so untried actions are tried anyway;
+    0.1 still tries every action in every visited state thousands of times, while the
+    behaviour stays near-greedy, so the hidden object counts it meets (tableStatus aliases
+    them) are those of the policy being learnt. epsilon 0.05, 0.1 and 0.2 all gave a
+    policy that does the task (seeds 0-7). 20 000 episodes take about 3 s.
+    """
+    env = PickPlaceLearningEnv(robot, rule)
+    rng = np.random.default_rng(seed)
+    t0 = time.perf_counter()
+    q, visits = q_learning(env, rng, episodes, alpha, gamma, epsilon, max_steps, progress)
+    task = env.task
+    q, filled = fill_unvisited(q, visits)
+    meta = {"alpha": alpha, "gamma": gamma, "epsilon": epsilon, "episodes": episodes, "seed": seed,
+            "max_steps": max_steps, "robot": robot.name, "robot_version": robot.version,
+            "durations": {a: list(task.duration_params(robot, a)) for a in task.actions},
+            "min_duration": robot.min_duration, "env_rule": rule, "max_objects": env.max_objects,
+            "filled_from": {"|".join(k): "|".join(v) for k, v in filled.items()},
+            "learn_seconds": round(time.perf_counter() - t0, 2)}
+    return QTable(task.name, task.variables, task.actions, q, visits, meta)
+
+
+@functools.cache
+def default_qtable(task: str = "pickplace") -> QTable:
+    """The shipped Q-table for a task (services/arm/data/qtable-<task>-v1.json), cached."""
+    return QTable.load(DATA_DIR / f"qtable-{task}-v{FORMAT_VERSION}.json")

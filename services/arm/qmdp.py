@@ -1,0 +1,126 @@
+"""Q-MDP manipulation action selection under location uncertainty (Sec. 3.4.2, Eq. 2).
+
+Owns the mapping from the visual memory's particle beliefs to an arm's action:
+    a_ms = argmax_a (1/J) sum_j value(g^j, a)                                   (2)
+value(g^j, a) = Q(s, a) if action a succeeds for particle g^j (the offset between the
+hand's target and the particle is <= threshold, metres), else Q(s, a2) - 1, where a2 is
+the second best action of state s ("it takes the Q-value of the second best action and
+is punished by adding -1"): the ranking of Q(s, .) over the actions available now. The
+mean over particles is p Q(s,a) + (1 - p)(Q(s,a2) - 1), p = `success_probability`.
+
+Landmark-directed actions:
+* moveToObject: the hand goes to the belief mean of an object; success iff the particle
+  is within threshold of that mean. Every object in `objects` (the caller passes those in
+  this arm's reach and not held) is evaluated; the best one is the landmark.
+* moveToContainer: the same, on the arm's container belief.
+* graspObject: the hand is where it last moved (hand_xy); success iff the particle of the
+  object it moved to (grasp_target) is within threshold of hand_xy.
+* releaseObject, moveToTable, noAction: no landmark, always succeed (value Q(s,a)).
+An action whose landmark is not in memory (no object, container unseen, no grasp target)
+is unavailable: value -inf, never chosen. Ties break to the action listed first in
+ACTIONS, except that noAction wins exact ties (it is the do-nothing action).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping
+
+import numpy as np
+
+from .qlearning import QTable
+
+ALWAYS_SUCCEED = ("releaseObject", "moveToTable", "noAction")
+
+
+def success_probability(particles: np.ndarray, target_xy: np.ndarray, threshold: float) -> np.ndarray:
+    """Fraction of particles within threshold (m) of the target: (..., J, 2), (..., 2) -> (...)."""
+    particles = np.asarray(particles, dtype=float)
+    target_xy = np.asarray(target_xy, dtype=float)
+    d2 = np.sum((particles - target_xy[..., None, :]) ** 2, axis=-1)    # (..., J)
+    return np.mean(d2 <= threshold * threshold, axis=-1)
+
+
+def expected_value(p, q_a, q_second):
+    """Eq. (2)'s particle mean for success probability p: p Q(s,a) + (1 - p)(Q(s,a2) - 1)."""
+    return p * q_a + (1.0 - p) * (q_second - 1.0)
+
+
+def discrete_state(arm_position: str, hand_status: str, objects_on_table: bool) -> tuple[str, str, str]:
+    """The pick & place SMDP state (Sec. 3.1) from the arm's pose, its hand and its table side."""
+    if arm_position not in ("onObject", "onTable", "onContainer", "outsideTable"):
+        raise ValueError(f"armPosition must be onObject/onTable/onContainer/outsideTable, got {arm_position!r}")
+    if hand_status not in ("grasping", "empty"):
+        raise ValueError(f"handStatus must be grasping/empty, got {hand_status!r}")
+    return (arm_position, hand_status, "objectsOnTable" if objects_on_table else "empty")
+
+
+@dataclass(frozen=True)
+class Selection:
+    """The chosen action, its landmark and where the hand aims, and every action's value."""
+
+    action: str
+    landmark: str | None
+    target_xy: tuple[float, float] | None
+    values: dict[str, float]              # Eq. (2) value of each action (-inf: unavailable)
+    success: dict[str, float]             # success probability of each available action
+    landmarks: dict[str, str | None]      # each action's best landmark
+
+
+def _mean_xy(particles: np.ndarray) -> np.ndarray:
+    return np.asarray(particles, dtype=float).reshape(-1, 2).mean(axis=0)
+
+
+def select_action(qtable: QTable, state, objects: Mapping[str, np.ndarray], container: np.ndarray | None,
+                  hand_xy=None, grasp_target: str | None = None, threshold: float = 0.01,
+                  container_id: str | None = None) -> Selection:
+    """Q-MDP selection of one arm's manipulation action (Eq. 2); see the module docstring.
+
+    objects: id -> particles (J, 2) of the objects in this arm's reach (not the held one);
+    container: the arm's container particles (J, 2) or None if unseen; hand_xy: where the
+    hand last moved to (x, y); grasp_target: the object the hand moved to, if any;
+    container_id names the container landmark in the Selection.
+    """
+    if threshold <= 0:
+        raise ValueError(f"threshold must be > 0 metres, got {threshold}")
+    actions = qtable.actions
+    q = dict(zip(actions, qtable.values(state).tolist()))
+    available = {a: True for a in ALWAYS_SUCCEED if a in q}
+    available["moveToObject"] = len(objects) > 0
+    available["moveToContainer"] = container is not None
+    available["graspObject"] = grasp_target is not None and grasp_target in objects and hand_xy is not None
+    ranked = sorted((q[a] for a in actions if available.get(a, False)), reverse=True)
+    q_second = ranked[1] if len(ranked) > 1 else ranked[0]
+
+    values = {a: -np.inf for a in actions}
+    success: dict[str, float] = {}
+    landmarks: dict[str, str | None] = {a: None for a in actions}
+    targets: dict[str, tuple[float, float] | None] = {a: None for a in actions}
+    for a in ALWAYS_SUCCEED:
+        if a in q:
+            values[a], success[a] = q[a], 1.0
+    if available["moveToObject"]:
+        ids = list(objects)
+        clouds = [np.asarray(objects[i], dtype=float) for i in ids]
+        means = np.array([_mean_xy(c) for c in clouds])                       # (objects, 2)
+        p = np.array([success_probability(c, m, threshold) for c, m in zip(clouds, means)])
+        v = expected_value(p, q["moveToObject"], q_second)
+        best = int(np.argmax(v))                                               # ties: first listed
+        values["moveToObject"], success["moveToObject"] = float(v[best]), float(p[best])
+        landmarks["moveToObject"], targets["moveToObject"] = ids[best], tuple(means[best].tolist())
+    if available["moveToContainer"]:
+        m = _mean_xy(container)
+        p = float(success_probability(np.asarray(container, dtype=float), m, threshold))
+        values["moveToContainer"], success["moveToContainer"] = float(expected_value(p, q["moveToContainer"], q_second)), p
+        landmarks["moveToContainer"], targets["moveToContainer"] = container_id, tuple(m.tolist())
+    if available["graspObject"]:
+        hxy = np.asarray(hand_xy, dtype=float)[:2]
+        p = float(success_probability(np.asarray(objects[grasp_target], dtype=float), hxy, threshold))
+        values["graspObject"], success["graspObject"] = float(expected_value(p, q["graspObject"], q_second)), p
+        landmarks["graspObject"], targets["graspObject"] = grasp_target, tuple(hxy.tolist())
+
+    best_value = max(values.values())
+    if "noAction" in values and values["noAction"] == best_value:
+        action = "noAction"
+    else:
+        action = next(a for a in actions if values[a] == best_value)
+    return Selection(action, landmarks[action], targets[action], values, success, landmarks)
