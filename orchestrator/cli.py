@@ -18,8 +18,8 @@ class Parser(argparse.ArgumentParser):
         raise UsageError(f"{self.prog}: {message} (see {self.prog} --help)")
 
 
-def _fmt(h):
-    return argparse.ArgumentDefaultsHelpFormatter(h, max_help_position=32)
+def _fmt(prog):
+    return argparse.ArgumentDefaultsHelpFormatter(prog, max_help_position=32)
 
 
 def build_parser() -> Parser:

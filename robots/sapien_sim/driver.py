@@ -1,0 +1,246 @@
+"""The simulated robot's driver: the discrete-event clock of DESIGN 2.2 around the SAPIEN world.
+
+It pops the next event (an arm action ends, a fixation ends, an object is due to appear),
+steps physics up to it, publishes it, and advances only when every answer the event calls for
+has come back: the acting arms' next commands and, after a frame, the gaze's next fixation.
+Those services answer only once memory has applied the event (they wait for beliefs of the
+same seq), so the whole trial is one deterministic sequence.
+
+reads:  @control (start/stop), arm/<side>/command, gaze/command
+writes: sim/event, sim/frame, sim/log, sim/summary
+An arm that chose noAction is idle until the next frame (noAction's 0.01 s repeated would only
+poll an unchanged memory); it then acts again with the frame's event.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from protocol import keys
+from protocol.messages import ARMS
+from robots.camera import look_at, project
+from robots.sapien_sim.world import World
+from services.runtime.service import Service
+
+
+class SimService(Service):
+    name = "sim"
+
+    def __init__(self, *a, **kw):
+        super().__init__(*a, **kw)
+        self.world: World | None = None
+        self.seq = -1
+        self.t = 0.0
+        self.awaiting: set[str] = set()
+        self.arm_due: dict[str, float] = {}            # arm -> completion time of its action
+        self.idle: set[str] = set()
+        self.fixation_due: float | None = None
+        self.fixation: dict | None = None               # the fixation under way: landmark, target, pan, tilt
+        self.next_spawn = self.config.spawn_interval_s
+        self.world_events: list[dict] = []
+        self.log_seq = 0
+        self.done = False
+        self.started_wall = None
+        self.waiting_since = None
+        self.stats = {a: {"actions": 0, "failures": 0} for a in ARMS}
+        self.placed = 0
+        self.fallen = 0
+        self.fixations = 0
+        self.spawned = 0
+
+    def inputs(self):
+        d = {keys.control(self.trial): ("control", self.on_control),
+             keys.gaze_command(self.trial): ("gaze_command", self.on_gaze)}
+        for arm in ARMS:
+            d[keys.arm_command(self.trial, arm)] = ("arm_command", self.on_arm)
+        return d
+
+    # -- control -------------------------------------------------------------------------
+    def on_control(self, msg):
+        if msg["command"] == "start" and self.world is None:
+            self.start()
+        elif msg["command"] == "stop" and not self.done:
+            self.finish(status="stopped", error="stopped by the orchestrator")
+
+    def start(self):
+        self.started_wall = time.perf_counter()
+        self.world = World(self.robot, self.config.threshold_m, self.config.rng("sim.world"))
+        for _ in range(self.config.initial_objects):
+            self.spawn()
+        x, y = self.robot.head.home_fixation
+        self.fixation = self.aim(None, [x, y, self.robot.landmark_height("object")])
+        self.log("trial", "start", {"config": self.config.to_dict()})
+        self.emit("start", acting=list(ARMS), frame=True)
+
+    # -- answers -------------------------------------------------------------------------
+    def on_arm(self, msg):
+        arm = msg["arm"]
+        if msg["seq"] != self.seq or arm not in self.awaiting:
+            self.reject(f"arm_command from {arm} for seq {msg['seq']} not expected (at seq {self.seq})")
+            return
+        self.awaiting.discard(arm)
+        action = msg["action"]
+        if action == "noAction":
+            self.idle.add(arm)
+        else:
+            self.idle.discard(arm)
+            mean, sd = self.robot.actions[action]
+            k = max(self.robot.min_duration, float(self.rng.normal(mean, sd)))
+            target = None if msg["target"] is None else np.asarray(msg["target"], dtype=float)
+            self.world.start_action(arm, action, k, target, msg["landmark"])
+            self.arm_due[arm] = self.t + k
+            self.stats[arm]["actions"] += 1
+            self.log(arm, "action", {"action": action, "landmark": msg["landmark"], "target": msg["target"],
+                                     "duration": k, "state": msg["state"]})
+        self._maybe_advance()
+
+    def on_gaze(self, msg):
+        if msg["seq"] != self.seq or "gaze" not in self.awaiting:
+            self.reject(f"gaze_command for seq {msg['seq']} not expected (at seq {self.seq})")
+            return
+        self.awaiting.discard("gaze")
+        self.fixation = self.aim(msg["landmark"], msg["target"])
+        self.fixation_due = self.t + self.robot.fixation_cost
+        self._maybe_advance()
+
+    def aim(self, landmark, target) -> dict:
+        pan, tilt = look_at(np.asarray(self.robot.head.position), np.asarray(target, dtype=float))
+        pan = float(np.clip(pan, *self.robot.head.pan_limits))
+        tilt = float(np.clip(tilt, *self.robot.head.tilt_limits))
+        return {"landmark": landmark, "target": [float(v) for v in target], "pan": pan, "tilt": tilt}
+
+    # -- the clock ------------------------------------------------------------------------
+    def _maybe_advance(self):
+        if not self.awaiting and not self.done and not self.failed:
+            self.advance()
+
+    def advance(self):
+        """Pop events until one needs answers (then publish it) or the trial ends."""
+        end = self.config.duration_s
+        while True:
+            due = [(t, 0, a) for a, t in self.arm_due.items()]
+            if self.fixation_due is not None:
+                due.append((self.fixation_due, 1, "gaze"))
+            due.append((self.next_spawn, 2, "spawn"))
+            t_next, _, what = min(due)
+            if t_next > end:
+                self.step_world(end)
+                self.finish()
+                return
+            self.step_world(t_next)
+            if what == "spawn":
+                self.spawn()
+                self.next_spawn += self.config.spawn_interval_s
+                continue
+            if what == "gaze":
+                self.fixation_due = None
+                self.emit("frame", acting=sorted(self.idle), frame=True)
+                return
+            del self.arm_due[what]
+            res = self.world.finish_action(what)
+            if res["outcome"] == "failure":
+                self.stats[what]["failures"] += 1
+            self.log(what, "outcome", res)
+            self.emit("arm", acting=[what], frame=False, arm_results=[{
+                "arm": what, "action": res["action"], "outcome": res["outcome"],
+                "arm_position": res["arm_position"], "hand_status": res["hand_status"],
+                "landmark": res.get("landmark"),
+                "offset_m": None if res.get("offset_m") is None else float(res["offset_m"])}])
+            return
+
+    def step_world(self, t: float):
+        for ev in self.world.advance(t):
+            self.log("world", ev["kind"], ev)
+            if ev["kind"] == "placed":
+                self.placed += 1
+            elif ev["kind"] == "fallen":
+                self.fallen += 1
+            self.world_events.append({"t": float(ev["t"]), "kind": ev["kind"], "landmark": ev["landmark"],
+                                      "container": ev.get("container")})
+            self.spawn()        # Sec. 1.2: a new object whenever one is placed or falls
+        self.t = t
+
+    def spawn(self):
+        lid = self.world.spawn_object()
+        self.spawned += 1
+        self.log("world", "spawned", {"landmark": lid, "xy": [float(v) for v in self.world.true_xy(lid)]})
+
+    def emit(self, kind: str, acting: list[str], frame: bool, arm_results=()):
+        self.seq += 1
+        self.awaiting = set(acting) | ({"gaze"} if frame else set())
+        self.waiting_since = time.perf_counter()
+        if frame:
+            self.fixations += 1
+            self.send_frame()
+        self.send(keys.sim_event(self.trial), "event", seq=self.seq, t=self.t, kind=kind, acting=list(acting),
+                  arm_results=list(arm_results), world=self.world_events, frame=frame)
+        self.world_events = []
+
+    def send_frame(self):
+        fx = self.fixation
+        cam = self.robot.camera
+        fov = tuple(self.config.fov)
+        lms = self.world.landmarks()
+        dets = []
+        if lms:
+            pts = np.array([p for _, _, p in lms], dtype=float)
+            uv, vis = project(np.asarray(self.robot.head.position), fx["pan"], fx["tilt"], pts,
+                              cam.width, cam.height, fov)
+            dets = [{"landmark": lid, "kind": kind, "u": float(uv[i, 0]), "v": float(uv[i, 1])}
+                    for i, (lid, kind, _) in enumerate(lms) if vis[i]]
+        self.log("gaze", "fixation", {"landmark": fx["landmark"], "target": fx["target"],
+                                      "seen": [d["landmark"] for d in dets]})
+        self.send(keys.sim_frame(self.trial), "frame", seq=self.seq + 0, t=self.t, pan=fx["pan"], tilt=fx["tilt"],
+                  fixation=fx["target"], fov=list(fov), detections=dets)
+
+    # -- end ------------------------------------------------------------------------------
+    def check_timeout(self) -> bool:
+        """Zenoh mode: fail the trial if an answer is overdue (every wait has a bound)."""
+        if self.done or self.failed or not self.awaiting or self.waiting_since is None:
+            return False
+        if time.perf_counter() - self.waiting_since > self.config.response_timeout_s:
+            self.finish(status="failed", error=(
+                f"no answer from {', '.join(sorted(self.awaiting))} for event {self.seq} "
+                f"within {self.config.response_timeout_s:.0f} s"))
+            return True
+        return False
+
+    def summary(self, status="completed", error=None) -> dict:
+        c = self.config
+        return {
+            "trial_id": self.trial, "task": c.task, "strategy": c.strategy, "seed": c.seed,
+            "threshold_cm": c.threshold_cm, "noise": c.noise, "fov": f"{c.fov[0]:g}x{c.fov[1]:g}",
+            "objects_placed": self.placed, "objects_fallen": self.fallen, "objects_spawned": self.spawned,
+            "fixations": self.fixations,
+            "actions": {a: self.stats[a]["actions"] for a in ARMS},
+            "failures": {a: self.stats[a]["failures"] for a in ARMS},
+            "sim_time_s": round(self.t, 6), "events": self.seq + 1,
+            "wall_s": round(time.perf_counter() - (self.started_wall or time.perf_counter()), 4),
+            "status": status, "error": error,
+        }
+
+    def finish(self, status="completed", error=None):
+        self.done = True
+        self.awaiting = set()
+        s = self.summary(status, error)
+        self.log("trial", "end", {k: v for k, v in s.items() if k != "wall_s"})
+        self.send(keys.sim_summary(self.trial), "summary", summary=s)
+
+    def log(self, source: str, kind: str, data: dict):
+        self.send(keys.sim_log(self.trial), "log", seq=self.log_seq, t=float(self.t), source=source, kind=kind,
+                  data=_plain(data))
+        self.log_seq += 1
+
+
+def _plain(x):
+    """msgpack-ready copy: numpy scalars/arrays to Python numbers/lists."""
+    if isinstance(x, dict):
+        return {str(k): _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, np.generic):
+        return x.item()
+    return x

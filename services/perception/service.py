@@ -1,0 +1,54 @@
+"""Perception service: turns each camera frame into observations (Sec. 3.4.1).
+
+reads:  sim/frame (seq n), memory/beliefs (seq n-1: the belief means give the range estimate)
+writes: perception/observations (seq n)
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from protocol import keys
+from services.perception.triangulation import PerceptionParams, perceive
+from services.runtime.service import SeqBuffer, Service
+
+
+class PerceptionService(Service):
+    name = "perception"
+
+    def __init__(self, *a, **kw):
+        super().__init__(*a, **kw)
+        self.params = PerceptionParams(noise_factor=self.config.noise, range_mode=self.config.range_mode)
+        self.frames = SeqBuffer(keep=64)
+        self.beliefs = SeqBuffer(keep=8)
+        self.pending: list[int] = []
+
+    def inputs(self):
+        return {keys.sim_frame(self.trial): ("frame", self.on_frame),
+                keys.beliefs(self.trial): ("beliefs", self.on_beliefs)}
+
+    def on_frame(self, msg):
+        self.frames.put(msg)
+        self.pending.append(msg["seq"])
+        self._try()
+
+    def on_beliefs(self, msg):
+        self.beliefs.put(msg)
+        self._try()
+
+    def _try(self):
+        while self.pending:
+            seq = self.pending[0]
+            frame = self.frames.get(seq)
+            prior = self.beliefs.get(seq - 1) if seq > 0 else {"landmarks": []}
+            if frame is None or prior is None:
+                return
+            self.pending.pop(0)
+            self.frames.pop(seq)
+            means = {b["id"]: b["particles"].mean(axis=0) for b in prior["landmarks"]}
+            dets = [(d["landmark"], d["kind"], d["u"], d["v"]) for d in frame["detections"]]
+            obs = perceive(self.robot, self.params, frame["pan"], frame["tilt"], np.asarray(frame["fixation"]),
+                           dets, means, self.rng, fov=tuple(frame["fov"]))
+            self.send(keys.observations(self.trial), "observations", seq=seq, t=frame["t"],
+                      fixation=list(frame["fixation"]), observations=[
+                          {"landmark": o.landmark, "kind": o.kind, "omega": [float(v) for v in o.omega],
+                           "geometry": [float(v) for v in o.geometry], "new": bool(o.new)} for o in obs])

@@ -1,0 +1,184 @@
+"""Whole trials: determinism, scoring, gaze feeding the arms, bad input, lost services."""
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from protocol import keys
+from protocol.config import TrialConfig
+from orchestrator.trial import run_local, run_zenoh
+
+STRIP = ("trial_id", "wall_s")
+
+
+def comparable(res):
+    s = {k: v for k, v in res.summary.items() if k not in STRIP}
+    ev = [{k: v for k, v in e.items()} for e in res.events]
+    for e in ev:
+        if e["kind"] == "end":
+            e["data"] = {k: v for k, v in e["data"].items() if k not in STRIP}
+    return s, ev
+
+
+@pytest.fixture(scope="module")
+def rr300():
+    return run_local(TrialConfig(strategy="roundrobin", threshold_cm=1.0, seed=1, duration_s=300))
+
+
+def test_same_seed_same_trial_different_seed_different_trial():
+    a = run_local(TrialConfig(strategy="random", seed=4, duration_s=90))
+    b = run_local(TrialConfig(strategy="random", seed=4, duration_s=90))
+    c = run_local(TrialConfig(strategy="random", seed=5, duration_s=90))
+    assert a.summary["status"] == "completed", a.summary
+    assert comparable(a) == comparable(b)
+    assert comparable(a)[1] != comparable(c)[1]
+
+
+def test_roundrobin_300s_places_objects(rr300):
+    s = rr300.summary
+    assert s["status"] == "completed", s
+    assert s["objects_placed"] >= 1
+    assert s["sim_time_s"] == pytest.approx(300, abs=3)
+    assert s["fixations"] >= 100          # 300 s / 2.65 s per fixation
+    assert sum(s["actions"].values()) > 20
+
+
+def test_fixations_land_on_the_landmarks_the_arms_use(rr300):
+    """Every object an arm reaches for was fixated before (it is only known through fixations)."""
+    fixated_at: dict[str, list[float]] = {}
+    seen: set[str] = set()
+    used = 0
+    fixated_before = 0
+    for e in rr300.events:
+        if e["kind"] == "fixation":
+            seen.update(e["data"]["seen"])
+            if e["data"]["landmark"]:
+                fixated_at.setdefault(e["data"]["landmark"], []).append(e["t"])
+        if e["kind"] == "action" and e["data"]["action"] in ("moveToObject", "moveToContainer"):
+            lm = e["data"]["landmark"]
+            assert lm in seen, f"{lm} targeted before any frame saw it"
+            used += 1
+            fixated_before += any(t <= e["t"] for t in fixated_at.get(lm, []))
+    assert used > 5
+    assert fixated_before / used > 0.8
+
+
+def test_event_log_holds_fixations_actions_and_outcomes(rr300):
+    kinds = {e["kind"] for e in rr300.events}
+    assert {"fixation", "action", "outcome", "spawned", "start", "end"} <= kinds
+    seqs = [e["seq"] for e in rr300.events]
+    assert seqs == list(range(len(seqs)))
+
+
+def test_malformed_message_is_counted_reported_and_the_trial_goes_on(monkeypatch):
+    from protocol.codec import encode
+    from services.runtime import bus as busmod
+
+    original = busmod.LocalBus.publish
+    injected = {"n": 0}
+
+    def publish(self, key, payload):
+        original(self, key, payload)
+        if key.endswith("/sim/event") and injected["n"] < 3:
+            injected["n"] += 1
+            original(self, key, b"\x93\x01\x02\x03")                      # msgpack, but not a map
+            original(self, key, encode({"v": 1, "type": "event", "seq": "x"}))   # bad fields
+    monkeypatch.setattr(busmod.LocalBus, "publish", publish)
+    res = run_local(TrialConfig(strategy="roundrobin", seed=2, duration_s=30))
+    assert res.summary["status"] == "completed"
+    errs = [e for e in res.errors if not e["fatal"]]
+    assert errs and any("payload must be a map" in e["error"] for e in errs)
+    assert any("seq" in e["error"] for e in errs)
+    assert {e["service"] for e in errs} >= {"memory", "gaze"}
+
+
+def gazelab(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "orchestrator.cli", *args], capture_output=True, text=True,
+                          cwd=cwd, timeout=300)
+
+
+@pytest.mark.parametrize("args, why", [
+    (["--strategy", "best"], "unknown strategy"),
+    (["--task", "juggling"], "unknown task"),
+    (["--threshold", "0"], "threshold"),
+    (["--threshold", "-1"], "threshold"),
+    (["--fov", "0x40"], "fov"),
+    (["--duration", "0"], "duration"),
+    (["--duration", "-5"], "duration"),
+    (["--seed", "abc"], "invalid int"),
+])
+def test_bad_trial_arguments_exit_2_with_one_line_and_store_nothing(tmp_path, args, why):
+    db = tmp_path / "r.db"
+    p = gazelab("trial", "--db", str(db), *args)
+    assert p.returncode == 2
+    assert len(p.stderr.strip().splitlines()) == 1 and why in p.stderr
+    assert not db.exists()
+
+
+def test_unwritable_db_exits_2(tmp_path):
+    p = gazelab("trial", "--db", str(tmp_path / "no" / "such" / "dir" / "r.db"), "--duration", "10")
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1
+    p = gazelab("trial", "--db", str(tmp_path), "--duration", "10")
+    assert p.returncode == 2 and "directory" in p.stderr
+
+
+def test_cli_trial_stores_summary_and_events(tmp_path):
+    db = tmp_path / "r.db"
+    p = gazelab("trial", "--strategy", "random", "--duration", "40", "--seed", "3", "--db", str(db), "--json")
+    assert p.returncode == 0, p.stderr
+    s = json.loads(p.stdout)
+    for k in ("trial_id", "task", "strategy", "seed", "threshold_cm", "noise", "fov", "objects_placed",
+              "fixations", "actions", "failures", "sim_time_s", "wall_s"):
+        assert k in s
+    con = sqlite3.connect(db)
+    row = con.execute("SELECT strategy, seed, status, fixations FROM trials WHERE trial_id=?", (s["trial_id"],)).fetchone()
+    assert row == ("random", 3, "completed", s["fixations"])
+    n = con.execute("SELECT count(*) FROM events WHERE trial_id=? AND kind='fixation'", (s["trial_id"],)).fetchone()[0]
+    assert n == s["fixations"]
+    assert con.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+
+
+@pytest.mark.slow
+def test_zenoh_processes_give_the_same_trial_as_one_process():
+    cfg = TrialConfig(strategy="roundrobin", seed=7, duration_s=120)
+    a = run_local(cfg)
+    b = run_zenoh(cfg)
+    assert b.transport == "zenoh" and b.summary["status"] == "completed", b.summary
+    assert comparable(a) == comparable(b)
+
+
+@pytest.mark.slow
+def test_killed_service_fails_the_trial_with_a_clear_error_within_seconds():
+    import zenoh
+
+    from orchestrator.cluster import LocalCluster
+    from orchestrator.trial import run_on_workers, wait_for_workers
+    from services.runtime.bus import ZenohBus, zenoh_config
+
+    with LocalCluster(lease_ms=1000) as cluster:
+        with zenoh.open(zenoh_config(connect=cluster.endpoint, lease_ms=1000)) as session:
+            bus = ZenohBus(session)
+            wait_for_workers(session, cluster.workers, 60, cluster)
+            out = {}
+
+            def run():
+                out["res"] = run_on_workers(session, bus, cluster.workers,
+                                            TrialConfig(seed=1, duration_s=3000, response_timeout_s=30))
+            th = threading.Thread(target=run)
+            th.start()
+            time.sleep(2.0)
+            t_kill = time.monotonic()
+            cluster.procs["memory"].send_signal(signal.SIGKILL)
+            th.join(timeout=30)
+            assert not th.is_alive(), "trial hung after a service was killed"
+            elapsed = time.monotonic() - t_kill
+    s = out["res"].summary
+    assert s["status"] == "failed"
+    assert "memory" in s["error"]
+    assert elapsed < 10
