@@ -33,6 +33,7 @@ class SimService(Service):
         self.seq = -1
         self.t = 0.0
         self.awaiting: set[str] = set()
+        self.answers: dict[str, dict] = {}
         self.arm_due: dict[str, float] = {}            # arm -> completion time of its action
         self.idle: set[str] = set()
         self.fixation_due: float | None = None
@@ -75,34 +76,44 @@ class SimService(Service):
 
     # -- answers -------------------------------------------------------------------------
     def on_arm(self, msg):
-        arm = msg["arm"]
-        if msg["seq"] != self.seq or arm not in self.awaiting:
-            self.reject(f"arm_command from {arm} for seq {msg['seq']} not expected (at seq {self.seq})")
+        self._answer(msg["arm"], msg)
+
+    def on_gaze(self, msg):
+        self._answer("gaze", msg)
+
+    def _answer(self, who: str, msg: dict):
+        if msg["seq"] != self.seq or who not in self.awaiting or who in self.answers:
+            self.reject(f"{msg['type']} from {who} for seq {msg['seq']} not expected (at seq {self.seq})")
             return
-        self.awaiting.discard(arm)
+        self.answers[who] = msg
+        if set(self.answers) == self.awaiting:
+            # apply in a fixed order, whatever order they came in: the sim's draws stay the same
+            for who in (*ARMS, "gaze"):
+                if who in self.answers:
+                    (self.apply_gaze if who == "gaze" else self.apply_arm)(self.answers[who])
+            self.answers = {}
+            self.awaiting = set()
+            self._maybe_advance()
+
+    def apply_arm(self, msg):
+        arm = msg["arm"]
         action = msg["action"]
         if action == "noAction":
             self.idle.add(arm)
-        else:
-            self.idle.discard(arm)
-            mean, sd = self.robot.actions[action]
-            k = max(self.robot.min_duration, float(self.rng.normal(mean, sd)))
-            target = None if msg["target"] is None else np.asarray(msg["target"], dtype=float)
-            self.world.start_action(arm, action, k, target, msg["landmark"])
-            self.arm_due[arm] = self.t + k
-            self.stats[arm]["actions"] += 1
-            self.log(arm, "action", {"action": action, "landmark": msg["landmark"], "target": msg["target"],
-                                     "duration": k, "state": msg["state"]})
-        self._maybe_advance()
-
-    def on_gaze(self, msg):
-        if msg["seq"] != self.seq or "gaze" not in self.awaiting:
-            self.reject(f"gaze_command for seq {msg['seq']} not expected (at seq {self.seq})")
             return
-        self.awaiting.discard("gaze")
+        self.idle.discard(arm)
+        mean, sd = self.robot.actions[action]
+        k = max(self.robot.min_duration, float(self.rng.normal(mean, sd)))
+        target = None if msg["target"] is None else np.asarray(msg["target"], dtype=float)
+        self.world.start_action(arm, action, k, target, msg["landmark"])
+        self.arm_due[arm] = self.t + k
+        self.stats[arm]["actions"] += 1
+        self.log(arm, "action", {"action": action, "landmark": msg["landmark"], "target": msg["target"],
+                                 "duration": k, "state": msg["state"]})
+
+    def apply_gaze(self, msg):
         self.fixation = self.aim(msg["landmark"], msg["target"])
         self.fixation_due = self.t + self.robot.fixation_cost
-        self._maybe_advance()
 
     def aim(self, landmark, target) -> dict:
         pan, tilt = look_at(np.asarray(self.robot.head.position), np.asarray(target, dtype=float))
