@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: setup
-	$(BIN)/gazelab demo
+	$(BIN)/gazelab sweep quick
 
 test: setup
 	$(BIN)/python -m pytest -q

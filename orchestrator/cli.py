@@ -46,7 +46,7 @@ def build_parser() -> Parser:
                        description="Run a sweep of trials in parallel and print mean objects placed per strategy.")
     s.add_argument("name", nargs="?", default="quick", help="sweep: quick")
     s.add_argument("--trials", type=int, default=3, help="trials per strategy")
-    s.add_argument("--duration", type=float, default=120.0, help="simulated seconds per trial")
+    s.add_argument("--duration", type=float, default=300.0, help="simulated seconds per trial (Sec. 1.2: 5 min)")
     s.add_argument("--workers", type=int, default=2, help="trials run at once")
     s.add_argument("--db", default="results.db", help="SQLite results store")
 
