@@ -32,7 +32,10 @@ class LocalCluster:
     def __enter__(self):
         port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{port}"
-        env = dict(os.environ, PYTHONWARNINGS="ignore")
+        # one compute thread per worker: idle BLAS/OpenMP threads of seven processes on two cores
+        # otherwise spin against the one process that is working
+        env = dict(os.environ, PYTHONWARNINGS="ignore", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
+                   MKL_NUM_THREADS="1")
         self.procs["router"] = subprocess.Popen(_cmd("router", "--listen", self.endpoint), env=env,
                                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         tag = f"{os.getpid()}-{port}"

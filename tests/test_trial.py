@@ -169,10 +169,15 @@ def test_killed_service_fails_the_trial_with_a_clear_error_within_seconds():
 
             def run():
                 out["res"] = run_on_workers(session, bus, cluster.workers,
-                                            TrialConfig(seed=1, duration_s=3000, response_timeout_s=30))
+                                            TrialConfig(seed=1, duration_s=3000, response_timeout_s=30),
+                                            trial_id="tkill")
             th = threading.Thread(target=run)
             th.start()
             time.sleep(2.0)
+            # the memory process answers belief queries across processes while the trial runs
+            from protocol.codec import decode
+            ans = decode(bus.query(keys.belief_query("tkill"), {"seq": 1}))
+            assert ans["type"] == "beliefs" and ans["seq"] >= 1 and ans["landmarks"]
             t_kill = time.monotonic()
             cluster.procs["memory"].send_signal(signal.SIGKILL)
             th.join(timeout=30)
@@ -182,3 +187,28 @@ def test_killed_service_fails_the_trial_with_a_clear_error_within_seconds():
     assert s["status"] == "failed"
     assert "memory" in s["error"]
     assert elapsed < 10
+
+
+def test_memory_answers_belief_queries_consistent_with_a_seq():
+    from protocol.codec import decode, encode
+    from protocol.messages import make
+    from services.memory.service import MemoryService
+    from services.runtime.bus import LocalBus
+
+    bus = LocalBus()
+    mem = MemoryService("tq", TrialConfig(seed=1), bus)
+    mem.attach()
+    q = keys.belief_query("tq")
+    assert "not yet applied" in decode(bus.query(q, {"seq": 0}))["error"]
+    bus.publish(keys.sim_event("tq"), encode(make("event", seq=0, t=0.0, kind="arm", acting=[], arm_results=[],
+                                                  world=[], frame=True)))
+    bus.drain()
+    assert "not yet applied" in decode(bus.query(q, {"seq": 0}))["error"]     # waits for the frame's observations
+    bus.publish(keys.observations("tq"), encode(make("observations", seq=0, t=0.0, fixation=[0.45, 0.0, 0.02],
+        observations=[{"landmark": "obj-1", "kind": "object", "omega": [0.45, 0.1],
+                       "geometry": [134.0, 0.0, 0.0, 0.0, 0.6], "new": True}])))
+    bus.drain()
+    ans = decode(bus.query(q, {"seq": 0}))
+    assert ans["type"] == "beliefs" and ans["seq"] == 0 and ans["landmarks"][0]["id"] == "obj-1"
+    assert "not yet applied" in decode(bus.query(q, {"seq": 1}))["error"]
+    assert "integer" in decode(bus.query(q, {"seq": "x"}))["error"]

@@ -2,10 +2,13 @@
 
 reads:  sim/event (every event, in seq order), perception/observations (for frame events)
 writes: memory/beliefs (seq n = the memory after applying event n)
+answers: memory/query?seq=N -> the beliefs once seq >= N is applied, else an error saying where it is
 """
 from __future__ import annotations
 
 from protocol import keys
+from protocol.codec import encode
+from protocol.messages import make
 from services.memory.visual_memory import VisualMemory
 from services.perception.observation_model import default_model
 from services.runtime.service import SeqBuffer, Service
@@ -22,10 +25,27 @@ class MemoryService(Service):
         self.events = SeqBuffer(keep=64)
         self.obs = SeqBuffer(keep=64)
         self.next_seq = 0
+        self.last: dict | None = None      # the latest beliefs message (answers queries)
 
     def inputs(self):
         return {keys.sim_event(self.trial): ("event", self.on_event),
                 keys.observations(self.trial): ("observations", self.on_observations)}
+
+    def queries(self):
+        return {keys.belief_query(self.trial): self.answer_query}
+
+    def answer_query(self, params: dict) -> dict:
+        """Beliefs consistent with observation seq >= N (`?seq=N`), or an error saying where memory is."""
+        try:
+            want = int(params.get("seq", 0))
+        except (TypeError, ValueError):
+            return make("error", service=self.name, error=f"query seq must be an integer, got {params.get('seq')!r}",
+                        fatal=False, count=self.rejected)
+        if self.last is None or self.last["seq"] < want:
+            at = -1 if self.last is None else self.last["seq"]
+            return make("error", service=self.name, error=f"beliefs at seq {want} not yet applied (memory is at seq {at})",
+                        fatal=False, count=self.rejected)
+        return self.last
 
     def on_event(self, msg):
         self.events.put(msg)
@@ -56,6 +76,7 @@ class MemoryService(Service):
                 self.vm.remove(w["landmark"])
         if ob is not None:
             self.vm.observe(t, ob["observations"])
-        self.send(keys.beliefs(self.trial), "beliefs", seq=ev["seq"], t=t, landmarks=[
+        self.last = make("beliefs", seq=ev["seq"], t=t, landmarks=[
             {"id": lm.id, "kind": lm.kind, "particles": lm.particles, "last_seen": lm.last_seen}
             for lm in self.vm.landmarks.values()])
+        self.bus.publish(keys.beliefs(self.trial), encode(self.last))

@@ -36,9 +36,15 @@ class Service:
     def inputs(self) -> dict[str, tuple[str, Handler]]:
         return {}
 
+    def queries(self) -> dict[str, Callable[[dict], dict]]:
+        """Queryables: key -> handler(parameters) -> reply message."""
+        return {}
+
     def attach(self):
         for key, (typ, handler) in self.inputs().items():
             self._handles.append(self.bus.subscribe(key, self._dispatcher(typ, handler)))
+        for key, handler in self.queries().items():
+            self._handles.append(self.bus.declare_queryable(key, lambda p, h=handler: encode(h(p))))
         self.on_attach()
 
     def detach(self):
