@@ -69,6 +69,8 @@ def build_parser() -> Parser:
     le.add_argument("--out", default=None, help="output file (default: the shipped artefact's name in the cwd)")
     le.add_argument("--seed", type=int, default=0, help="seed")
     le.add_argument("--episodes", type=int, default=None, help="Q-learning episodes (qtable)")
+    le.add_argument("--range-mode", choices=("support_plane", "belief"), default="support_plane",
+                    help="perception's range estimate the OM is learnt through (om)")
 
     rs = sub.add_parser("results", formatter_class=_fmt, help="query the results store",
                         description="List, show or query stored trials.")

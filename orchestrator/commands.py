@@ -100,8 +100,10 @@ def cmd_learn(args) -> int:
     t0 = time.perf_counter()
     if args.what == "om":
         from services.perception.learn import learn_om
-        om = learn_om(robot, seed=args.seed, progress=progress)
-        out = Path(args.out or "om-v1.npz")
+        from services.perception.observation_model import shipped_path
+        from services.perception.triangulation import PerceptionParams
+        om = learn_om(robot, PerceptionParams(range_mode=args.range_mode), seed=args.seed, progress=progress)
+        out = Path(args.out or shipped_path(args.range_mode).name)
         om.save(out)
         what = f"observation model: {om.n_bins} densities"
     else:

@@ -14,6 +14,19 @@ from __future__ import annotations
 import numpy as np
 
 
+def kernel_scale(n_particles: int, dim: int = 2) -> float:
+    """Silverman's bandwidth factor h^2 for a regularised particle filter's jitter.
+
+    Sec. 3.4.1 adds noise "according to the OM" because resampling repeats particles; the
+    regularised particle filter (Musso, Oudjane & Le Gland 2001) draws that noise from the
+    noise's own shape scaled by h = (4 / (J (d + 2)))^(1 / (d + 4)), so it separates repeated
+    particles without widening the posterior by a whole observation's noise. J = 300, d = 2:
+    h^2 = 0.15.
+    """
+    h = (4.0 / (n_particles * (dim + 2))) ** (1.0 / (dim + 4))
+    return h * h
+
+
 def uniform(rng: np.random.Generator, x: tuple[float, float], y: tuple[float, float], n: int) -> np.ndarray:
     """A new landmark: particles spread uniformly over the table (Sec. 3.4.1). -> (n, 2)"""
     return np.column_stack([rng.uniform(x[0], x[1], n), rng.uniform(y[0], y[1], n)])

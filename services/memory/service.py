@@ -20,7 +20,7 @@ class MemoryService(Service):
     def __init__(self, *a, om=None, **kw):
         super().__init__(*a, **kw)
         r, c = self.robot, self.config
-        self.vm = VisualMemory(r.table.x, r.table.y, c.particles, om or default_model(), c.noise,
+        self.vm = VisualMemory(r.table.x, r.table.y, c.particles, om or default_model(c.range_mode), c.noise,
                                c.forget_after_s, c.forget_sd_m, self.rng)
         self.events = SeqBuffer(keep=64)
         self.obs = SeqBuffer(keep=64)

@@ -2,7 +2,8 @@
 
 Pure logic, no I/O. The four operations of Sec. 3.2 / 3.4.1:
   new landmark seen  -> particles uniform over the table, then updated with the observation;
-  landmark seen      -> weight by p(ω|g) from the OM, resample with replacement, jitter by the OM;
+  landmark seen      -> weight by p(ω|g) from the OM, resample with replacement, jitter by the OM
+                        (its covariance scaled by the regularised filter's h^2, pf.kernel_scale);
   unseen for 1.5 s   -> N(0, 1.0 cm) added (forgetting), once per 1.5 s unseen;
   placed or fallen   -> removed.
 """
@@ -35,6 +36,7 @@ class VisualMemory:
         self.forget_sd = forget_sd_m
         self.rng = rng
         self.landmarks: dict[str, Landmark] = {}
+        self.jitter_scale = pf.kernel_scale(n_particles)     # jitter = h^2 * OM covariance
 
     def advance(self, t: float):
         """Forgetting up to time t: each full 1.5 s unseen adds N(0, 1 cm) (Sec. 3.4.1)."""
@@ -60,7 +62,7 @@ class VisualMemory:
         bins = self.om.bins(geometry)                                                  # (L,)
         loglik = self.om.log_likelihood(omega, particles, bins, self.noise_factor)    # (L, J)
         _, cov = self.om.density(bins, self.noise_factor)                              # (L, 2, 2)
-        updated = pf.update(self.rng, particles, loglik, cov)
+        updated = pf.update(self.rng, particles, loglik, cov * self.jitter_scale)
         for i, lid in enumerate(ids):
             lm = self.landmarks[lid]
             lm.particles = updated[i]

@@ -114,14 +114,16 @@ def learn_om(robot: Robot, params: PerceptionParams = PerceptionParams(), sample
 
 
 def main() -> None:
-    """Regenerate the shipped services/perception/data/om-v1.npz with the defaults."""
+    """Regenerate the shipped OMs (both range modes) with the defaults."""
     from robots.description import load_robot
-    from services.perception.observation_model import DEFAULT_PATH
-    om = learn_om(load_robot())
-    DEFAULT_PATH.parent.mkdir(parents=True, exist_ok=True)
-    om.save(DEFAULT_PATH)
-    print(f"wrote {DEFAULT_PATH}: {om.meta['n_samples']} samples, {om.meta['n_filled']} filled bins, "
-          f"{om.meta['learn_seconds']} s")
+    from services.perception.observation_model import shipped_path
+    for mode in ("support_plane", "belief"):
+        om = learn_om(load_robot(), PerceptionParams(range_mode=mode))
+        path = shipped_path(mode)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        om.save(path)
+        print(f"wrote {path}: {om.meta['n_samples']} samples, {om.meta['n_filled']} filled bins, "
+              f"{om.meta['learn_seconds']} s")
 
 
 if __name__ == "__main__":

@@ -217,7 +217,16 @@ def fit(geometry: np.ndarray, offsets: np.ndarray, edges: dict[str, np.ndarray] 
     return ObservationModel(edges=edges, mean=mean, cov=cov, count=count.astype(np.int64), meta=meta)
 
 
-@functools.lru_cache(maxsize=1)
-def default_model() -> ObservationModel:
-    """The shipped OM, services/perception/data/om-v1.npz (loaded once)."""
-    return ObservationModel.load(DEFAULT_PATH)
+def shipped_path(range_mode: str = "support_plane") -> Path:
+    """The shipped OM for a perception range mode: om-v1.npz (support plane), om-belief-v1.npz."""
+    return DEFAULT_PATH if range_mode == "support_plane" else DEFAULT_PATH.with_name("om-belief-v1.npz")
+
+
+@functools.lru_cache(maxsize=4)
+def default_model(range_mode: str = "support_plane") -> ObservationModel:
+    """The shipped OM learnt through the same range mode as perception uses (loaded once)."""
+    om = ObservationModel.load(shipped_path(range_mode))
+    made = om.meta.get("range_mode", range_mode)
+    if made != range_mode:
+        raise ValueError(f"{shipped_path(range_mode)} was learnt with range_mode {made!r}, not {range_mode!r}")
+    return om
