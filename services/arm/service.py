@@ -22,9 +22,7 @@ class ArmService(Service):
         super().__init__(trial_id, config, bus, robot)
         self.arm = self.robot.arms[side]
         self.qtable = qtable or default_qtable("pickplace")
-        self.events = SeqBuffer(keep=64)
         self.beliefs = SeqBuffer(keep=8)
-        self.pending: list[int] = []
         self.arm_position, self.hand_status = "outsideTable", "empty"
         self.hand_xy: np.ndarray | None = None      # where the hand was last sent (its own command)
         self.at_object: str | None = None           # the object the hand went to
@@ -40,13 +38,11 @@ class ArmService(Service):
             if r["arm"] == self.side:
                 self.record(r)
         if self.side in msg["acting"]:
-            self.events.put(msg)
-            self.pending.append(msg["seq"])
-            self._try()
+            self.expect(msg["seq"])
 
     def on_beliefs(self, msg):
         self.beliefs.put(msg)
-        self._try()
+        self.catch_up()
 
     def record(self, r: dict):
         """Proprioception: the arm's discrete position and whether the magnet holds an object."""
@@ -64,14 +60,11 @@ class ArmService(Service):
         duration on it; it waits (noAction) and decides again at the next frame."""
         return stays_put(self.arm_position, self.hand_status, self.objects_known, action)
 
-    def _try(self):
-        while self.pending:
-            seq = self.pending[0]
-            bel = self.beliefs.get(seq)
-            if bel is None:
-                return
-            self.pending.pop(0)
-            self.decide(seq, bel)
+    def ready(self, seq):
+        return self.beliefs.get(seq) is not None
+
+    def run(self, seq):
+        self.decide(seq, self.beliefs.get(seq))
 
     def decide(self, seq: int, bel: dict):
         objects, container = {}, None

@@ -24,7 +24,6 @@ class GazeService(Service):
         self.beliefs = SeqBuffer(keep=8)
         self.commands = {arm: SeqBuffer(keep=8) for arm in ARMS}
         self.arm_state: dict[str, dict] = {}
-        self.pending: list[int] = []
 
     def inputs(self):
         d = {keys.sim_event(self.trial): ("event", self.on_event),
@@ -36,27 +35,26 @@ class GazeService(Service):
     def on_event(self, msg):
         if msg["frame"]:
             self.events.put(msg)
-            self.pending.append(msg["seq"])
-            self._try()
+            self.expect(msg["seq"])
 
     def on_beliefs(self, msg):
         self.beliefs.put(msg)
-        self._try()
+        self.catch_up()
 
     def on_arm(self, msg):
         self.commands[msg["arm"]].put(msg)
-        self._try()
+        self.catch_up()
 
-    def _try(self):
-        while self.pending:
-            seq = self.pending[0]
-            ev, bel = self.events.get(seq), self.beliefs.get(seq)
-            if ev is None or bel is None or any(self.commands[a].get(seq) is None for a in ev["acting"]):
-                return
-            for a in ev["acting"]:
-                self.arm_state[a] = self.commands[a].get(seq)
-            self.pending.pop(0)
-            self.decide(ev, bel)
+    def ready(self, seq):
+        ev = self.events.get(seq)
+        return (ev is not None and self.beliefs.get(seq) is not None
+                and all(self.commands[a].get(seq) is not None for a in ev["acting"]))
+
+    def run(self, seq):
+        ev = self.events.pop(seq)
+        for a in ev["acting"]:
+            self.arm_state[a] = self.commands[a].get(seq)
+        self.decide(ev, self.beliefs.get(seq))
 
     def decide(self, ev, bel):
         landmarks = {b["id"]: b["particles"] for b in bel["landmarks"]}

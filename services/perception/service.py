@@ -20,7 +20,6 @@ class PerceptionService(Service):
         self.params = PerceptionParams(noise_factor=self.config.noise, range_mode=self.config.range_mode)
         self.frames = SeqBuffer(keep=64)
         self.beliefs = SeqBuffer(keep=8)
-        self.pending: list[int] = []
 
     def inputs(self):
         return {keys.sim_frame(self.trial): ("frame", self.on_frame),
@@ -28,27 +27,25 @@ class PerceptionService(Service):
 
     def on_frame(self, msg):
         self.frames.put(msg)
-        self.pending.append(msg["seq"])
-        self._try()
+        self.expect(msg["seq"])
 
     def on_beliefs(self, msg):
         self.beliefs.put(msg)
-        self._try()
+        self.catch_up()
 
-    def _try(self):
-        while self.pending:
-            seq = self.pending[0]
-            frame = self.frames.get(seq)
-            prior = self.beliefs.get(seq - 1) if seq > 0 else {"landmarks": []}
-            if frame is None or prior is None:
-                return
-            self.pending.pop(0)
-            self.frames.pop(seq)
-            means = {b["id"]: b["particles"].mean(axis=0) for b in prior["landmarks"]}
-            dets = [(d["landmark"], d["kind"], d["u"], d["v"]) for d in frame["detections"]]
-            obs = perceive(self.robot, self.params, frame["pan"], frame["tilt"], np.asarray(frame["fixation"]),
-                           dets, means, self.rng, fov=tuple(frame["fov"]))
-            self.send(keys.observations(self.trial), "observations", seq=seq, t=frame["t"],
-                      fixation=list(frame["fixation"]), observations=[
-                          {"landmark": o.landmark, "kind": o.kind, "omega": [float(v) for v in o.omega],
-                           "geometry": [float(v) for v in o.geometry], "new": bool(o.new)} for o in obs])
+    def prior(self, seq: int):
+        return self.beliefs.get(seq - 1) if seq > 0 else {"landmarks": []}
+
+    def ready(self, seq):
+        return self.frames.get(seq) is not None and self.prior(seq) is not None
+
+    def run(self, seq):
+        frame, prior = self.frames.pop(seq), self.prior(seq)
+        means = {b["id"]: b["particles"].mean(axis=0) for b in prior["landmarks"]}
+        dets = [(d["landmark"], d["kind"], d["u"], d["v"]) for d in frame["detections"]]
+        obs = perceive(self.robot, self.params, frame["pan"], frame["tilt"], np.asarray(frame["fixation"]),
+                       dets, means, self.rng, fov=tuple(frame["fov"]))
+        self.send(keys.observations(self.trial), "observations", seq=seq, t=frame["t"],
+                  fixation=list(frame["fixation"]), observations=[
+                      {"landmark": o.landmark, "kind": o.kind, "omega": [float(v) for v in o.omega],
+                       "geometry": [float(v) for v in o.geometry], "new": bool(o.new)} for o in obs])

@@ -31,6 +31,7 @@ class Service:
         self.rejected = 0
         self.failed: str | None = None
         self._handles = []
+        self._pending: list[int] = []
 
     # -- wiring ------------------------------------------------------------------------
     def inputs(self) -> dict[str, tuple[str, Handler]]:
@@ -69,6 +70,22 @@ class Service:
             except Exception as e:  # noqa: BLE001 - reported as a fatal trial error, never swallowed
                 self.fail(f"{type(e).__name__}: {e}", detail=traceback.format_exc(limit=6))
         return dispatch
+
+    # -- 'at least seq N' work (DESIGN 2.2) ---------------------------------------------
+    def expect(self, seq: int):
+        """Queue the work of event `seq`; it runs, in seq order, once `ready(seq)` holds."""
+        self._pending.append(seq)
+        self.catch_up()
+
+    def catch_up(self):
+        while self._pending and self.ready(self._pending[0]):
+            self.run(self._pending.pop(0))
+
+    def ready(self, seq: int) -> bool:
+        return True
+
+    def run(self, seq: int):
+        """The service's work for event `seq` (its inputs are all in)."""
 
     # -- output ------------------------------------------------------------------------
     def send(self, key: str, type_: str, **fields):
