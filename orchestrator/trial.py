@@ -105,7 +105,9 @@ def run_on_workers(session, bus, workers: dict[str, tuple[str, str]], config: Tr
         while bus.pump(0.02):
             pass
         if gone and col.summary is None:
-            return _fail(trial_id, config, col, f"worker for {', '.join(gone)} died during the trial", t0)
+            lost = ", ".join(f"{r} ({workers[r][1]})" for r in gone)
+            return _fail(trial_id, config, col, f"lost the {lost} worker during the trial: its liveliness token "
+                         "went away (process killed, frozen past the Zenoh lease, or cut off); the trial is not scored", t0)
         if col.fatal:
             return _fail(trial_id, config, col, col.fatal, t0)
         return TrialResult(col.summary, col.events, col.errors, "zenoh")
