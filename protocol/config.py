@@ -6,7 +6,7 @@ line saying what is wrong and what is allowed.
 from __future__ import annotations
 
 import zlib
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import numpy as np
 

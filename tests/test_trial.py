@@ -1,6 +1,5 @@
 """Whole trials: determinism, scoring, gaze feeding the arms, bad input, lost services."""
 import json
-import os
 import signal
 import sqlite3
 import subprocess

@@ -9,7 +9,7 @@ Every strategy sees the same `GazeInput` and returns a `Choice`; the models of S
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
