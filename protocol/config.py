@@ -11,7 +11,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 TASKS = ("pickplace",)
-STRATEGIES = ("random", "roundrobin")
+STRATEGIES = ("unc", "ru", "rug", "random", "roundrobin")
 FOV_CHOICES_HINT = "e.g. 60x40, 50x35, 40x30, 35x25, 25x20"
 
 

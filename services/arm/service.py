@@ -89,4 +89,6 @@ class ArmService(Service):
                   action=action, landmark=None if action == "noAction" else sel.landmark, target=target,
                   state={"armPosition": self.arm_position, "handStatus": self.hand_status,
                          "tableStatus": "objectsOnTable" if objects else "empty"},
-                  values={k: (float(v) if np.isfinite(v) else None) for k, v in sel.values.items()})
+                  values={k: (float(v) if np.isfinite(v) else None) for k, v in sel.values.items()},
+                  hand_target=None if self.hand_xy is None else [float(v) for v in self.hand_xy],
+                  at_object=self.at_object, held=self.held)

@@ -1,11 +1,11 @@
 """Gaze strategies: pure functions from what the robot knows to the next perceptual action.
 
 A perceptual action p_i fixates landmark e_i at the mean of its particle cloud (Sec. 3.5.1).
-This module holds the two baselines of Sec. 4:
+This module holds the interface and the two baselines of Sec. 4 (the models of Sec. 3.5 are in
+`models.py`):
   Random      fixates uniformly at random one of the landmarks in visual memory;
   Round Robin loops through the landmarks in visual memory, fixating them one by one.
-Every strategy sees the same `GazeInput` and returns a `Choice`; the models of Sec. 3.5
-(Unc, RU, RUG) plug in through the same interface.
+Every strategy sees the same `GazeInput` and returns a `Choice`.
 """
 from __future__ import annotations
 
@@ -71,11 +71,13 @@ class RoundRobinGaze(Strategy):
         return Choice(nxt)
 
 
-STRATEGIES: dict[str, type[Strategy]] = {c.name: c for c in (RandomGaze, RoundRobinGaze)}
+def strategies() -> dict[str, type[Strategy]]:
+    from services.gaze.models import RU, RUG, Unc
+    return {c.name: c for c in (Unc, RU, RUG, RandomGaze, RoundRobinGaze)}
 
 
 def make_strategy(name: str, rng: np.random.Generator, **kw) -> Strategy:
-    try:
-        return STRATEGIES[name](rng, **kw)
-    except KeyError:
-        raise ValueError(f"unknown strategy {name!r}; choose one of: {', '.join(STRATEGIES)}") from None
+    table = strategies()
+    if name not in table:
+        raise ValueError(f"unknown strategy {name!r}; choose one of: {', '.join(table)}")
+    return table[name](rng, **kw)

@@ -62,9 +62,13 @@ def resample(rng: np.random.Generator, particles: np.ndarray, weights: np.ndarra
 
 def jitter(rng: np.random.Generator, particles: np.ndarray, cov: np.ndarray) -> np.ndarray:
     """Add N(0, cov) to every particle; cov (..., 2, 2) broadcast over the particle axis."""
-    chol = np.linalg.cholesky(cov + 1e-12 * np.eye(2))
-    z = rng.standard_normal(particles.shape)
-    return particles + np.einsum("...ij,...pj->...pi", chol, z)
+    chol = np.linalg.cholesky(cov + 1e-12 * np.eye(2))                    # (..., 2, 2) lower
+    z = rng.standard_normal(particles.shape)                                # (..., J, 2)
+    l00, l10, l11 = (chol[..., i, j][..., None] for i, j in ((0, 0), (1, 0), (1, 1)))
+    out = particles.copy()
+    out[..., 0] += l00 * z[..., 0]
+    out[..., 1] += l10 * z[..., 0] + l11 * z[..., 1]
+    return out
 
 
 def update(rng: np.random.Generator, particles: np.ndarray, log_likelihood: np.ndarray,
