@@ -27,7 +27,7 @@ class Collector:
         return cb
 
     def _log(self, m):
-        self.events.append({"seq": m["seq"], "t": m["t"], "source": m["source"], "kind": m["kind"], "data": m["data"]})
+        self.events.extend(m["records"])
 
     def _summary(self, m):
         self.summary = m["summary"]

@@ -137,6 +137,8 @@ OBSERVATION = mapping({"landmark": text(), "kind": text(KINDS), "omega": vector(
                        "geometry": vector(5), "new": boolean})
 BELIEF = mapping({"id": text(), "kind": text(KINDS), "particles": array(2, 2), "last_seen": number()})
 
+LOG_RECORD = mapping({"seq": integer(), "t": number(0.0), "source": text(), "kind": text(), "data": anymap})
+
 _HEAD = {"v": integer(1), "type": text()}
 
 SCHEMAS: dict[str, Check] = {
@@ -152,8 +154,7 @@ SCHEMAS: dict[str, Check] = {
                       "world": listof(WORLD_EVENT), "frame": boolean}),
     "frame": mapping({**_HEAD, "seq": integer(), "t": number(0.0), "pan": number(), "tilt": number(),
                       "fixation": vector(3), "fov": vector(2), "detections": listof(DETECTION)}),
-    "log": mapping({**_HEAD, "seq": integer(), "t": number(0.0), "source": text(), "kind": text(),
-                    "data": anymap}),
+    "log": mapping({**_HEAD, "records": listof(LOG_RECORD, 1024)}),
     "summary": mapping({**_HEAD, "summary": anymap}),
     # perception, memory, arms, gaze
     "observations": mapping({**_HEAD, "seq": integer(), "t": number(0.0), "fixation": vector(3),

@@ -24,6 +24,9 @@ from robots.sapien_sim.world import World
 from services.runtime.service import Service
 
 
+LOG_BATCH = 64
+
+
 class SimService(Service):
     name = "sim"
 
@@ -41,6 +44,7 @@ class SimService(Service):
         self.next_spawn = self.config.spawn_interval_s
         self.world_events: list[dict] = []
         self.log_seq = 0
+        self.log_buffer: list[dict] = []
         self.done = False
         self.started_wall = None
         self.waiting_since = None
@@ -239,9 +243,17 @@ class SimService(Service):
         self.send(keys.sim_summary(self.trial), "summary", summary=s)
 
     def log(self, source: str, kind: str, data: dict):
-        self.send(keys.sim_log(self.trial), "log", seq=self.log_seq, t=float(self.t), source=source, kind=kind,
-                  data=_plain(data))
+        self.log_buffer.append({"seq": self.log_seq, "t": float(self.t), "source": source, "kind": kind,
+                                "data": _plain(data)})
         self.log_seq += 1
+        if len(self.log_buffer) >= LOG_BATCH or kind == "end":
+            self.flush_log()
+
+    def flush_log(self):
+        """Event-log records travel in batches: one message per 64 records, the rest at the end."""
+        if self.log_buffer:
+            self.send(keys.sim_log(self.trial), "log", records=self.log_buffer)
+            self.log_buffer = []
 
 
 def _plain(x):
