@@ -11,7 +11,7 @@ _ID = re.compile(r"^[A-Za-z0-9_.-]+$")
 
 
 def _check(part: str) -> str:
-    if not _ID.match(part):
+    if not isinstance(part, str) or not _ID.match(part):
         raise ValueError(f"key part {part!r} may only hold letters, digits, '_', '.', '-'")
     return part
 
@@ -25,9 +25,29 @@ def trial_all(trial_id: str) -> str:
     return f"{trial(trial_id)}/**"
 
 
+# -- routing tags -------------------------------------------------------------------------
+# An event (and the beliefs that answer it) is published under a tag saying who must act on it:
+# "frame" or "arm", then "+<arm>" for every arm that must answer, e.g. "frame+left", "arm+right".
+# Each service subscribes to the tags it needs, so nobody decodes traffic it would drop.
+def event_tag(frame: bool, acting) -> str:
+    return ("frame" if frame else "arm") + "".join(f"+{_check(a)}" for a in acting)
+
+
+def any_tag() -> str:                # memory, perception: every event
+    return "*"
+
+
+def frame_tags() -> str:             # gaze: the events that end a fixation
+    return "frame$*"
+
+
+def arm_tags(arm: str) -> str:       # an arm: the events it must answer
+    return f"$*+{_check(arm)}$*"
+
+
 # -- simulator / robot driver -------------------------------------------------------------
-def sim_event(t: str) -> str:       # sim -> memory, arms, gaze: one event of the discrete-event clock
-    return f"{trial(t)}/sim/event"
+def sim_event(t: str, tag: str) -> str:   # sim -> memory, arms, gaze: one event of the discrete-event clock
+    return f"{trial(t)}/sim/event/{tag}"
 
 
 def sim_frame(t: str) -> str:       # sim -> perception: a camera frame taken at the end of a fixation
@@ -47,8 +67,8 @@ def observations(t: str) -> str:    # perception -> memory
     return f"{trial(t)}/perception/observations"
 
 
-def beliefs(t: str) -> str:         # memory -> perception, arms, gaze (pushed after every event)
-    return f"{trial(t)}/memory/beliefs"
+def beliefs(t: str, tag: str) -> str:     # memory -> perception, arms, gaze (after every event, its tag)
+    return f"{trial(t)}/memory/beliefs/{tag}"
 
 
 def belief_query(t: str) -> str:    # memory queryable: beliefs consistent with observation seq >= N

@@ -68,12 +68,13 @@ def test_missing_field_is_named():
 
 
 def test_keys_keep_trials_apart_and_refuse_wildcards():
-    assert keys.sim_event("t1") != keys.sim_event("t2")
+    assert keys.sim_event("t1", "arm+left") != keys.sim_event("t2", "arm+left")
+    assert keys.event_tag(True, ["left", "right"]) == "frame+left+right"
     assert keys.arm_command("t1", "left") == "gazelab/t1/arm/left/command"
     with pytest.raises(ValueError):
-        keys.sim_event("a/b")
+        keys.sim_event("a/b", "arm")
     with pytest.raises(ValueError):
-        keys.sim_event("*")
+        keys.sim_event("*", "arm")
 
 
 @pytest.mark.parametrize("bad", [dict(strategy="nope"), dict(task="x"), dict(threshold_cm=0),

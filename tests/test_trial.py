@@ -84,7 +84,7 @@ def test_malformed_message_is_counted_reported_and_the_trial_goes_on(monkeypatch
 
     def publish(self, key, payload):
         original(self, key, payload)
-        if key.endswith("/sim/event") and injected["n"] < 3:
+        if "/sim/event/frame" in key and injected["n"] < 3:
             injected["n"] += 1
             original(self, key, b"\x93\x01\x02\x03")                      # msgpack, but not a map
             original(self, key, encode({"v": 1, "type": "event", "seq": "x"}))   # bad fields
@@ -199,7 +199,7 @@ def test_memory_answers_belief_queries_consistent_with_a_seq():
     mem.attach()
     q = keys.belief_query("tq")
     assert "not yet applied" in decode(bus.query(q, {"seq": 0}))["error"]
-    bus.publish(keys.sim_event("tq"), encode(make("event", seq=0, t=0.0, kind="arm", acting=[], arm_results=[],
+    bus.publish(keys.sim_event("tq", keys.event_tag(True, [])), encode(make("event", seq=0, t=0.0, kind="arm", acting=[], arm_results=[],
                                                   world=[], frame=True)))
     bus.drain()
     assert "not yet applied" in decode(bus.query(q, {"seq": 0}))["error"]     # waits for the frame's observations

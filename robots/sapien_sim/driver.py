@@ -188,7 +188,7 @@ class SimService(Service):
         if frame:
             self.fixations += 1
             self.send_frame()
-        self.send(keys.sim_event(self.trial), "event", seq=self.seq, t=self.t, kind=kind, acting=list(acting),
+        self.send(keys.sim_event(self.trial, keys.event_tag(frame, acting)), "event", seq=self.seq, t=self.t, kind=kind, acting=list(acting),
                   arm_results=list(arm_results), world=self.world_events, frame=frame)
         self.world_events = []
 

@@ -30,8 +30,9 @@ class ArmService(Service):
         self.objects_known = False
 
     def inputs(self):
-        return {keys.sim_event(self.trial): ("event", self.on_event),
-                keys.beliefs(self.trial): ("beliefs", self.on_beliefs)}
+        tags = keys.arm_tags(self.side)         # only the events this arm must answer
+        return {keys.sim_event(self.trial, tags): ("event", self.on_event),
+                keys.beliefs(self.trial, tags): ("beliefs", self.on_beliefs)}
 
     def on_event(self, msg):
         for r in msg["arm_results"]:

@@ -26,8 +26,9 @@ class GazeService(Service):
         self.arm_state: dict[str, dict] = {}
 
     def inputs(self):
-        d = {keys.sim_event(self.trial): ("event", self.on_event),
-             keys.beliefs(self.trial): ("beliefs", self.on_beliefs)}
+        tags = keys.frame_tags()                # only the events that end a fixation
+        d = {keys.sim_event(self.trial, tags): ("event", self.on_event),
+             keys.beliefs(self.trial, tags): ("beliefs", self.on_beliefs)}
         for arm in ARMS:
             d[keys.arm_command(self.trial, arm)] = ("arm_command", self.on_arm)
         return d

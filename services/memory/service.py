@@ -28,7 +28,7 @@ class MemoryService(Service):
         self.last: dict | None = None      # the latest beliefs message (answers queries)
 
     def inputs(self):
-        return {keys.sim_event(self.trial): ("event", self.on_event),
+        return {keys.sim_event(self.trial, keys.any_tag()): ("event", self.on_event),
                 keys.observations(self.trial): ("observations", self.on_observations)}
 
     def queries(self):
@@ -79,4 +79,4 @@ class MemoryService(Service):
         self.last = make("beliefs", seq=ev["seq"], t=t, landmarks=[
             {"id": lm.id, "kind": lm.kind, "particles": lm.particles, "last_seen": lm.last_seen}
             for lm in self.vm.landmarks.values()])
-        self.bus.publish(keys.beliefs(self.trial), encode(self.last))
+        self.bus.publish(keys.beliefs(self.trial, keys.event_tag(ev["frame"], ev["acting"])), encode(self.last))

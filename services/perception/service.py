@@ -23,7 +23,7 @@ class PerceptionService(Service):
 
     def inputs(self):
         return {keys.sim_frame(self.trial): ("frame", self.on_frame),
-                keys.beliefs(self.trial): ("beliefs", self.on_beliefs)}
+                keys.beliefs(self.trial, keys.any_tag()): ("beliefs", self.on_beliefs)}
 
     def on_frame(self, msg):
         self.frames.put(msg)

@@ -8,22 +8,40 @@ process's main loop drains, so every service handles one message at a time on on
 from __future__ import annotations
 
 import queue
+import re
 from collections import defaultdict, deque
 from typing import Callable
 
 Callback = Callable[[str, bytes], None]
 
 
+def _pattern(key_expr: str) -> re.Pattern:
+    """A Zenoh key expression as a regex: `**` any chunks, `*` one chunk, `$*` part of a chunk."""
+    out = []
+    for chunk in key_expr.split("/"):
+        if chunk == "**":
+            out.append(r"(?:[^/]+(?:/[^/]+)*)?")
+        elif chunk == "*":
+            out.append(r"[^/]+")
+        else:
+            out.append("[^/]*".join(re.escape(p) for p in chunk.split("$*")))
+    return re.compile("/".join(out).replace("/(?:[^/]+(?:/[^/]+)*)?", "(?:/[^/]+)*") + r"\Z")
+
+
 class LocalBus:
-    """In-process bus: FIFO delivery, exact keys, no threads."""
+    """In-process bus: FIFO delivery, Zenoh-style key expressions, no threads."""
 
     def __init__(self):
         self._subs: dict[str, list[Callback]] = defaultdict(list)
         self._queue: deque[tuple[str, bytes]] = deque()
         self._queryables: dict[str, Callable[[dict], bytes]] = {}
+        self._patterns: dict[str, re.Pattern] = {}
+        self._routes: dict[str, list[str]] = {}     # published key -> subscribed expressions matching it
 
     def subscribe(self, key: str, callback: Callback):
         self._subs[key].append(callback)
+        self._patterns[key] = _pattern(key)
+        self._routes.clear()
         return (key, callback)
 
     def unsubscribe(self, handle):
@@ -33,6 +51,7 @@ class LocalBus:
         key, cb = handle
         if cb in self._subs.get(key, []):
             self._subs[key].remove(cb)
+            self._routes.clear()
 
     def publish(self, key: str, payload: bytes):
         self._queue.append((key, payload))
@@ -52,8 +71,12 @@ class LocalBus:
         n = 0
         while self._queue and not stop():
             key, payload = self._queue.popleft()
-            for cb in list(self._subs.get(key, ())):
-                cb(key, payload)
+            route = self._routes.get(key)
+            if route is None:
+                route = self._routes[key] = [k for k, p in self._patterns.items() if p.match(key)]
+            for expr in route:
+                for cb in list(self._subs.get(expr, ())):
+                    cb(key, payload)
             n += 1
         return n
 
