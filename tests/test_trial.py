@@ -211,3 +211,15 @@ def test_memory_answers_belief_queries_consistent_with_a_seq():
     assert ans["type"] == "beliefs" and ans["seq"] == 0 and ans["landmarks"][0]["id"] == "obj-1"
     assert "not yet applied" in decode(bus.query(q, {"seq": 1}))["error"]
     assert "integer" in decode(bus.query(q, {"seq": "x"}))["error"]
+
+
+def test_a_service_that_breaks_fails_the_trial_with_its_name_and_the_error(monkeypatch):
+    from services.gaze.strategies import RoundRobinGaze
+
+    def broken(self, inp):
+        raise RuntimeError("strategy exploded")
+    monkeypatch.setattr(RoundRobinGaze, "choose", broken)
+    res = run_local(TrialConfig(strategy="roundrobin", seed=1, duration_s=30))
+    assert res.summary["status"] == "failed"
+    assert res.summary["error"].startswith("gaze: RuntimeError: strategy exploded")
+    assert "strategies.py" in res.summary["error"] or "test_trial.py" in res.summary["error"]

@@ -97,9 +97,9 @@ class Service:
 
     def fail(self, why: str, detail: str = ""):
         self.failed = why
+        where = [ln.strip() for ln in detail.strip().splitlines() if ln.strip().startswith("File ")]
         self.send(keys.errors(self.trial), "error", service=self.name,
-                  error=f"{why}{' | ' + detail.strip().splitlines()[-3] if detail else ''}", fatal=True,
-                  count=self.rejected)
+                  error=f"{why}{' (at ' + where[-1] + ')' if where else ''}", fatal=True, count=self.rejected)
 
 
 class SeqBuffer:
