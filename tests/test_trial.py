@@ -223,3 +223,13 @@ def test_a_service_that_breaks_fails_the_trial_with_its_name_and_the_error(monke
     assert res.summary["status"] == "failed"
     assert res.summary["error"].startswith("gaze: RuntimeError: strategy exploded")
     assert "strategies.py" in res.summary["error"] or "test_trial.py" in res.summary["error"]
+
+
+def test_stepping_physics_ahead_while_the_gaze_answers_changes_nothing(monkeypatch):
+    from robots.sapien_sim.driver import SimService
+
+    cfg = TrialConfig(strategy="random", seed=8, duration_s=150)
+    ahead = run_local(cfg)
+    monkeypatch.setattr(SimService, "prestep", lambda self: None)
+    plain = run_local(cfg)
+    assert comparable(ahead) == comparable(plain)

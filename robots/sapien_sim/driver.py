@@ -43,6 +43,7 @@ class SimService(Service):
         self.fixation: dict | None = None               # the fixation under way: landmark, target, pan, tilt
         self.next_spawn = self.config.spawn_interval_s
         self.world_events: list[dict] = []
+        self.prestepped: list[dict] = []                # world events of physics stepped ahead
         self.log_seq = 0
         self.log_buffer: list[dict] = []
         self.done = False
@@ -165,7 +166,8 @@ class SimService(Service):
             return
 
     def step_world(self, t: float):
-        for ev in self.world.advance(t):
+        events, self.prestepped = self.prestepped + self.world.advance(t), []
+        for ev in events:
             self.log("world", ev["kind"], ev)
             if ev["kind"] == "placed":
                 self.placed += 1
@@ -191,6 +193,17 @@ class SimService(Service):
         self.send(keys.sim_event(self.trial, keys.event_tag(frame, acting)), "event", seq=self.seq, t=self.t, kind=kind, acting=list(acting),
                   arm_results=list(arm_results), world=self.world_events, frame=frame)
         self.world_events = []
+        if frame and not acting:
+            self.prestep()
+
+    def prestep(self):
+        """While the gaze's answer travels, step physics to the next event: after a frame that no
+        arm must answer, nothing the answer says changes the world, and the next fixation ends at
+        t + decision + saccade whatever it is. The world gets the same calls in the same order as
+        without this (the later `step_world` to the same time finds nothing left to step), so
+        the trial is unchanged; across processes the physics overlaps the message latency."""
+        due = [*self.arm_due.values(), self.t + self.robot.fixation_cost, self.next_spawn, self.config.duration_s]
+        self.prestepped += self.world.advance(min(due))
 
     def send_frame(self):
         fx = self.fixation
