@@ -29,9 +29,7 @@ def new_trial_id() -> str:
 
 
 def _failed_summary(trial_id: str, config: TrialConfig, error: str, wall: float) -> dict:
-    c = config
-    return {"trial_id": trial_id, "task": c.task, "strategy": c.strategy, "seed": c.seed,
-            "threshold_cm": c.threshold_cm, "noise": c.noise, "fov": f"{c.fov[0]:g}x{c.fov[1]:g}",
+    return {"trial_id": trial_id, **config.summary_fields(),
             "objects_placed": None, "fixations": None, "actions": None, "failures": None,
             "sim_time_s": None, "wall_s": round(wall, 4), "status": "failed", "error": error}
 

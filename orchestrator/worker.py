@@ -13,10 +13,9 @@ import socket
 import time
 
 from protocol import keys
-from protocol.codec import DecodeError, decode
+from protocol.codec import DecodeError, decode, encode
 from protocol.config import ConfigError, TrialConfig
 from protocol.messages import InvalidMessage, make, validate
-from protocol.codec import encode
 from services.runtime.bus import ZenohBus, zenoh_config
 from orchestrator.services import KIND_OF_ROLE, build
 
@@ -25,7 +24,7 @@ def default_worker_id(kind: str) -> str:
     return f"{kind}-{socket.gethostname()}-{os.getpid()}".replace("/", "-")
 
 
-def serve(kind: str, connect: str, worker_id: str | None = None, lease_ms: int = 3000, once: bool = False):
+def serve(kind: str, connect: str, worker_id: str | None = None, lease_ms: int = 3000):
     import zenoh
 
     wid = worker_id or default_worker_id(kind)
@@ -35,7 +34,6 @@ def serve(kind: str, connect: str, worker_id: str | None = None, lease_ms: int =
     with zenoh.open(zenoh_config(connect=connect, lease_ms=lease_ms)) as session:
         bus = ZenohBus(session)
         current: dict = {}
-        served = {"n": 0}
 
         def on_assign(key, payload):
             try:
@@ -48,7 +46,6 @@ def serve(kind: str, connect: str, worker_id: str | None = None, lease_ms: int =
                     current["service"].detach()
                     bus.forget_publishers(keys.trial(msg["trial"]))
                     current.clear()
-                    served["n"] += 1
                 return
             if current:
                 return      # busy: the orchestrator only assigns idle workers
@@ -75,8 +72,6 @@ def serve(kind: str, connect: str, worker_id: str | None = None, lease_ms: int =
                 svc = current.get("service")
                 if svc is not None and hasattr(svc, "check_timeout"):
                     svc.check_timeout()
-                if once and served["n"] >= 1:
-                    break
         finally:
             token.undeclare()
     return 0

@@ -72,6 +72,11 @@ class TrialConfig:
     def threshold_m(self) -> float:
         return self.threshold_cm / 100.0
 
+    def summary_fields(self) -> dict:
+        """What a trial summary says of its configuration."""
+        return {"task": self.task, "strategy": self.strategy, "seed": self.seed, "threshold_cm": self.threshold_cm,
+                "noise": self.noise, "fov": f"{self.fov[0]:g}x{self.fov[1]:g}"}
+
     def to_dict(self) -> dict:
         d = asdict(self)
         d["fov"] = list(self.fov)

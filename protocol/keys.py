@@ -21,10 +21,6 @@ def trial(trial_id: str) -> str:
     return f"{ROOT}/{_check(trial_id)}"
 
 
-def trial_all(trial_id: str) -> str:
-    return f"{trial(trial_id)}/**"
-
-
 # -- routing tags -------------------------------------------------------------------------
 # An event (and the beliefs that answer it) is published under a tag saying who must act on it:
 # "frame" or "arm", then "+<arm>" for every arm that must answer, e.g. "frame+left", "arm+right".
@@ -77,10 +73,6 @@ def belief_query(t: str) -> str:    # memory queryable: beliefs consistent with 
 
 def arm_command(t: str, arm: str) -> str:   # arm -> sim (and gaze: the arm's state and target)
     return f"{trial(t)}/arm/{_check(arm)}/command"
-
-
-def arm_commands(t: str) -> str:
-    return f"{trial(t)}/arm/*/command"
 
 
 def gaze_command(t: str) -> str:    # gaze -> sim: where to look next

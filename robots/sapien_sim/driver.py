@@ -235,10 +235,8 @@ class SimService(Service):
         return False
 
     def summary(self, status="completed", error=None) -> dict:
-        c = self.config
         return {
-            "trial_id": self.trial, "task": c.task, "strategy": c.strategy, "seed": c.seed,
-            "threshold_cm": c.threshold_cm, "noise": c.noise, "fov": f"{c.fov[0]:g}x{c.fov[1]:g}",
+            "trial_id": self.trial, **self.config.summary_fields(),
             "objects_placed": self.placed, "objects_fallen": self.fallen, "objects_spawned": self.spawned,
             "fixations": self.fixations,
             "actions": {a: self.stats[a]["actions"] for a in ARMS},

@@ -24,7 +24,6 @@ class MemoryService(Service):
                                c.forget_after_s, c.forget_sd_m, self.rng)
         self.events = SeqBuffer(keep=64)
         self.obs = SeqBuffer(keep=64)
-        self.next_seq = 0
         self.last: dict | None = None      # the latest beliefs message (answers queries)
 
     def inputs(self):
@@ -49,24 +48,18 @@ class MemoryService(Service):
 
     def on_event(self, msg):
         self.events.put(msg)
-        self._catch_up()
+        self.expect(msg["seq"])          # events come in seq order: the sim sends n+1 after n is answered
 
     def on_observations(self, msg):
         self.obs.put(msg)
-        self._catch_up()
+        self.catch_up()
 
-    def _catch_up(self):
-        while True:
-            ev = self.events.get(self.next_seq)
-            if ev is None:
-                return
-            ob = self.obs.get(self.next_seq) if ev["frame"] else None
-            if ev["frame"] and ob is None:
-                return
-            self.apply(ev, ob)
-            self.events.pop(self.next_seq)
-            self.obs.pop(self.next_seq)
-            self.next_seq += 1
+    def ready(self, seq):
+        ev = self.events.get(seq)
+        return ev is not None and (not ev["frame"] or self.obs.get(seq) is not None)
+
+    def run(self, seq):
+        self.apply(self.events.pop(seq), self.obs.pop(seq))
 
     def apply(self, ev: dict, ob: dict | None):
         t = ev["t"]

@@ -14,7 +14,7 @@ from protocol import keys
 from protocol.codec import DecodeError, decode, encode
 from protocol.config import TrialConfig
 from protocol.messages import InvalidMessage, make, validate
-from robots.description import Robot, load_robot
+from robots.description import DEFAULT_ROBOT, Robot, load_robot
 
 Handler = Callable[[dict], None]
 
@@ -26,7 +26,7 @@ class Service:
         self.trial = trial_id
         self.config = config
         self.bus = bus
-        self.robot = robot or (load_robot(config.robot) if config.robot else load_robot())
+        self.robot = robot or load_robot(config.robot or DEFAULT_ROBOT)
         self.rng = config.rng(self.name)
         self.rejected = 0
         self.failed: str | None = None
