@@ -11,7 +11,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 
 ARMS = ("left", "right")
 ACTIONS = ("moveToObject", "moveToTable", "moveToContainer", "graspObject", "releaseObject", "noAction")
@@ -159,7 +159,9 @@ SCHEMAS: dict[str, Check] = {
     # perception, memory, arms, gaze
     "observations": mapping({**_HEAD, "seq": integer(), "t": number(0.0), "fixation": vector(3),
                              "observations": listof(OBSERVATION)}),
-    "beliefs": mapping({**_HEAD, "seq": integer(), "t": number(0.0), "landmarks": listof(BELIEF)}),
+    "beliefs": mapping({**_HEAD, "seq": integer(), "t": number(0.0), "frame": boolean,
+                        "acting": listof(text(ARMS), 2), "arm_results": listof(ARM_RESULT, 2),
+                        "landmarks": listof(BELIEF)}),
     "arm_command": mapping({**_HEAD, "seq": integer(), "arm": text(ARMS), "action": text(ACTIONS),
                             "landmark": optional(text()), "target": optional(vector(2)),
                             "state": mapping({"armPosition": text(ARM_POSITIONS), "handStatus": text(HAND_STATUS),

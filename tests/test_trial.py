@@ -11,6 +11,7 @@ import pytest
 
 from protocol import keys
 from protocol.config import TrialConfig
+from protocol.messages import SCHEMA_VERSION
 from orchestrator.trial import run_local, run_zenoh
 
 STRIP = ("trial_id", "wall_s")
@@ -80,14 +81,15 @@ def test_malformed_message_is_counted_reported_and_the_trial_goes_on(monkeypatch
     from services.runtime import bus as busmod
 
     original = busmod.LocalBus.publish
-    injected = {"n": 0}
+    injected = {"event": 0, "beliefs": 0}
 
     def publish(self, key, payload):
         original(self, key, payload)
-        if "/sim/event/frame" in key and injected["n"] < 3:
-            injected["n"] += 1
-            original(self, key, b"\x93\x01\x02\x03")                      # msgpack, but not a map
-            original(self, key, encode({"v": 1, "type": "event", "seq": "x"}))   # bad fields
+        for part, typ in (("/sim/event/frame", "event"), ("/memory/beliefs/frame", "beliefs")):
+            if part in key and injected[typ] < 3:
+                injected[typ] += 1
+                original(self, key, b"\x93\x01\x02\x03")                      # msgpack, but not a map
+                original(self, key, encode({"v": SCHEMA_VERSION, "type": typ, "seq": "x"}))     # bad fields
     monkeypatch.setattr(busmod.LocalBus, "publish", publish)
     res = run_local(TrialConfig(strategy="roundrobin", seed=2, duration_s=30))
     assert res.summary["status"] == "completed"

@@ -1,6 +1,7 @@
 """Arm service: one arm's controller — its SMDP state and Q-MDP action selection (Sec. 3.4.2).
 
-reads:  sim/event (the arm's own results; whether it acts at event n), memory/beliefs (seq n)
+reads:  memory/beliefs of the events this arm acts at (seq n; they repeat the event's results,
+        so the arm's own outcome and the memory after event n come in one message)
 writes: arm/<side>/command (seq n: the next action, its landmark and target, the arm's state
         and the value of each action — what the gaze models read)
 """
@@ -12,7 +13,7 @@ from protocol import keys
 from services.arm.qlearning import default_qtable
 from services.arm.qmdp import discrete_state, select_action
 from services.arm.smdp import stays_put
-from services.runtime.service import SeqBuffer, Service
+from services.runtime.service import Service
 
 
 class ArmService(Service):
@@ -22,7 +23,6 @@ class ArmService(Service):
         super().__init__(trial_id, config, bus, robot)
         self.arm = self.robot.arms[side]
         self.qtable = qtable or default_qtable("pickplace")
-        self.beliefs = SeqBuffer(keep=8)
         self.arm_position, self.hand_status = "outsideTable", "empty"
         self.hand_xy: np.ndarray | None = None      # where the hand was last sent (its own command)
         self.at_object: str | None = None           # the object the hand went to
@@ -30,20 +30,15 @@ class ArmService(Service):
         self.objects_known = False
 
     def inputs(self):
-        tags = keys.arm_tags(self.side)         # only the events this arm must answer
-        return {keys.sim_event(self.trial, tags): ("event", self.on_event),
-                keys.beliefs(self.trial, tags): ("beliefs", self.on_beliefs)}
+        # only the events this arm must answer: memory publishes them in seq order
+        return {keys.beliefs(self.trial, keys.arm_tags(self.side)): ("beliefs", self.on_beliefs)}
 
-    def on_event(self, msg):
+    def on_beliefs(self, msg):
         for r in msg["arm_results"]:
             if r["arm"] == self.side:
                 self.record(r)
         if self.side in msg["acting"]:
-            self.expect(msg["seq"])
-
-    def on_beliefs(self, msg):
-        self.beliefs.put(msg)
-        self.catch_up()
+            self.decide(msg["seq"], msg)
 
     def record(self, r: dict):
         """Proprioception: the arm's discrete position and whether the magnet holds an object."""
@@ -60,12 +55,6 @@ class ArmService(Service):
         is, a grasp while holding, a release while empty. The robot does not spend an action's
         duration on it; it waits (noAction) and decides again at the next frame."""
         return stays_put(self.arm_position, self.hand_status, self.objects_known, action)
-
-    def ready(self, seq):
-        return self.beliefs.get(seq) is not None
-
-    def run(self, seq):
-        self.decide(seq, self.beliefs.get(seq))
 
     def decide(self, seq: int, bel: dict):
         objects, container = {}, None

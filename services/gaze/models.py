@@ -117,6 +117,7 @@ class ArmValue:
 
 class LookAhead(Strategy):
     """Shared machinery: imagine fixating every landmark, O observations each (Sec. 3.5.1)."""
+    reads_arms = True
 
     def __init__(self, rng, robot=None, config=None, om=None, qtable=None, **kw):
         super().__init__(rng, **kw)

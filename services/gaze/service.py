@@ -1,8 +1,11 @@
 """Gaze service: after every frame, choose the next fixation with the trial's strategy.
 
-reads:  sim/event, memory/beliefs, arm/<side>/command (each arm's state and target)
+reads:  memory/beliefs of frame events (seq n, naming the arms that act at n), and, for the
+        strategies that read the arms (the models), arm/<side>/command (each arm's state and target)
 writes: gaze/command (seq n: where to look after event n)
 A fixation costs the robot's decision time plus its saccade (Sec. 5.3); the sim applies that.
+Random and Round Robin read no arm, so they answer as soon as the beliefs come, and receive
+no arm traffic at all.
 """
 from __future__ import annotations
 
@@ -20,44 +23,40 @@ class GazeService(Service):
     def __init__(self, *a, **kw):
         super().__init__(*a, **kw)
         self.strategy = make_strategy(self.config.strategy, self.rng, robot=self.robot, config=self.config)
-        self.events = SeqBuffer(keep=64)
-        self.beliefs = SeqBuffer(keep=8)
+        self.beliefs = SeqBuffer(keep=64)
         self.commands = {arm: SeqBuffer(keep=8) for arm in ARMS}
         self.arm_state: dict[str, dict] = {}
 
     def inputs(self):
-        tags = keys.frame_tags()                # only the events that end a fixation
-        d = {keys.sim_event(self.trial, tags): ("event", self.on_event),
-             keys.beliefs(self.trial, tags): ("beliefs", self.on_beliefs)}
-        for arm in ARMS:
-            d[keys.arm_command(self.trial, arm)] = ("arm_command", self.on_arm)
+        # beliefs of the events that end a fixation: they say which arms act at the same seq
+        d = {keys.beliefs(self.trial, keys.frame_tags()): ("beliefs", self.on_beliefs)}
+        if self.strategy.reads_arms:
+            for arm in ARMS:
+                d[keys.arm_command(self.trial, arm)] = ("arm_command", self.on_arm)
         return d
 
-    def on_event(self, msg):
-        if msg["frame"]:
-            self.events.put(msg)
-            self.expect(msg["seq"])
-
     def on_beliefs(self, msg):
-        self.beliefs.put(msg)
-        self.catch_up()
+        if msg["frame"]:
+            self.beliefs.put(msg)
+            self.expect(msg["seq"])
 
     def on_arm(self, msg):
         self.commands[msg["arm"]].put(msg)
         self.catch_up()
 
     def ready(self, seq):
-        ev = self.events.get(seq)
-        return (ev is not None and self.beliefs.get(seq) is not None
-                and all(self.commands[a].get(seq) is not None for a in ev["acting"]))
+        bel = self.beliefs.get(seq)
+        return bel is not None and (not self.strategy.reads_arms
+                                    or all(self.commands[a].get(seq) is not None for a in bel["acting"]))
 
     def run(self, seq):
-        ev = self.events.pop(seq)
-        for a in ev["acting"]:
-            self.arm_state[a] = self.commands[a].get(seq)
-        self.decide(ev, self.beliefs.get(seq))
+        bel = self.beliefs.pop(seq)
+        if self.strategy.reads_arms:
+            for a in bel["acting"]:
+                self.arm_state[a] = self.commands[a].get(seq)
+        self.decide(bel)
 
-    def decide(self, ev, bel):
+    def decide(self, bel):
         landmarks = {b["id"]: b["particles"] for b in bel["landmarks"]}
         kinds = {b["id"]: b["kind"] for b in bel["landmarks"]}
         choice = self.strategy.choose(GazeInput(landmarks, kinds, dict(self.arm_state)))
@@ -67,5 +66,5 @@ class GazeService(Service):
         else:
             m = np.mean(landmarks[choice.landmark], axis=0)
             target = [float(m[0]), float(m[1]), self.robot.landmark_height(kinds[choice.landmark])]
-        self.send(keys.gaze_command(self.trial), "gaze_command", seq=ev["seq"], target=target,
+        self.send(keys.gaze_command(self.trial), "gaze_command", seq=bel["seq"], target=target,
                   landmark=choice.landmark, strategy=self.config.strategy)

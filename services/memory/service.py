@@ -1,7 +1,8 @@
 """Memory service: keeps the visual memory and publishes beliefs after every sim event.
 
 reads:  sim/event (every event, in seq order), perception/observations (for frame events)
-writes: memory/beliefs (seq n = the memory after applying event n)
+writes: memory/beliefs (seq n = the memory after applying event n, tagged like the event and
+        repeating who acts and the arms' results, so an arm or the gaze reads one message per event)
 answers: memory/query?seq=N -> the beliefs once seq >= N is applied, else an error saying where it is
 """
 from __future__ import annotations
@@ -69,7 +70,8 @@ class MemoryService(Service):
                 self.vm.remove(w["landmark"])
         if ob is not None:
             self.vm.observe(t, ob["observations"])
-        self.last = make("beliefs", seq=ev["seq"], t=t, landmarks=[
+        self.last = make("beliefs", seq=ev["seq"], t=t, frame=ev["frame"], acting=list(ev["acting"]),
+                         arm_results=list(ev["arm_results"]), landmarks=[
             {"id": lm.id, "kind": lm.kind, "particles": lm.particles, "last_seen": lm.last_seen}
             for lm in self.vm.landmarks.values()])
         self.bus.publish(keys.beliefs(self.trial, keys.event_tag(ev["frame"], ev["acting"])), encode(self.last))

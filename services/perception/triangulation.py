@@ -108,12 +108,14 @@ def triangulate(head_pos, pan_deg, tilt_deg, frame, uv, plane_z, range_m, params
 
 def perceive(robot: Robot, params: PerceptionParams, pan_deg: float, tilt_deg: float, fixation_xyz,
              detections: Iterable[tuple[str, str, float, float]], belief_means: dict[str, tuple[float, float]],
-             rng: np.random.Generator, fov: tuple[float, float] | None = None) -> list[Observation]:
+             rng: np.random.Generator, fov: tuple[float, float] | None = None,
+             known: set[str] | None = None) -> list[Observation]:
     """Observations of one camera frame (Sec. 3.4.1).
 
     detections: (landmark_id, kind, u, v) exact pixel centroids; pan/tilt: the head's reported
     odometry (deg); fixation_xyz: the commanded fixation point (for the OM coordinates);
-    belief_means: landmark_id -> current belief mean (x, y), absent = new landmark; fov
+    belief_means: landmark_id -> current belief mean (x, y) (read by range_mode "belief" only);
+    known: the landmarks observed before (default: those with a belief), the others are new; fov
     defaults to the robot's. A detection whose noisy ray misses its support plane is dropped."""
     dets = list(detections)
     head, width, height, fov = camera_config(robot, fov)
@@ -133,5 +135,6 @@ def perceive(robot: Robot, params: PerceptionParams, pan_deg: float, tilt_deg: f
     xyz, ok = triangulate(head, [pan_deg], [tilt_deg], np.zeros(len(dets), int), uv, plane_z, range_m,
                           params, rng, width, height, fov)
     g = om_geometry(head, np.asarray(fixation_xyz, float), xyz)
-    return [Observation(lid, kind, xyz[i, :2].copy(), g[i].copy(), lid not in belief_means)
+    known = belief_means.keys() if known is None else known
+    return [Observation(lid, kind, xyz[i, :2].copy(), g[i].copy(), lid not in known)
             for i, (lid, kind) in enumerate(zip(ids, kinds)) if ok[i]]

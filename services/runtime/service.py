@@ -68,7 +68,7 @@ class Service:
             try:
                 handler(msg)
             except Exception as e:  # noqa: BLE001 - reported as a fatal trial error, never swallowed
-                self.fail(f"{type(e).__name__}: {e}", detail=traceback.format_exc(limit=6))
+                self.fail(f"{type(e).__name__}: {e}", detail=traceback.format_exc(limit=-6))
         return dispatch
 
     # -- 'at least seq N' work (DESIGN 2.2) ---------------------------------------------
