@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import warnings
 
@@ -55,10 +56,12 @@ def build_parser() -> Parser:
     sv.add_argument("--connect", default="tcp/127.0.0.1:7447", help="router endpoint")
     sv.add_argument("--id", default=None, help="worker id (default: kind-host-pid)")
     sv.add_argument("--lease-ms", type=int, default=3000, help="Zenoh lease: how soon a frozen worker is seen gone")
+    sv.add_argument("--cpu", type=int, default=None, help="run on this CPU only (the local cluster puts a trial's processes on one core)")
 
     r = sub.add_parser("router", formatter_class=_fmt, help="run a Zenoh router",
                        description="A Zenoh router (the same Zenoh runtime in router mode).")
     r.add_argument("--listen", default="tcp/127.0.0.1:7447", help="endpoint to listen on")
+    r.add_argument("--cpu", type=int, default=None, help="run on this CPU only")
 
     le = sub.add_parser("learn", formatter_class=_fmt, help="the offline learning phase",
                         description="Learn the artefacts of the offline phase: the arms' Q-table (Sec. 3.3) or the "
@@ -91,6 +94,14 @@ def main(argv=None) -> int:
         return 130
 
 
+def _pin(cpu: int):
+    """Keep this process (and the threads it will start) on one CPU."""
+    allowed = sorted(os.sched_getaffinity(0))
+    if cpu not in allowed:
+        raise UsageError(f"--cpu {cpu} is not one of the CPUs this process may use ({', '.join(map(str, allowed))})")
+    os.sched_setaffinity(0, {cpu})
+
+
 def _run(args) -> int:
     from protocol.config import ConfigError
     from orchestrator.store import StoreError
@@ -102,6 +113,8 @@ def _run(args) -> int:
         if args.verb == "sweep":
             from orchestrator.commands import cmd_sweep
             return cmd_sweep(args)
+        if args.verb in ("serve", "router") and args.cpu is not None:
+            _pin(args.cpu)
         if args.verb == "serve":
             from orchestrator.worker import serve
             return serve(args.kind, args.connect, args.id, args.lease_ms)

@@ -1,4 +1,11 @@
-"""A Zenoh router and one worker per role as local OS processes (the embedded default)."""
+"""A Zenoh router and one worker per role as local OS processes (the embedded default).
+
+The processes of one cluster share one CPU (`cpu`, default: the last this process may use).
+A trial is a single chain of messages, one service working at a time; on one core each hop
+is a switch between runnable processes, while spread over cores it wakes a sleeping core,
+which on this kind of virtual machine costs more than the message (docs/results.md).
+Clusters run side by side should each be given a core of their own (`cpu=`); `cpu=None`
+leaves placement to the kernel."""
 from __future__ import annotations
 
 import os
@@ -25,6 +32,7 @@ def _cmd(*args) -> list[str]:
 class LocalCluster:
     """Start with `with LocalCluster() as c:`; c.endpoint, c.workers (role -> (kind, id)), c.procs."""
     lease_ms: int = 3000
+    cpu: int | None | str = "auto"
     endpoint: str = ""
     procs: dict[str, subprocess.Popen] = field(default_factory=dict)
     workers: dict[str, tuple[str, str]] = field(default_factory=dict)
@@ -36,7 +44,10 @@ class LocalCluster:
         # otherwise spin against the one process that is working
         env = dict(os.environ, PYTHONWARNINGS="ignore", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
                    MKL_NUM_THREADS="1")
-        self.procs["router"] = subprocess.Popen(_cmd("router", "--listen", self.endpoint), env=env,
+        if self.cpu == "auto":
+            self.cpu = max(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
+        pin = () if self.cpu is None else ("--cpu", str(int(self.cpu)))   # each child pins itself at start
+        self.procs["router"] = subprocess.Popen(_cmd("router", "--listen", self.endpoint, *pin), env=env,
                                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         tag = f"{os.getpid()}-{port}"
         for role in ROLES:
@@ -44,7 +55,7 @@ class LocalCluster:
             wid = f"{role}-{tag}"
             self.workers[role] = (kind, wid)
             self.procs[role] = subprocess.Popen(
-                _cmd("serve", kind, "--connect", self.endpoint, "--id", wid, "--lease-ms", str(self.lease_ms)),
+                _cmd("serve", kind, "--connect", self.endpoint, "--id", wid, "--lease-ms", str(self.lease_ms), *pin),
                 env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         return self
 

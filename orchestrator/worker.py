@@ -32,7 +32,7 @@ def serve(kind: str, connect: str, worker_id: str | None = None, lease_ms: int =
     signal.signal(signal.SIGTERM, lambda *_: stop.__setitem__("flag", True))
     signal.signal(signal.SIGINT, lambda *_: stop.__setitem__("flag", True))
     with zenoh.open(zenoh_config(connect=connect, lease_ms=lease_ms)) as session:
-        bus = ZenohBus(session)
+        bus = ZenohBus(session, direct=True)     # services' messages handled on Zenoh's threads
         current: dict = {}
 
         def on_assign(key, payload):
@@ -64,14 +64,15 @@ def serve(kind: str, connect: str, worker_id: str | None = None, lease_ms: int =
             current.update(trial=msg["trial"], service=svc)
             bus.publish(keys.ready(msg["trial"], role), encode(make("ready", service=role, worker=wid)))
 
-        bus.subscribe(keys.worker_assign(kind, wid), on_assign)
+        bus.subscribe(keys.worker_assign(kind, wid), on_assign, direct=False)
         token = session.liveliness().declare_token(keys.worker_token(kind, wid))
         try:
             while not stop["flag"]:
                 bus.pump(0.1)
                 svc = current.get("service")
                 if svc is not None and hasattr(svc, "check_timeout"):
-                    svc.check_timeout()
+                    with bus.lock:
+                        svc.check_timeout()
         finally:
             token.undeclare()
     return 0

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import queue
 import re
+import threading
 from collections import defaultdict, deque
 from typing import Callable
 
@@ -109,27 +110,46 @@ def zenoh_config(connect: str | None = None, listen: str | None = None, mode: st
 
 
 class ZenohBus:
-    """Zenoh transport. Callbacks run on the owner's thread via `inbox` (see `pump`)."""
+    """Zenoh transport. By default callbacks run on the owner's thread via `inbox` (see `pump`).
 
-    def __init__(self, session):
+    `direct=True` runs them on the Zenoh thread that received the message, under `lock`, so a
+    service still handles one message at a time, and a hop costs no thread hand-off in Python
+    (a worker's services use it; measured in docs/results.md). `subscribe(..., direct=False)`
+    keeps one subscription on the queue (a worker's assignments, which declare subscribers)."""
+
+    def __init__(self, session, direct: bool = False):
         import zenoh
 
         self._zenoh = zenoh
         self.session = session
+        self.direct = direct
+        self.lock = threading.RLock()       # one handler at a time, whichever thread runs it
         self.inbox: "queue.Queue[tuple[Callback, str, bytes]]" = queue.Queue()
         self._pubs: dict[str, object] = {}
         self._subs: dict[int, object] = {}
+        self._live: dict[int, dict] = {}
 
-    def subscribe(self, key: str, callback: Callback):
-        def on_sample(sample, cb=callback):
-            self.inbox.put((cb, str(sample.key_expr), sample.payload.to_bytes()))
+    def subscribe(self, key: str, callback: Callback, direct: bool | None = None):
+        live = {"on": True}         # a sample that waited for the lock past unsubscribe is dropped
+        if self.direct if direct is None else direct:
+            def on_sample(sample, cb=callback):
+                with self.lock:
+                    if live["on"]:
+                        cb(str(sample.key_expr), sample.payload.to_bytes())
+        else:
+            def on_sample(sample, cb=callback):
+                self.inbox.put((cb, str(sample.key_expr), sample.payload.to_bytes()))
 
-        sub = self.session.declare_subscriber(key, on_sample)
+        # indirect=False: run on the Zenoh thread that received the sample, not on a Python
+        # thread of its own fed by a channel (one thread hand-off less per message)
+        sub = self.session.declare_subscriber(key, self._zenoh.handlers.Callback(on_sample, indirect=False))
         self._subs[id(sub)] = sub
+        self._live[id(sub)] = live
         return sub
 
     def unsubscribe(self, handle):
         self._subs.pop(id(handle), None)
+        self._live.pop(id(handle), {})["on"] = False
         try:
             handle.undeclare()
         except Exception:  # noqa: BLE001 - the session may already be closing
@@ -179,5 +199,6 @@ class ZenohBus:
             cb, key, payload = self.inbox.get(timeout=timeout)
         except queue.Empty:
             return False
-        cb(key, payload)
+        with self.lock:
+            cb(key, payload)
         return True
