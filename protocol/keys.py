@@ -29,12 +29,16 @@ def event_tag(frame: bool, acting) -> str:
     return ("frame" if frame else "arm") + "".join(f"+{_check(a)}" for a in acting)
 
 
-def any_tag() -> str:                # memory, perception: every event
+def any_tag() -> str:                # every event
     return "*"
 
 
-def frame_tags() -> str:             # gaze: the events that end a fixation
+def frame_tags() -> str:             # perception, gaze: the events that end a fixation
     return "frame$*"
+
+
+def arm_event_tags() -> str:        # memory: the events that end an arm's action (frames come via perception)
+    return "arm$*"
 
 
 def arm_tags(arm: str) -> str:       # an arm: the events it must answer
@@ -42,12 +46,8 @@ def arm_tags(arm: str) -> str:       # an arm: the events it must answer
 
 
 # -- simulator / robot driver -------------------------------------------------------------
-def sim_event(t: str, tag: str) -> str:   # sim -> memory, arms, gaze: one event of the discrete-event clock
+def sim_event(t: str, tag: str) -> str:   # sim -> memory (arm events), perception (frame events)
     return f"{trial(t)}/sim/event/{tag}"
-
-
-def sim_frame(t: str) -> str:       # sim -> perception: a camera frame taken at the end of a fixation
-    return f"{trial(t)}/sim/frame"
 
 
 def sim_log(t: str) -> str:         # sim -> results store: event-log records (fixations, actions, outcomes)

@@ -137,6 +137,14 @@ OBSERVATION = mapping({"landmark": text(), "kind": text(KINDS), "omega": vector(
                        "geometry": vector(5), "new": boolean})
 BELIEF = mapping({"id": text(), "kind": text(KINDS), "particles": array(2, 2), "last_seen": number()})
 
+# the camera frame of a fixation's end: the head's odometry, the commanded fixation point and
+# the landmarks in view as pixel centroids
+CAMERA = mapping({"pan": number(), "tilt": number(), "fixation": vector(3), "fov": vector(2),
+                  "detections": listof(DETECTION)})
+EVENT_FIELDS = {"seq": integer(), "t": number(0.0), "kind": text(("start", "frame", "arm", "end")),
+                "acting": listof(text(ARMS), 2), "arm_results": listof(ARM_RESULT, 2),
+                "world": listof(WORLD_EVENT), "frame": boolean}
+
 LOG_RECORD = mapping({"seq": integer(), "t": number(0.0), "source": text(), "kind": text(), "data": anymap})
 
 _HEAD = {"v": integer(1), "type": text()}
@@ -148,17 +156,12 @@ SCHEMAS: dict[str, Check] = {
     "release": mapping({**_HEAD, "trial": text()}),
     "ready": mapping({**_HEAD, "service": text(), "worker": text()}),
     # simulator
-    "event": mapping({**_HEAD, "seq": integer(), "t": number(0.0),
-                      "kind": text(("start", "frame", "arm", "end")),
-                      "acting": listof(text(ARMS), 2), "arm_results": listof(ARM_RESULT, 2),
-                      "world": listof(WORLD_EVENT), "frame": boolean}),
-    "frame": mapping({**_HEAD, "seq": integer(), "t": number(0.0), "pan": number(), "tilt": number(),
-                      "fixation": vector(3), "fov": vector(2), "detections": listof(DETECTION)}),
+    "event": mapping({**_HEAD, **EVENT_FIELDS, "camera": optional(CAMERA)}),
     "log": mapping({**_HEAD, "records": listof(LOG_RECORD, 1024)}),
     "summary": mapping({**_HEAD, "summary": anymap}),
     # perception, memory, arms, gaze
     "observations": mapping({**_HEAD, "seq": integer(), "t": number(0.0), "fixation": vector(3),
-                             "observations": listof(OBSERVATION)}),
+                             "observations": listof(OBSERVATION), "event": mapping(EVENT_FIELDS)}),
     "beliefs": mapping({**_HEAD, "seq": integer(), "t": number(0.0), "frame": boolean,
                         "acting": listof(text(ARMS), 2), "arm_results": listof(ARM_RESULT, 2),
                         "landmarks": listof(BELIEF)}),

@@ -81,13 +81,13 @@ def test_malformed_message_is_counted_reported_and_the_trial_goes_on(monkeypatch
     from services.runtime import bus as busmod
 
     original = busmod.LocalBus.publish
-    injected = {"event": 0, "beliefs": 0}
+    injected = {"/sim/event/frame": 0, "/sim/event/arm": 0, "/memory/beliefs/frame": 0}
 
     def publish(self, key, payload):
         original(self, key, payload)
-        for part, typ in (("/sim/event/frame", "event"), ("/memory/beliefs/frame", "beliefs")):
-            if part in key and injected[typ] < 3:
-                injected[typ] += 1
+        for part, typ in (("/sim/event/frame", "event"), ("/sim/event/arm", "event"), ("/memory/beliefs/frame", "beliefs")):
+            if part in key and injected[part] < 3:
+                injected[part] += 1
                 original(self, key, b"\x93\x01\x02\x03")                      # msgpack, but not a map
                 original(self, key, encode({"v": SCHEMA_VERSION, "type": typ, "seq": "x"}))     # bad fields
     monkeypatch.setattr(busmod.LocalBus, "publish", publish)
@@ -96,7 +96,7 @@ def test_malformed_message_is_counted_reported_and_the_trial_goes_on(monkeypatch
     errs = [e for e in res.errors if not e["fatal"]]
     assert errs and any("payload must be a map" in e["error"] for e in errs)
     assert any("seq" in e["error"] for e in errs)
-    assert {e["service"] for e in errs} >= {"memory", "gaze"}
+    assert {e["service"] for e in errs} >= {"perception", "memory", "gaze"}
 
 
 def gazelab(*args, cwd=None):
@@ -201,11 +201,9 @@ def test_memory_answers_belief_queries_consistent_with_a_seq():
     mem.attach()
     q = keys.belief_query("tq")
     assert "not yet applied" in decode(bus.query(q, {"seq": 0}))["error"]
-    bus.publish(keys.sim_event("tq", keys.event_tag(True, [])), encode(make("event", seq=0, t=0.0, kind="arm", acting=[], arm_results=[],
-                                                  world=[], frame=True)))
-    bus.drain()
-    assert "not yet applied" in decode(bus.query(q, {"seq": 0}))["error"]     # waits for the frame's observations
-    bus.publish(keys.observations("tq"), encode(make("observations", seq=0, t=0.0, fixation=[0.45, 0.0, 0.02],
+    # a frame event reaches memory inside perception's observations
+    event = dict(seq=0, t=0.0, kind="frame", acting=[], arm_results=[], world=[], frame=True)
+    bus.publish(keys.observations("tq"), encode(make("observations", seq=0, t=0.0, fixation=[0.45, 0.0, 0.02], event=event,
         observations=[{"landmark": "obj-1", "kind": "object", "omega": [0.45, 0.1],
                        "geometry": [134.0, 0.0, 0.0, 0.0, 0.6], "new": True}])))
     bus.drain()

@@ -7,7 +7,8 @@ Those services answer only once memory has applied the event (they wait for beli
 same seq), so the whole trial is one deterministic sequence.
 
 reads:  @control (start/stop), arm/<side>/command, gaze/command
-writes: sim/event, sim/frame, sim/log, sim/summary
+writes: sim/event (one message per event; a fixation's end carries the camera frame), sim/log,
+        sim/summary
 An arm that chose noAction is idle until the next frame (noAction's 0.01 s repeated would only
 poll an unchanged memory); it then acts again with the frame's event.
 """
@@ -187,11 +188,13 @@ class SimService(Service):
         self.seq += 1
         self.awaiting = set(acting) | ({"gaze"} if frame else set())
         self.waiting_since = time.perf_counter()
+        camera = None
         if frame:
             self.fixations += 1
-            self.send_frame()
-        self.send(keys.sim_event(self.trial, keys.event_tag(frame, acting)), "event", seq=self.seq, t=self.t, kind=kind, acting=list(acting),
-                  arm_results=list(arm_results), world=self.world_events, frame=frame)
+            camera = self.camera_frame()
+        self.send(keys.sim_event(self.trial, keys.event_tag(frame, acting)), "event", seq=self.seq, t=self.t, kind=kind,
+                  acting=list(acting), arm_results=list(arm_results), world=self.world_events, frame=frame,
+                  camera=camera)
         self.world_events = []
         if frame and not acting:
             self.prestep()
@@ -205,7 +208,8 @@ class SimService(Service):
         due = [*self.arm_due.values(), self.t + self.robot.fixation_cost, self.next_spawn, self.config.duration_s]
         self.prestepped += self.world.advance(min(due))
 
-    def send_frame(self):
+    def camera_frame(self) -> dict:
+        """The frame the camera takes as the fixation ends: the landmarks in view."""
         fx = self.fixation
         cam = self.robot.camera
         fov = tuple(self.config.fov)
@@ -219,8 +223,7 @@ class SimService(Service):
                     for i, (lid, kind, _) in enumerate(lms) if vis[i]]
         self.log("gaze", "fixation", {"landmark": fx["landmark"], "target": fx["target"],
                                       "seen": [d["landmark"] for d in dets]})
-        self.send(keys.sim_frame(self.trial), "frame", seq=self.seq + 0, t=self.t, pan=fx["pan"], tilt=fx["tilt"],
-                  fixation=fx["target"], fov=list(fov), detections=dets)
+        return {"pan": fx["pan"], "tilt": fx["tilt"], "fixation": fx["target"], "fov": list(fov), "detections": dets}
 
     # -- end ------------------------------------------------------------------------------
     def check_timeout(self) -> bool:

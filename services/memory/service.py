@@ -1,6 +1,7 @@
 """Memory service: keeps the visual memory and publishes beliefs after every sim event.
 
-reads:  sim/event (every event, in seq order), perception/observations (for frame events)
+reads:  sim/event of the events that end an arm's action; perception/observations, which carry
+        the events that end a fixation (each event n comes once, from one of the two)
 writes: memory/beliefs (seq n = the memory after applying event n, tagged like the event and
         repeating who acts and the arms' results, so an arm or the gaze reads one message per event)
 answers: memory/query?seq=N -> the beliefs once seq >= N is applied, else an error saying where it is
@@ -26,9 +27,10 @@ class MemoryService(Service):
         self.events = SeqBuffer(keep=64)
         self.obs = SeqBuffer(keep=64)
         self.last: dict | None = None      # the latest beliefs message (answers queries)
+        self.applied = -1                  # events are applied strictly in seq order
 
     def inputs(self):
-        return {keys.sim_event(self.trial, keys.any_tag()): ("event", self.on_event),
+        return {keys.sim_event(self.trial, keys.arm_event_tags()): ("event", self.on_event),
                 keys.observations(self.trial): ("observations", self.on_observations)}
 
     def queries(self):
@@ -48,18 +50,22 @@ class MemoryService(Service):
         return self.last
 
     def on_event(self, msg):
+        if msg["frame"]:
+            self.reject(f"event {msg['seq']} under an arm tag is a frame event")
+            return
         self.events.put(msg)
         self.expect(msg["seq"])          # events come in seq order: the sim sends n+1 after n is answered
 
     def on_observations(self, msg):
         self.obs.put(msg)
-        self.catch_up()
+        self.events.put(msg["event"])
+        self.expect(msg["seq"])
 
     def ready(self, seq):
-        ev = self.events.get(seq)
-        return ev is not None and (not ev["frame"] or self.obs.get(seq) is not None)
+        return seq == self.applied + 1
 
     def run(self, seq):
+        self.applied = seq
         self.apply(self.events.pop(seq), self.obs.pop(seq))
 
     def apply(self, ev: dict, ob: dict | None):

@@ -1,9 +1,11 @@
 """Perception service: turns each camera frame into observations (Sec. 3.4.1).
 
-reads:  sim/frame (seq n); with range_mode "belief" also memory/beliefs (seq n-1: the belief
-        means give the range estimate). The default range, the support plane, needs no belief,
-        so perception then receives no belief traffic at all.
-writes: perception/observations (seq n)
+reads:  sim/event of the events that end a fixation (seq n, with the camera frame); with
+        range_mode "belief" also memory/beliefs (seq n-1: the belief means give the range
+        estimate). The default range, the support plane, needs no belief, so perception then
+        receives no belief traffic at all.
+writes: perception/observations (seq n, carrying event n on to memory: memory reads a frame
+        event from here, so it wakes once for it)
 """
 from __future__ import annotations
 
@@ -26,14 +28,17 @@ class PerceptionService(Service):
         self.seen: set[str] = set()             # landmarks observed before: the others are `new`
 
     def inputs(self):
-        d = {keys.sim_frame(self.trial): ("frame", self.on_frame)}
+        d = {keys.sim_event(self.trial, keys.frame_tags()): ("event", self.on_frame)}
         if self.reads_beliefs:
             d[keys.beliefs(self.trial, keys.any_tag())] = ("beliefs", self.on_beliefs)
         return d
 
     def on_frame(self, msg):
-        self.frames.put(msg)
-        self.expect(msg["seq"])
+        if msg["frame"] and msg.get("camera") is not None:
+            self.frames.put(msg)
+            self.expect(msg["seq"])
+        else:
+            self.reject(f"event {msg['seq']} under a frame tag carries no camera frame")
 
     def on_beliefs(self, msg):
         self.beliefs.put(msg)
@@ -48,13 +53,15 @@ class PerceptionService(Service):
         return self.frames.get(seq) is not None and self.prior(seq) is not None
 
     def run(self, seq):
-        frame, prior = self.frames.pop(seq), self.prior(seq)
+        ev, prior = self.frames.pop(seq), self.prior(seq)
+        frame = ev["camera"]
         means = {b["id"]: b["particles"].mean(axis=0) for b in prior["landmarks"]}
         dets = [(d["landmark"], d["kind"], d["u"], d["v"]) for d in frame["detections"]]
         obs = perceive(self.robot, self.params, frame["pan"], frame["tilt"], np.asarray(frame["fixation"]),
                        dets, means, self.rng, fov=tuple(frame["fov"]), known=self.seen)
         self.seen.update(o.landmark for o in obs)
-        self.send(keys.observations(self.trial), "observations", seq=seq, t=frame["t"],
+        event = {k: v for k, v in ev.items() if k not in ("v", "type", "camera")}
+        self.send(keys.observations(self.trial), "observations", seq=seq, t=ev["t"], event=event,
                   fixation=list(frame["fixation"]), observations=[
                       {"landmark": o.landmark, "kind": o.kind, "omega": [float(v) for v in o.omega],
                        "geometry": [float(v) for v in o.geometry], "new": bool(o.new)} for o in obs])

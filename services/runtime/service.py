@@ -7,6 +7,7 @@ handler is a bug or a broken invariant: it is reported as fatal, which fails the
 """
 from __future__ import annotations
 
+import bisect
 import traceback
 from typing import Callable
 
@@ -74,7 +75,7 @@ class Service:
     # -- 'at least seq N' work (DESIGN 2.2) ---------------------------------------------
     def expect(self, seq: int):
         """Queue the work of event `seq`; it runs, in seq order, once `ready(seq)` holds."""
-        self._pending.append(seq)
+        bisect.insort(self._pending, seq)
         self.catch_up()
 
     def catch_up(self):
