@@ -8,12 +8,19 @@ answers: memory/query?seq=N -> the beliefs once seq >= N is applied, else an err
 """
 from __future__ import annotations
 
+import numpy as np
+
 from protocol import keys
 from protocol.codec import encode
 from protocol.messages import make
 from services.memory.visual_memory import VisualMemory
 from services.perception.observation_model import default_model
 from services.runtime.service import SeqBuffer, Service
+
+
+# The filters run in float64; their particles travel as float32 (resolution 0.06 um at 1 m):
+# half the bytes of the largest message, which each acting arm and the gaze decode per event.
+WIRE_DTYPE = np.float32
 
 
 class MemoryService(Service):
@@ -78,6 +85,6 @@ class MemoryService(Service):
             self.vm.observe(t, ob["observations"])
         self.last = make("beliefs", seq=ev["seq"], t=t, frame=ev["frame"], acting=list(ev["acting"]),
                          arm_results=list(ev["arm_results"]), landmarks=[
-            {"id": lm.id, "kind": lm.kind, "particles": lm.particles, "last_seen": lm.last_seen}
+            {"id": lm.id, "kind": lm.kind, "particles": lm.particles.astype(WIRE_DTYPE), "last_seen": lm.last_seen}
             for lm in self.vm.landmarks.values()])
         self.bus.publish(keys.beliefs(self.trial, keys.event_tag(ev["frame"], ev["acting"])), encode(self.last))
