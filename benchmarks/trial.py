@@ -63,7 +63,8 @@ def main():
     print(f"zenoh : {med(zen):.3f} s wall per trial as the sim measures it ({', '.join(f'{x:.2f}' for x in zen)}); "
           f"{med(total):.3f} s with assignment and collection; router + 6 workers start-up {startup:.2f} s once")
     print(f"ratio zenoh/local: {med(ratios):.2f} (median of per-pair ratios, range {min(ratios):.2f}-{max(ratios):.2f}); "
-          f"{med(t / l for t, l in zip(total, local)):.2f} with assignment")
+          f"{med(t / l for t, l in zip(total, local)):.2f} with assignment; "
+          f"{min(zen) / min(local):.2f} fastest/fastest")
 
 
 if __name__ == "__main__":

@@ -56,7 +56,7 @@ def build_parser() -> Parser:
     sv.add_argument("--connect", default="tcp/127.0.0.1:7447", help="router endpoint")
     sv.add_argument("--id", default=None, help="worker id (default: kind-host-pid)")
     sv.add_argument("--lease-ms", type=int, default=3000, help="Zenoh lease: how soon a frozen worker is seen gone")
-    sv.add_argument("--cpu", type=int, default=None, help="run on this CPU only (the local cluster puts a trial's processes on one core)")
+    sv.add_argument("--cpu", type=int, default=None, help="run on this CPU only, as a batch task (the local cluster puts a trial's processes on one core)")
 
     r = sub.add_parser("router", formatter_class=_fmt, help="run a Zenoh router",
                        description="A Zenoh router (the same Zenoh runtime in router mode).")
@@ -95,11 +95,17 @@ def main(argv=None) -> int:
 
 
 def _pin(cpu: int):
-    """Keep this process (and the threads it will start) on one CPU."""
+    """Keep this process (and the threads it will start) on one CPU, as a batch task.
+
+    The processes of a trial pass one message along at a time; on a shared core, SCHED_BATCH
+    keeps a woken receiver from preempting the sender while it finishes its handler, which
+    saves a switch per hop (measured: 2700 -> 560 preemptions per 300 s trial, docs/results.md)."""
     allowed = sorted(os.sched_getaffinity(0))
     if cpu not in allowed:
         raise UsageError(f"--cpu {cpu} is not one of the CPUs this process may use ({', '.join(map(str, allowed))})")
     os.sched_setaffinity(0, {cpu})
+    if hasattr(os, "SCHED_BATCH"):
+        os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
 
 
 def _run(args) -> int:

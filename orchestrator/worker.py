@@ -68,7 +68,7 @@ def serve(kind: str, connect: str, worker_id: str | None = None, lease_ms: int =
         token = session.liveliness().declare_token(keys.worker_token(kind, wid))
         try:
             while not stop["flag"]:
-                bus.pump(0.1)
+                bus.pump(0.5)        # idle wake-ups are rare: messages are handled on Zenoh threads
                 svc = current.get("service")
                 if svc is not None and hasattr(svc, "check_timeout"):
                     with bus.lock:
@@ -88,5 +88,5 @@ def run_router(listen: str, seconds: float | None = None):
     with zenoh.open(zenoh_config(listen=listen, mode="router")):
         t0 = time.monotonic()
         while not stop["flag"] and (seconds is None or time.monotonic() - t0 < seconds):
-            time.sleep(0.1)
+            time.sleep(0.5)
     return 0
