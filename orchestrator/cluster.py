@@ -44,6 +44,9 @@ class LocalCluster:
         # otherwise spin against the one process that is working
         env = dict(os.environ, PYTHONWARNINGS="ignore", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
                    MKL_NUM_THREADS="1")
+        # one Zenoh receive thread per process (the handlers run on it): no hand-offs between
+        # two receive workers; 20% fewer context switches per trial (docs/results.md)
+        env.setdefault("ZENOH_RUNTIME", "(rx: (worker_threads: 1))")
         if self.cpu == "auto":
             self.cpu = max(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
         pin = () if self.cpu is None else ("--cpu", str(int(self.cpu)))   # each child pins itself at start
