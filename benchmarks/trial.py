@@ -28,7 +28,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--strategy", default="roundrobin")
     ap.add_argument("--duration", type=float, default=300.0)
-    ap.add_argument("--repeat", type=int, default=7)
+    ap.add_argument("--repeat", type=int, default=15, help="local/zenoh pairs (the host is noisy: medians need many)")
     a = ap.parse_args()
     cfg = TrialConfig(strategy=a.strategy, seed=1, duration_s=a.duration)
 
