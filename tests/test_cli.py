@@ -56,3 +56,10 @@ def test_learn_qtable_and_om_write_versioned_files(tmp_path):
     assert m.n_bins == 405 and m.meta["range_mode"] == "support_plane"
     p = gazelab("learn", "qtable", "--episodes", "0")
     assert p.returncode == 2
+
+
+@pytest.mark.parametrize("args", [["serve", "sim", "--cpu", "999"], ["router", "--cpu", "999"],
+                                  ["serve", "juggler"]])
+def test_bad_worker_arguments_exit_2_with_one_line(args):
+    p = gazelab(*args)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr

@@ -1,5 +1,6 @@
 """Whole trials: determinism, scoring, gaze feeding the arms, bad input, lost services."""
 import json
+import os
 import signal
 import sqlite3
 import subprocess
@@ -166,6 +167,10 @@ def test_killed_service_fails_the_trial_with_a_clear_error_within_seconds():
         with zenoh.open(zenoh_config(connect=cluster.endpoint, lease_ms=1000)) as session:
             bus = ZenohBus(session)
             wait_for_workers(session, cluster.workers, 60, cluster)
+            if hasattr(os, "sched_getaffinity"):      # a trial's processes share one core, as batch tasks
+                for name, proc in cluster.procs.items():
+                    assert os.sched_getaffinity(proc.pid) == {cluster.cpu}, name
+                    assert os.sched_getscheduler(proc.pid) == os.SCHED_BATCH, name
             out = {}
 
             def run():
@@ -188,6 +193,23 @@ def test_killed_service_fails_the_trial_with_a_clear_error_within_seconds():
     assert s["status"] == "failed"
     assert "memory" in s["error"]
     assert elapsed < 10
+
+
+@pytest.mark.parametrize("strategy, range_mode", [("roundrobin", "support_plane"), ("rug", "belief")])
+def test_each_service_subscribes_only_to_what_it_reads(strategy, range_mode):
+    from orchestrator.services import ROLES, build
+    from services.runtime.bus import LocalBus
+
+    cfg = TrialConfig(strategy=strategy, seed=1, range_mode=range_mode)
+    subs = {role: set(build(role, "ts", cfg, LocalBus()).inputs()) for role in ROLES}
+    topics = {role: {"/".join(k.split("/")[2:4]) for k in ks} for role, ks in subs.items()}
+    assert topics["memory"] == {"sim/event", "perception/observations"}
+    assert topics["perception"] == ({"sim/event", "memory/beliefs"} if range_mode == "belief" else {"sim/event"})
+    assert topics["arm-left"] == topics["arm-right"] == {"memory/beliefs"}
+    reads_arms = strategy == "rug"
+    assert topics["gaze"] == ({"memory/beliefs", "arm/left", "arm/right"} if reads_arms else {"memory/beliefs"})
+    assert keys.sim_event("ts", keys.arm_event_tags()) in subs["memory"]          # frames come via perception
+    assert keys.sim_event("ts", keys.frame_tags()) in subs["perception"]
 
 
 def test_memory_answers_belief_queries_consistent_with_a_seq():
