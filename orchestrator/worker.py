@@ -7,6 +7,7 @@ never sees two messages at once. SIGTERM closes the session cleanly.
 """
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import socket
@@ -28,6 +29,12 @@ def serve(kind: str, connect: str, worker_id: str | None = None, lease_ms: int =
     import zenoh
 
     wid = worker_id or default_worker_id(kind)
+    # Few cycles are made while serving (messages are plain maps and arrays, freed by reference
+    # counting), but every decoded message counts towards a collection: at the default threshold
+    # the sim ran ~15 young and 1 older collection per 300 s trial (~10 ms), the others 1-2.
+    # Startup objects are frozen out of the collector and young collections are rarer.
+    gc.freeze()
+    gc.set_threshold(50_000, 20, 20)
     stop = {"flag": False}
     signal.signal(signal.SIGTERM, lambda *_: stop.__setitem__("flag", True))
     signal.signal(signal.SIGINT, lambda *_: stop.__setitem__("flag", True))
