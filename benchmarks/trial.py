@@ -6,11 +6,12 @@ host's speed drifting during the run weighs on both alike; the ratio reported is
 the per-pair ratios. `trial` is the trial itself (start command to summary) as the sim
 measures it; the Zenoh cluster (router + six worker processes) is started once, as a sweep does,
 and its start-up is printed apart.
-Run: .venv/bin/python benchmarks/trial.py [--strategy roundrobin] [--repeat 7]
+Run: .venv/bin/python benchmarks/trial.py [--strategy roundrobin] [--repeat 15]
 """
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -22,6 +23,19 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from protocol.config import TrialConfig  # noqa: E402
 from orchestrator.trial import run_local, run_on_workers, wait_for_workers  # noqa: E402
+
+
+def process_cpu(pids) -> float | None:
+    """user + system CPU seconds of these processes so far (Linux /proc), or None."""
+    try:
+        tck = os.sysconf("SC_CLK_TCK")
+        total = 0
+        for pid in pids:
+            f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+            total += int(f[11]) + int(f[12])
+        return total / tck
+    except (OSError, ValueError, IndexError):
+        return None
 
 
 def main():
@@ -45,14 +59,19 @@ def main():
             wait_for_workers(session, cluster.workers, 60, cluster)
             startup = time.perf_counter() - t_up
             run_on_workers(session, bus, cluster.workers, TrialConfig(strategy=a.strategy, seed=99, duration_s=10))
-            local, zen, total = [], [], []
+            local, zen, total, cpu_local, cpu_zen = [], [], [], [], []
+            pids = [p.pid for p in cluster.procs.values()]
             for _ in range(a.repeat):
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 rl = run_local(cfg)
                 local.append(time.perf_counter() - t0)
-                t0 = time.perf_counter()
+                cpu_local.append(time.process_time() - c0)
+                t0, c0 = time.perf_counter(), process_cpu(pids)
                 rz = run_on_workers(session, bus, cluster.workers, cfg)
                 total.append(time.perf_counter() - t0)
+                c1 = process_cpu(pids)
+                if c0 is not None and c1 is not None:
+                    cpu_zen.append(c1 - c0)
                 zen.append(rz.summary["wall_s"])
                 assert rz.summary["status"] == "completed", rz.summary
                 assert rz.summary["objects_placed"] == rl.summary["objects_placed"]
@@ -65,6 +84,9 @@ def main():
     print(f"ratio zenoh/local: {med(ratios):.2f} (median of per-pair ratios, range {min(ratios):.2f}-{max(ratios):.2f}); "
           f"{med(t / l for t, l in zip(total, local)):.2f} with assignment; "
           f"{min(zen) / min(local):.2f} fastest/fastest")
+    if cpu_zen:
+        print(f"cpu   : {med(cpu_zen):.3f} s of CPU for the router and six workers per trial, {med(cpu_local):.3f} s "
+              f"for the local trial's process; ratio {med(cpu_zen) / med(cpu_local):.2f} (steadier than wall time here)")
 
 
 if __name__ == "__main__":
