@@ -143,7 +143,9 @@ CAMERA = mapping({"pan": number(), "tilt": number(), "fixation": vector(3), "fov
                   "detections": listof(DETECTION)})
 EVENT_FIELDS = {"seq": integer(), "t": number(0.0), "kind": text(("start", "frame", "arm", "end")),
                 "acting": listof(text(ARMS), 2), "arm_results": listof(ARM_RESULT, 2),
-                "world": listof(WORLD_EVENT), "frame": boolean}
+                "world": listof(WORLD_EVENT), "frame": boolean,
+                # per arm, the seq of the last arm_command the sim has applied (-1: none yet)
+                "commands": mapping({a: integer(-1) for a in ARMS})}
 
 LOG_RECORD = mapping({"seq": integer(), "t": number(0.0), "source": text(), "kind": text(), "data": anymap})
 
@@ -164,6 +166,7 @@ SCHEMAS: dict[str, Check] = {
                              "observations": listof(OBSERVATION), "event": mapping(EVENT_FIELDS)}),
     "beliefs": mapping({**_HEAD, "seq": integer(), "t": number(0.0), "frame": boolean,
                         "acting": listof(text(ARMS), 2), "arm_results": listof(ARM_RESULT, 2),
+                        "commands": EVENT_FIELDS["commands"],
                         "landmarks": listof(BELIEF)}),
     "arm_command": mapping({**_HEAD, "seq": integer(), "arm": text(ARMS), "action": text(ACTIONS),
                             "landmark": optional(text()), "target": optional(vector(2)),

@@ -80,3 +80,39 @@ def test_models_are_seeded_and_handle_empty_memory(name):
     a = make_strategy(name, np.random.default_rng(7), **kw).choose(inp)
     b = make_strategy(name, np.random.default_rng(7), **kw).choose(inp)
     assert a == b
+
+
+def test_the_gaze_reads_each_arms_last_applied_command_and_waits_for_it():
+    """A model plans with every arm's latest command the sim applied, whichever event it came
+    with; if that command has not arrived yet, the gaze waits for it (order across services
+    is not guaranteed)."""
+    from protocol import keys
+    from protocol.codec import decode, encode
+    from protocol.config import TrialConfig
+    from protocol.messages import make
+    from services.gaze.service import GazeService
+    from services.runtime.bus import LocalBus
+
+    bus = LocalBus()
+    gaze = GazeService("tg", TrialConfig(strategy="rug", seed=1), bus)
+    seen = []
+    gaze.strategy.choose = lambda inp: (seen.append(dict(inp.arms)), type("C", (), {"landmark": None})())[1]
+    gaze.attach()
+    answers = []
+    bus.subscribe(keys.gaze_command("tg"), lambda k, p: answers.append(decode(p)))
+
+    def command(seq, arm, action):
+        return encode(make("arm_command", seq=seq, arm=arm, action=action, landmark=None, target=None,
+                           state={"armPosition": "onTable", "handStatus": "empty", "tableStatus": "empty"},
+                           values={}, hand_target=None, at_object=None, held=None))
+    beliefs = make("beliefs", seq=5, t=10.0, frame=True, acting=[], arm_results=[],
+                   commands={"left": 3, "right": -1}, landmarks=[])
+    bus.publish(keys.arm_command("tg", "left"), command(1, "left", "moveToTable"))
+    bus.publish(keys.beliefs("tg", keys.event_tag(True, [])), encode(beliefs))
+    bus.drain()
+    assert answers == []                          # the left arm's command 3 has not come yet
+    bus.publish(keys.arm_command("tg", "left"), command(3, "left", "graspObject"))
+    bus.drain()
+    assert [a["seq"] for a in answers] == [5]
+    assert seen[-1]["left"]["seq"] == 3 and seen[-1]["left"]["action"] == "graspObject"
+    assert "right" not in seen[-1]

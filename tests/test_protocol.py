@@ -10,7 +10,7 @@ from protocol.messages import InvalidMessage, make, validate
 
 
 def beliefs_msg(**over):
-    m = make("beliefs", seq=3, t=1.5, frame=True, acting=["left"], arm_results=[], landmarks=[
+    m = make("beliefs", seq=3, t=1.5, frame=True, acting=["left"], arm_results=[], commands={"left": 2, "right": -1}, landmarks=[
         {"id": "obj-1", "kind": "object", "particles": np.arange(10.0).reshape(5, 2), "last_seen": 1.0}])
     m.update(over)
     return m

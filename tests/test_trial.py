@@ -224,7 +224,8 @@ def test_memory_answers_belief_queries_consistent_with_a_seq():
     q = keys.belief_query("tq")
     assert "not yet applied" in decode(bus.query(q, {"seq": 0}))["error"]
     # a frame event reaches memory inside perception's observations
-    event = dict(seq=0, t=0.0, kind="frame", acting=[], arm_results=[], world=[], frame=True)
+    event = dict(seq=0, t=0.0, kind="frame", acting=[], arm_results=[], world=[], frame=True,
+                 commands={"left": -1, "right": -1})
     bus.publish(keys.observations("tq"), encode(make("observations", seq=0, t=0.0, fixation=[0.45, 0.0, 0.02], event=event,
         observations=[{"landmark": "obj-1", "kind": "object", "omega": [0.45, 0.1],
                        "geometry": [134.0, 0.0, 0.0, 0.0, 0.6], "new": True}])))

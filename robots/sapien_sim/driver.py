@@ -40,6 +40,7 @@ class SimService(Service):
         self.answers: dict[str, dict] = {}
         self.arm_due: dict[str, float] = {}            # arm -> completion time of its action
         self.idle: set[str] = set()
+        self.applied = {a: -1 for a in ARMS}            # arm -> seq of its last command applied
         self.fixation_due: float | None = None
         self.fixation: dict | None = None               # the fixation under way: landmark, target, pan, tilt
         self.next_spawn = self.config.spawn_interval_s
@@ -104,6 +105,7 @@ class SimService(Service):
     def apply_arm(self, msg):
         arm = msg["arm"]
         action = msg["action"]
+        self.applied[arm] = msg["seq"]
         if action == "noAction":
             self.idle.add(arm)
             return
@@ -194,6 +196,7 @@ class SimService(Service):
             camera = self.camera_frame()
         self.send(keys.sim_event(self.trial, keys.event_tag(frame, acting)), "event", seq=self.seq, t=self.t, kind=kind,
                   acting=list(acting), arm_results=list(arm_results), world=self.world_events, frame=frame,
+                  commands=dict(self.applied),
                   camera=camera)
         self.world_events = []
         if frame and not acting:

@@ -24,7 +24,7 @@ class GazeService(Service):
         super().__init__(*a, **kw)
         self.strategy = make_strategy(self.config.strategy, self.rng, robot=self.robot, config=self.config)
         self.beliefs = SeqBuffer(keep=64)
-        self.commands = {arm: SeqBuffer(keep=8) for arm in ARMS}
+        self.commands = {arm: SeqBuffer(keep=64) for arm in ARMS}
         self.arm_state: dict[str, dict] = {}
 
     def inputs(self):
@@ -44,16 +44,23 @@ class GazeService(Service):
         self.commands[msg["arm"]].put(msg)
         self.catch_up()
 
+    def arm_seqs(self, bel) -> dict[str, int]:
+        """The arm_command each arm's state comes from at event n: the one it answers n with if
+        it acts at n, else the last one the sim applied (messages from different services may
+        arrive in any order, so the gaze waits for exactly these)."""
+        return {a: bel["seq"] if a in bel["acting"] else bel["commands"][a] for a in ARMS}
+
     def ready(self, seq):
         bel = self.beliefs.get(seq)
-        return bel is not None and (not self.strategy.reads_arms
-                                    or all(self.commands[a].get(seq) is not None for a in bel["acting"]))
+        return bel is not None and (not self.strategy.reads_arms or all(
+            s < 0 or self.commands[a].get(s) is not None for a, s in self.arm_seqs(bel).items()))
 
     def run(self, seq):
         bel = self.beliefs.pop(seq)
         if self.strategy.reads_arms:
-            for a in bel["acting"]:
-                self.arm_state[a] = self.commands[a].get(seq)
+            for a, s in self.arm_seqs(bel).items():
+                if s >= 0:
+                    self.arm_state[a] = self.commands[a].get(s)
         self.decide(bel)
 
     def decide(self, bel):

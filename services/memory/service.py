@@ -84,7 +84,7 @@ class MemoryService(Service):
         if ob is not None:
             self.vm.observe(t, ob["observations"])
         self.last = make("beliefs", seq=ev["seq"], t=t, frame=ev["frame"], acting=list(ev["acting"]),
-                         arm_results=list(ev["arm_results"]), landmarks=[
+                         arm_results=list(ev["arm_results"]), commands=dict(ev["commands"]), landmarks=[
             {"id": lm.id, "kind": lm.kind, "particles": lm.particles.astype(WIRE_DTYPE), "last_seen": lm.last_seen}
             for lm in self.vm.landmarks.values()])
         self.bus.publish(keys.beliefs(self.trial, keys.event_tag(ev["frame"], ev["acting"])), encode(self.last))
