@@ -37,6 +37,9 @@ def build_parser() -> Parser:
     t.add_argument("--fov", default="60x40", help="field of view HxV, degrees (Sec. 4.3)")
     t.add_argument("--seed", type=int, default=1, help="trial seed: the same seed gives the same trial")
     t.add_argument("--duration", type=float, default=300.0, help="simulated seconds")
+    t.add_argument("--range-mode", choices=("support_plane", "belief"), default="support_plane",
+                   help="perception's range to a landmark: where the viewing ray meets its believed height, or "
+                        "the distance to its belief mean (Sec. 3.4.1's wording; see docs/choices.md)")
     t.add_argument("--transport", choices=("local", "zenoh"), default="local",
                    help="local: all services in this process; zenoh: each its own process via a router")
     t.add_argument("--db", default="results.db", help="SQLite results store")

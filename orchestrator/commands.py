@@ -11,7 +11,8 @@ from protocol.config import ConfigError, TrialConfig, parse_fov
 
 def _config(args, **over) -> TrialConfig:
     return TrialConfig(task=args.task, strategy=args.strategy, threshold_cm=args.threshold, noise=args.noise,
-                       fov=parse_fov(args.fov), seed=args.seed, duration_s=args.duration, **over)
+                       fov=parse_fov(args.fov), seed=args.seed, duration_s=args.duration,
+                       range_mode=getattr(args, "range_mode", "support_plane"), **over)
 
 
 def cmd_trial(args) -> int:

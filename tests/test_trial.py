@@ -114,6 +114,7 @@ def gazelab(*args, cwd=None):
     (["--duration", "0"], "duration"),
     (["--duration", "-5"], "duration"),
     (["--seed", "abc"], "invalid int"),
+    (["--range-mode", "sonar"], "range-mode"),
 ])
 def test_bad_trial_arguments_exit_2_with_one_line_and_store_nothing(tmp_path, args, why):
     db = tmp_path / "r.db"
@@ -144,6 +145,14 @@ def test_cli_trial_stores_summary_and_events(tmp_path):
     n = con.execute("SELECT count(*) FROM events WHERE trial_id=? AND kind='fixation'", (s["trial_id"],)).fetchone()[0]
     assert n == s["fixations"]
     assert con.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+
+
+def test_cli_trial_takes_the_papers_belief_range(tmp_path):
+    db = tmp_path / "r.db"
+    p = gazelab("trial", "--range-mode", "belief", "--duration", "20", "--db", str(db), "--json")
+    assert p.returncode == 0, p.stderr
+    cfg = json.loads(sqlite3.connect(db).execute("SELECT config FROM trials").fetchone()[0])
+    assert cfg["range_mode"] == "belief"
 
 
 @pytest.mark.slow
