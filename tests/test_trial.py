@@ -156,8 +156,9 @@ def test_cli_trial_takes_the_papers_belief_range(tmp_path):
 
 
 @pytest.mark.slow
-def test_zenoh_processes_give_the_same_trial_as_one_process():
-    cfg = TrialConfig(strategy="roundrobin", seed=7, duration_s=120)
+@pytest.mark.parametrize("strategy", ["roundrobin", "rug"])     # rug: the gaze also waits for arm commands
+def test_zenoh_processes_give_the_same_trial_as_one_process(strategy):
+    cfg = TrialConfig(strategy=strategy, seed=7, duration_s=120)
     a = run_local(cfg)
     b = run_zenoh(cfg)
     assert b.transport == "zenoh" and b.summary["status"] == "completed", b.summary
