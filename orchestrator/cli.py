@@ -107,8 +107,10 @@ def _pin(cpu: int):
     if cpu not in allowed:
         raise UsageError(f"--cpu {cpu} is not one of the CPUs this process may use ({', '.join(map(str, allowed))})")
     os.sched_setaffinity(0, {cpu})
-    if hasattr(os, "SCHED_BATCH"):
+    try:
         os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
+    except (AttributeError, OSError):      # not Linux, or a sandbox that forbids it: pinned only
+        pass
 
 
 def _run(args) -> int:
