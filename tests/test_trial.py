@@ -266,3 +266,23 @@ def test_stepping_physics_ahead_while_the_gaze_answers_changes_nothing(monkeypat
     monkeypatch.setattr(SimService, "prestep", lambda self: None)
     plain = run_local(cfg)
     assert comparable(ahead) == comparable(plain)
+
+
+def test_memory_reports_a_repeated_event_and_goes_on(monkeypatch):
+    from services.runtime import bus as busmod
+
+    clean = run_local(TrialConfig(strategy="roundrobin", seed=2, duration_s=60))
+
+    original = busmod.LocalBus.publish
+    sent = {"n": 0}
+
+    def publish(self, key, payload):
+        original(self, key, payload)
+        if "/sim/event/arm" in key and sent["n"] < 2:
+            sent["n"] += 1
+            original(self, key, payload)                 # the same arm event once more
+    monkeypatch.setattr(busmod.LocalBus, "publish", publish)
+    res = run_local(TrialConfig(strategy="roundrobin", seed=2, duration_s=60))
+    assert res.summary["status"] == "completed", res.summary
+    assert sum("came twice" in e["error"] for e in res.errors if e["service"] == "memory") == 2
+    assert comparable(res) == comparable(clean)           # the repeat changed nothing

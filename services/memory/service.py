@@ -59,14 +59,24 @@ class MemoryService(Service):
     def on_event(self, msg):
         if msg["frame"]:
             self.reject(f"event {msg['seq']} under an arm tag is a frame event")
-            return
-        self.events.put(msg)
-        self.expect(msg["seq"])          # events come in seq order: the sim sends n+1 after n is answered
+        elif self._fresh(msg["seq"]):
+            self.events.put(msg)
+            self.expect(msg["seq"])      # events come in seq order: the sim sends n+1 after n is answered
 
     def on_observations(self, msg):
-        self.obs.put(msg)
-        self.events.put(msg["event"])
-        self.expect(msg["seq"])
+        if msg["event"]["seq"] != msg["seq"]:
+            self.reject(f"observations {msg['seq']} carry event {msg['event']['seq']}")
+        elif self._fresh(msg["seq"]):
+            self.obs.put(msg)
+            self.events.put(msg["event"])
+            self.expect(msg["seq"])
+
+    def _fresh(self, seq: int) -> bool:
+        """An event memory has not had yet; a repeat is reported and dropped."""
+        if seq <= self.applied or self.events.get(seq) is not None:
+            self.reject(f"event {seq} came twice (memory is at seq {self.applied})")
+            return False
+        return True
 
     def ready(self, seq):
         return seq == self.applied + 1
