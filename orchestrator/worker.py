@@ -2,8 +2,9 @@
 token gazelab/@workers/<kind>/<id>, and runs one trial service at a time as assigned.
 
 The orchestrator assigns it (role + trial config) on .../assign and releases it when the trial
-ends. One thread runs every handler (messages are queued from Zenoh's threads), so a service
-never sees two messages at once. SIGTERM closes the session cleanly.
+ends. The service's messages are handled on the Zenoh thread that received them, under the
+bus's lock, so a service never sees two messages at once; assignments go through the queue
+that the main loop pumps. SIGTERM closes the session cleanly.
 """
 from __future__ import annotations
 

@@ -146,6 +146,8 @@ EVENT_FIELDS = {"seq": integer(), "t": number(0.0), "kind": text(("start", "fram
                 "world": listof(WORLD_EVENT), "frame": boolean,
                 # per arm, the seq of the last arm_command the sim has applied (-1: none yet)
                 "commands": mapping({a: integer(-1) for a in ARMS})}
+# what beliefs repeat of the event they answer (who acts, the arms' results, their commands)
+BELIEF_ECHO = ("frame", "acting", "arm_results", "commands")
 
 LOG_RECORD = mapping({"seq": integer(), "t": number(0.0), "source": text(), "kind": text(), "data": anymap})
 
@@ -164,10 +166,8 @@ SCHEMAS: dict[str, Check] = {
     # perception, memory, arms, gaze
     "observations": mapping({**_HEAD, "seq": integer(), "t": number(0.0), "fixation": vector(3),
                              "observations": listof(OBSERVATION), "event": mapping(EVENT_FIELDS)}),
-    "beliefs": mapping({**_HEAD, "seq": integer(), "t": number(0.0), "frame": boolean,
-                        "acting": listof(text(ARMS), 2), "arm_results": listof(ARM_RESULT, 2),
-                        "commands": EVENT_FIELDS["commands"],
-                        "landmarks": listof(BELIEF)}),
+    "beliefs": mapping({**_HEAD, "seq": integer(), "t": number(0.0),
+                        **{k: EVENT_FIELDS[k] for k in BELIEF_ECHO}, "landmarks": listof(BELIEF)}),
     "arm_command": mapping({**_HEAD, "seq": integer(), "arm": text(ARMS), "action": text(ACTIONS),
                             "landmark": optional(text()), "target": optional(vector(2)),
                             "state": mapping({"armPosition": text(ARM_POSITIONS), "handStatus": text(HAND_STATUS),

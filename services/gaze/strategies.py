@@ -30,7 +30,7 @@ class Choice:
 
 class Strategy:
     name = "strategy"
-    reads_arms = False          # True: choose() needs each acting arm's arm_command of the same event
+    reads_arms = False          # True: choose() reads each arm's latest applied arm_command
 
     def __init__(self, rng: np.random.Generator, **_):
         self.rng = rng

@@ -12,7 +12,7 @@ import numpy as np
 
 from protocol import keys
 from protocol.codec import encode
-from protocol.messages import make
+from protocol.messages import BELIEF_ECHO, make
 from services.memory.visual_memory import VisualMemory
 from services.perception.observation_model import default_model
 from services.runtime.service import SeqBuffer, Service
@@ -93,8 +93,7 @@ class MemoryService(Service):
                 self.vm.remove(w["landmark"])
         if ob is not None:
             self.vm.observe(t, ob["observations"])
-        self.last = make("beliefs", seq=ev["seq"], t=t, frame=ev["frame"], acting=list(ev["acting"]),
-                         arm_results=list(ev["arm_results"]), commands=dict(ev["commands"]), landmarks=[
+        self.last = make("beliefs", seq=ev["seq"], t=t, **{k: ev[k] for k in BELIEF_ECHO}, landmarks=[
             {"id": lm.id, "kind": lm.kind, "particles": lm.particles.astype(WIRE_DTYPE), "last_seen": lm.last_seen}
             for lm in self.vm.landmarks.values()])
         self.bus.publish(keys.beliefs(self.trial, keys.event_tag(ev["frame"], ev["acting"])), encode(self.last))

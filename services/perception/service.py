@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from protocol import keys
+from protocol.messages import EVENT_FIELDS
 from services.perception.triangulation import PerceptionParams, perceive
 from services.runtime.service import SeqBuffer, Service
 
@@ -60,7 +61,7 @@ class PerceptionService(Service):
         obs = perceive(self.robot, self.params, frame["pan"], frame["tilt"], np.asarray(frame["fixation"]),
                        dets, means, self.rng, fov=tuple(frame["fov"]), known=self.seen)
         self.seen.update(o.landmark for o in obs)
-        event = {k: v for k, v in ev.items() if k not in ("v", "type", "camera")}
+        event = {k: ev[k] for k in EVENT_FIELDS}          # the event without its camera frame
         self.send(keys.observations(self.trial), "observations", seq=seq, t=ev["t"], event=event,
                   fixation=list(frame["fixation"]), observations=[
                       {"landmark": o.landmark, "kind": o.kind, "omega": [float(v) for v in o.omega],

@@ -2,8 +2,9 @@
 
 A bus moves bytes between keys. `subscribe(key, callback)` with callback(key, payload);
 `publish(key, payload)`. The local bus queues messages and delivers them in order when
-`drain()` runs; the Zenoh bus delivers from Zenoh's threads into a queue that the owning
-process's main loop drains, so every service handles one message at a time on one thread.
+`drain()` runs; the Zenoh bus delivers either into a queue that the owning process's main
+loop drains, or (`direct=True`) on the Zenoh thread that received the message, under a lock:
+either way every service handles one message at a time.
 """
 from __future__ import annotations
 
