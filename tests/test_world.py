@@ -163,3 +163,17 @@ def test_quiet_stretches_are_skipped_not_simulated():
     assert w.steps_simulated - sim < ROBOT.physics_rate_hz      # objects settle, then the clock just jumps
     assert w.steps_skipped > 90 * ROBOT.physics_rate_hz
     assert w.time == pytest.approx(100.5)
+
+
+def test_a_settled_object_is_checked_again_once_it_wakes():
+    """Sleeping objects are not re-checked every step (they cannot move); one that wakes is."""
+    import sapien
+    w, (oid,) = make_world()
+    w.advance(w.time + 2.0)
+    assert w._objects[oid].settled          # asleep on the table, found neither placed nor fallen
+    cid, c = next(iter(w.containers.items()))
+    o = w._objects[oid]
+    o.entity.set_pose(sapien.Pose([c[0], c[1], ROBOT.containers.size[2] + 0.03]))
+    o.body.wake_up()
+    events = w.advance(w.time + 3.0)
+    assert [(e["kind"], e["landmark"], e["container"]) for e in events] == [("placed", oid, cid)]

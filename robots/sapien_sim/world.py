@@ -58,12 +58,16 @@ class _Arm:
     held: str | None = None
     held_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
     held_q: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
+    target: tuple | None = None         # the last kinematic target set, and what the hand held then
+    target_held: str | None = None
 
 
 @dataclass
 class _Object:
     entity: sapien.Entity
     body: physx.PhysxRigidDynamicComponent
+    settled: bool = False   # asleep and found neither fallen nor in a container: a sleeping body
+                            # does not move, so it needs no new check until it wakes
 
 
 class World:
@@ -108,6 +112,7 @@ class World:
             physx.set_scene_config(before)
         self.scene = sapien.Scene([system])
         self.scene.set_timestep(self.dt)
+        self._physx = system            # stepped directly: Scene.step only calls it
         self._build_table()
         self.containers: dict[str, np.ndarray] = {}
         for side in ("left", "right"):
@@ -323,12 +328,14 @@ class World:
 
     # ---- physics -----------------------------------------------------------------------------
 
-    def _quiet(self) -> bool:
-        """Nothing moves: no hand on a path and every free object asleep."""
-        t = self._k * self.dt
-        if any(a.path.t_end > t or a.trigger is not None for a in self.arms.values()):
-            return False
-        held = self._held_ids()
+    def _busy_until(self) -> float:
+        """Until when some hand is on a path (inf while a trigger is pending)."""
+        if any(a.trigger is not None for a in self.arms.values()):
+            return math.inf
+        return max(a.path.t_end for a in self.arms.values())
+
+    def _quiet(self, held: set[str]) -> bool:
+        """Nothing moves: no hand on a path (checked by the caller) and every free object asleep."""
         return all(o.body.is_sleeping for oid, o in self._objects.items() if oid not in held)
 
     def _wake_near(self, a: _Arm, p) -> None:
@@ -350,17 +357,24 @@ class World:
             raise ValueError(f"advance({t_end}): the world is already at t = {self._clock}")
         events: list[dict] = []
         k_end = int(math.floor(t_end / self.dt + 1e-9))
+        arms = tuple(self.arms.values())
+        busy_until = self._busy_until()
+        held = self._held_ids()
         while self._k < k_end:
-            if self._quiet():
+            if self._k * self.dt >= busy_until and self._quiet(held):
                 self.steps_skipped += k_end - self._k
                 self._k = k_end
                 break
             t = (self._k + 1) * self.dt
-            for a in self.arms.values():
+            for a in arms:
                 if a.trigger is not None and a.trigger_t <= t:
-                    self._fire(a)
-            for a in self.arms.values():
+                    self._fire(a)       # a new path, and maybe a grasp or a release
+                    busy_until, held = self._busy_until(), self._held_ids()
+            for a in arms:
                 p = a.path.position(t)
+                if p == a.target and a.held == a.target_held:
+                    continue        # a hand that stays where it is needs no new target
+                a.target, a.target_held = p, a.held
                 a.body.set_kinematic_target(sapien.Pose(list(p)))
                 if p[2] < self.z_hover - 1e-6:
                     self._wake_near(a, p)
@@ -368,23 +382,25 @@ class World:
                     o = a.held_offset
                     self._objects[a.held].body.set_kinematic_target(
                         sapien.Pose([p[0] + o[0], p[1] + o[1], p[2] + o[2]], a.held_q))
-            self.scene.step()
+            self._physx.step()
             self._k += 1
             self.steps_simulated += 1
-            self._check_objects(t, events)
+            self._check_objects(t, events, held)
         self._clock = max(self._clock, float(t_end))
         return events
 
-    def _check_objects(self, t: float, events: list[dict]) -> None:
+    def _check_objects(self, t: float, events: list[dict], held: set[str]) -> None:
         """Remove objects that fell below fall_z or came to rest inside a container."""
-        held = self._held_ids()
         rim = self.robot.containers.size[2]
         for oid in [i for i in self._objects if i not in held]:
             o = self._objects[oid]
             if o.body.is_sleeping:
+                if o.settled:
+                    continue
                 p = o.entity.pose.p
                 resting = True
             else:
+                o.settled = False
                 p = o.entity.pose.p
                 if p[2] >= self.robot.fall_z and p[2] >= rim:
                     continue
@@ -395,6 +411,7 @@ class World:
             elif resting and p[2] < rim and (cid := self._over_container(p, outer=False)) is not None:
                 events.append({"t": t, "kind": "placed", "landmark": oid, "container": cid})
             else:
+                o.settled = o.body.is_sleeping
                 continue
             self.scene.remove_entity(o.entity)
             del self._objects[oid]
