@@ -18,7 +18,7 @@ from protocol import keys
 from protocol.codec import DecodeError, decode, encode
 from protocol.config import ConfigError, TrialConfig
 from protocol.messages import InvalidMessage, make, validate
-from services.runtime.bus import ZenohBus, zenoh_config
+from services.runtime.bus import WORKER_RUNTIME, ZenohBus, zenoh_config
 from orchestrator.services import KIND_OF_ROLE, build
 
 
@@ -36,6 +36,7 @@ def serve(kind: str, connect: str, worker_id: str | None = None, lease_ms: int =
     # Startup objects are frozen out of the collector and young collections are rarer.
     gc.freeze()
     gc.set_threshold(50_000, 20, 20)
+    os.environ.setdefault("ZENOH_RUNTIME", WORKER_RUNTIME)     # before the session starts Zenoh's runtimes
     stop = {"flag": False}
     signal.signal(signal.SIGTERM, lambda *_: stop.__setitem__("flag", True))
     signal.signal(signal.SIGINT, lambda *_: stop.__setitem__("flag", True))

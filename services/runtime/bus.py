@@ -16,6 +16,14 @@ from typing import Callable
 
 Callback = Callable[[str, bytes], None]
 
+# Zenoh's runtimes in a worker process (env ZENOH_RUNTIME, read when the session opens): one
+# tokio thread for all of them, so a message a handler publishes is written to the socket by
+# the thread that ran the handler, right after it, instead of waking a send thread. A worker
+# handles one message at a time anyway. Measured: 10-13% less CPU per Zenoh trial
+# (docs/results.md). A handler therefore must not wait on Zenoh I/O; none does.
+WORKER_RUNTIME = ("(rx: (worker_threads: 1), tx: (handover: rx), net: (handover: rx), "
+                  "acc: (handover: rx), app: (handover: rx))")
+
 
 def _pattern(key_expr: str) -> re.Pattern:
     """A Zenoh key expression as a regex: `**` any chunks, `*` one chunk, `$*` part of a chunk."""
