@@ -5,11 +5,13 @@ dtypes are allowed, so a payload can never make the decoder build arbitrary obje
 """
 from __future__ import annotations
 
+import math
+
 import msgpack
 import numpy as np
 
 NDARRAY_EXT = 1
-_ALLOWED = {"<f8", "<f4", "<i8", "<i4", "<u8", "<u4", "|u1", "|i1", "|b1", "<i2", "<u2"}
+_ALLOWED = {s: np.dtype(s) for s in ("<f8", "<f4", "<i8", "<i4", "<u8", "<u4", "|u1", "|i1", "|b1", "<i2", "<u2")}
 
 
 class DecodeError(ValueError):
@@ -34,12 +36,14 @@ def _ext_hook(code, data):
         dtype, shape, raw = msgpack.unpackb(data)
     except Exception as e:  # noqa: BLE001 - any failure here is a malformed payload
         raise DecodeError(f"malformed array extension: {e}") from None
-    if dtype not in _ALLOWED:
+    dt = _ALLOWED.get(dtype) if isinstance(dtype, str) else None
+    if dt is None:
         raise DecodeError(f"array dtype {dtype!r} not allowed")
     if not (isinstance(shape, list) and all(isinstance(s, int) and s >= 0 for s in shape)):
         raise DecodeError(f"bad array shape {shape!r}")
-    dt = np.dtype(dtype)
-    if int(np.prod(shape, dtype=np.int64)) * dt.itemsize != len(raw):
+    if not isinstance(raw, bytes):
+        raise DecodeError(f"array data must be bytes, got {type(raw).__name__}")
+    if math.prod(shape) * dt.itemsize != len(raw):
         raise DecodeError(f"array of shape {shape} and dtype {dtype} does not fit {len(raw)} bytes")
     return np.frombuffer(raw, dtype=dt).reshape(shape).copy()
 

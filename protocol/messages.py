@@ -25,11 +25,21 @@ class InvalidMessage(ValueError):
     """A payload that does not match its schema; str() says which field and why."""
 
 
-Check = Callable[[Any, str], None]
+Check = Callable[[Any, Any], None]
+# A check's second argument is where the value sits: the message type, or (parent, field name)
+# or (parent, list index). It is spelt out ("event.camera.detections[0].u") only on failure:
+# building the string for every field of every message cost more than the checks themselves.
 
 
-def _fail(path: str, why: str):
-    raise InvalidMessage(f"{path}: {why}")
+def _path(p) -> str:
+    if not isinstance(p, tuple):
+        return str(p)
+    parent, k = p
+    return f"{_path(parent)}[{k}]" if isinstance(k, int) else f"{_path(parent)}.{k}"
+
+
+def _fail(path, why: str):
+    raise InvalidMessage(f"{_path(path)}: {why}")
 
 
 def integer(lo: int | None = 0) -> Check:
@@ -73,11 +83,13 @@ def optional(inner: Check) -> Check:
 
 
 def vector(n: int) -> Check:
+    element = number()
+
     def check(x, p):
         if not isinstance(x, (list, tuple)) or len(x) != n:
             _fail(p, f"expected a list of {n} numbers")
         for i, v in enumerate(x):
-            number()(v, f"{p}[{i}]")
+            element(v, (p, i))
     return check
 
 
@@ -99,7 +111,7 @@ def listof(inner: Check, max_len: int = 10_000) -> Check:
         if len(x) > max_len:
             _fail(p, f"list longer than {max_len}")
         for i, v in enumerate(x):
-            inner(v, f"{p}[{i}]")
+            inner(v, (p, i))
     return check
 
 
@@ -111,8 +123,8 @@ def mapping(fields: dict[str, Check], extra: bool = False) -> Check:
             if k not in x:
                 if getattr(c, "optional", False):
                     continue
-                _fail(f"{p}.{k}", "missing")
-            c(x[k], f"{p}.{k}")
+                _fail((p, k), "missing")
+            c(x[k], (p, k))
         if not extra:
             unknown = set(x) - set(fields)
             if unknown:

@@ -34,6 +34,9 @@ def test_codec_round_trips_big_endian_arrays_as_values():
     msgpack.packb({"a": msgpack.ExtType(1, msgpack.packb(["<f8", [10], b"\0" * 8]))}),   # wrong size
     msgpack.packb({"a": msgpack.ExtType(1, msgpack.packb(["|O", [1], b"\0" * 8]))}),     # object dtype
     msgpack.packb({"a": msgpack.ExtType(9, b"zz")}),                                       # unknown ext
+    msgpack.packb({"a": msgpack.ExtType(1, msgpack.packb(["<f8", [1], "\0" * 8]))}),    # text, not bytes
+    msgpack.packb({"a": msgpack.ExtType(1, msgpack.packb(["<f8", [-1], b""]))}),         # negative axis
+    msgpack.packb({"a": msgpack.ExtType(1, msgpack.packb([8, [1], b"\0" * 8]))}),          # dtype not a string
 ])
 def test_decode_rejects_malformed_bytes(payload):
     with pytest.raises(DecodeError):
@@ -65,6 +68,13 @@ def test_missing_field_is_named():
     del m["t"]
     with pytest.raises(InvalidMessage, match=r"beliefs\.t: missing"):
         validate(m, "beliefs")
+
+
+def test_a_bad_field_deep_in_a_message_is_named_by_its_path():
+    m = beliefs_msg(landmarks=[{"id": "obj-1", "kind": "object", "particles": np.zeros((3, 2)), "last_seen": 0.0},
+                               {"id": "obj-2", "kind": "object", "particles": np.zeros((3, 2)), "last_seen": "x"}])
+    with pytest.raises(InvalidMessage, match=r"^beliefs\.landmarks\[1\]\.last_seen: expected a finite number"):
+        validate(decode(encode(m)), "beliefs")
 
 
 def test_keys_keep_trials_apart_and_refuse_wildcards():

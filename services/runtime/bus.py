@@ -112,6 +112,10 @@ def zenoh_config(connect: str | None = None, listen: str | None = None, mode: st
     if listen:
         conf.insert_json5("listen/endpoints", json.dumps([listen]))
     conf.insert_json5("scouting/multicast/enabled", "false")
+    # Zenoh 1.x moves every message over 3 KB through shared memory between processes of one
+    # host ("transport optimization"); for our messages (beliefs ~17 KB) that costs ~100 us
+    # more per hop than the plain TCP link (a two-process ring: 172 -> 80 us, docs/results.md)
+    conf.insert_json5("transport/shared_memory/enabled", "false")
     if lease_ms is not None:
         conf.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
         conf.insert_json5("transport/link/tx/keep_alive", "4")
