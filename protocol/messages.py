@@ -99,7 +99,7 @@ def array(ndim: int, last: int | None = None) -> Check:
             _fail(p, "expected a float array")
         if x.ndim != ndim or (last is not None and x.shape[-1] != last):
             _fail(p, f"expected an array of {ndim} axes{'' if last is None else f' ending in {last}'}, got shape {x.shape}")
-        if not np.all(np.isfinite(x)):
+        if not np.isfinite(x).all():
             _fail(p, "array holds non-finite values")
     return check
 
@@ -116,6 +116,8 @@ def listof(inner: Check, max_len: int = 10_000) -> Check:
 
 
 def mapping(fields: dict[str, Check], extra: bool = False) -> Check:
+    allowed = frozenset(fields)
+
     def check(x, p):
         if not isinstance(x, dict):
             _fail(p, f"expected a map, got {type(x).__name__}")
@@ -125,10 +127,9 @@ def mapping(fields: dict[str, Check], extra: bool = False) -> Check:
                     continue
                 _fail((p, k), "missing")
             c(x[k], (p, k))
-        if not extra:
-            unknown = set(x) - set(fields)
-            if unknown:
-                _fail(p, f"unknown field(s) {', '.join(sorted(map(str, unknown)))}")
+        if not extra and not x.keys() <= allowed:
+            unknown = set(x) - allowed
+            _fail(p, f"unknown field(s) {', '.join(sorted(map(str, unknown)))}")
     return check
 
 
