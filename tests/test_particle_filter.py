@@ -60,3 +60,18 @@ def test_spread_is_mean_distance_to_mean():
     parts = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
     assert pf.spread(parts) == 1.0
     assert np.allclose(pf.mean(parts), 0)
+
+
+def test_one_prior_broadcasts_over_many_imagined_observations():
+    """The gaze models pass one cloud per landmark (L, 1, J, 2) with weights (L, O, J): the same
+    draws as with the cloud copied O times, and each row resamples its own landmark's cloud."""
+    rng = np.random.default_rng(3)
+    clouds = rng.normal(size=(3, 50, 2)) + np.arange(3)[:, None, None] * 100.0    # landmarks far apart
+    w = rng.random((3, 4, 50))
+    w /= w.sum(-1, keepdims=True)
+    a = pf.resample(np.random.default_rng(9), clouds[:, None], w)
+    b = pf.resample(np.random.default_rng(9), np.repeat(clouds[:, None], 4, axis=1), w)
+    assert a.shape == (3, 4, 50, 2)
+    assert np.array_equal(a, b)
+    for landmark in range(3):
+        assert np.isin(a[landmark].reshape(-1, 2)[:, 0], clouds[landmark, :, 0]).all()

@@ -90,15 +90,18 @@ class ArmValue:
     def relevant(self, landmark: str) -> bool:
         return landmark in self.p_obj or landmark == self.view.container
 
-    def value(self, landmark: str | None = None, posterior: np.ndarray | None = None) -> np.ndarray:
+    def value(self, landmark: str | None = None, posterior: np.ndarray | None = None,
+              p_new: np.ndarray | None = None) -> np.ndarray:
         """max_a (1/J) Σ_j value(g^j, a); with `posterior` (O, J, 2) standing in for the landmark's
-        cloud, one value per imagined observation (O,) — the inner part of Eq. (4)."""
+        cloud, one value per imagined observation (O,) — the inner part of Eq. (4). `p_new` (O,)
+        is the posterior's success probability at its own mean, if the caller has it already."""
         shape = () if posterior is None else posterior.shape[:1]
         p_obj = {i: np.full(shape, p) for i, p in self.p_obj.items()}
         p_cont = None if self.p_cont is None else np.full(shape, self.p_cont)
         p_grasp = None if self.p_grasp is None else np.full(shape, self.p_grasp)
         if posterior is not None:
-            p_new = success_probability(posterior, pf.mean(posterior), self.threshold)       # (O,)
+            if p_new is None:
+                p_new = success_probability(posterior, pf.mean(posterior), self.threshold)   # (O,)
             if landmark in p_obj:
                 p_obj[landmark] = p_new
                 if landmark == self.view.grasp_target and p_grasp is not None:
@@ -142,7 +145,7 @@ class LookAhead(Strategy):
         bins = self.om.bins(geometry(head, centre, centre))                          # (L,) looking at it
         truth = clouds[np.arange(L)[:, None], self.rng.integers(J, size=(L, O))]     # (L, O, 2)
         omega = self.om.sample(self.rng, truth, np.repeat(bins[:, None], O, 1), 1, self.noise)[..., 0, :]
-        prior = np.broadcast_to(clouds[:, None], (L, O, J, 2))                       # (L, O, J, 2)
+        prior = clouds[:, None]                                                      # (L, 1, J, 2): one per landmark
         ob_bins = np.repeat(bins[:, None], O, 1)                                     # (L, O)
         loglik = self.om.log_likelihood(omega, prior, ob_bins, self.noise)            # (L, O, J)
         _, cov = self.om.density(ob_bins, self.noise)                                 # (L, O, 2, 2)
@@ -186,6 +189,7 @@ class RU(LookAhead):
             return Choice(None)
         ids, post = self.imagine(inp)
         clouds = {i: inp.landmarks[i] for i in ids}
+        p_new = success_probability(post, pf.mean(post), self.threshold)              # (L, O), both arms'
         best = (None, None, -np.inf)
         for v in self.views(inp):
             av = ArmValue(self.qtable, v, self.threshold, clouds)
@@ -193,7 +197,7 @@ class RU(LookAhead):
             for k, i in enumerate(ids):
                 if not av.relevant(i):
                     continue
-                predicted = float(av.value(i, post[k]).mean())                       # V_ms^{p_i}, Eq. (4)
+                predicted = float(av.value(i, post[k], p_new[k]).mean())             # V_ms^{p_i}, Eq. (4)
                 score = predicted - now if self.use_gain else predicted              # Eq. (7) or (5)
                 if score > best[2]:
                     best = (v.arm, i, score)

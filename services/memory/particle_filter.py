@@ -42,7 +42,9 @@ def normalised_weights(log_weights: np.ndarray) -> np.ndarray:
 def resample(rng: np.random.Generator, particles: np.ndarray, weights: np.ndarray) -> np.ndarray:
     """Multinomial resampling with replacement, batched over leading axes.
 
-    particles (..., J, 2), weights (..., J) summing to 1 -> (..., J, 2).
+    particles (..., J, 2), weights (..., J) summing to 1 -> (..., J, 2). The particles' leading
+    axes may be 1 where the weights' are not (one prior, many imagined observations): they
+    broadcast, so the prior is never copied per observation.
     """
     lead = weights.shape[:-1]
     j = weights.shape[-1]
@@ -54,10 +56,8 @@ def resample(rng: np.random.Generator, particles: np.ndarray, weights: np.ndarra
     # one searchsorted over all rows: offset row r's values by r so rows never mix
     offs = np.arange(rows)[:, None]
     idx = np.searchsorted((cdf + offs).ravel(), (u + offs).ravel(), side="right").reshape(rows, j) - offs * j
-    idx = np.minimum(idx, j - 1)
-    flat = particles.reshape(rows, j, 2)
-    out = np.take_along_axis(flat, idx[:, :, None], axis=1)
-    return out.reshape(*lead, j, 2)
+    idx = np.minimum(idx, j - 1).reshape(*lead, j, 1)
+    return np.take_along_axis(particles, idx, axis=-2)
 
 
 def jitter(rng: np.random.Generator, particles: np.ndarray, cov: np.ndarray) -> np.ndarray:
