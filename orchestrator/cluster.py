@@ -45,7 +45,7 @@ class LocalCluster:
         # otherwise spin against the one process that is working
         env = dict(os.environ, PYTHONWARNINGS="ignore", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
                    MKL_NUM_THREADS="1")
-        # one Zenoh thread per process, which also runs the handlers (bus.WORKER_RUNTIME)
+        # one Zenoh receive thread per process, which also runs the handlers (bus.WORKER_RUNTIME)
         env.setdefault("ZENOH_RUNTIME", WORKER_RUNTIME)
         if self.cpu == "auto":
             self.cpu = max(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None

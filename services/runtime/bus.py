@@ -17,12 +17,11 @@ from typing import Callable
 Callback = Callable[[str, bytes], None]
 
 # Zenoh's runtimes in a worker process (env ZENOH_RUNTIME, read when the session opens): one
-# tokio thread for all of them, so a message a handler publishes is written to the socket by
-# the thread that ran the handler, right after it, instead of waking a send thread. A worker
-# handles one message at a time anyway. Measured: 10-13% less CPU per Zenoh trial
-# (docs/results.md). A handler therefore must not wait on Zenoh I/O; none does.
-WORKER_RUNTIME = ("(rx: (worker_threads: 1), tx: (handover: rx), net: (handover: rx), "
-                  "acc: (handover: rx), app: (handover: rx))")
+# receive thread, which also runs the handlers, so no two receive workers hand messages to each
+# other. (Handing every runtime over to that one thread, so that a handler's answer is written by
+# it, measured within noise once the A/B was free of order bias, and a handler blocked on a full
+# send queue would then wait on itself: docs/results.md.)
+WORKER_RUNTIME = "(rx: (worker_threads: 1))"
 
 
 def _pattern(key_expr: str) -> re.Pattern:
@@ -113,8 +112,8 @@ def zenoh_config(connect: str | None = None, listen: str | None = None, mode: st
         conf.insert_json5("listen/endpoints", json.dumps([listen]))
     conf.insert_json5("scouting/multicast/enabled", "false")
     # Zenoh 1.x moves every message over 3 KB through shared memory between processes of one
-    # host ("transport optimization"); for our messages (beliefs ~17 KB) that costs ~100 us
-    # more per hop than the plain TCP link (a two-process ring: 172 -> 80 us, docs/results.md)
+    # host ("transport optimization"); for our messages (beliefs ~17 KB) that costs more per hop
+    # than the plain TCP link (benchmarks/hop.py, docs/results.md), and containers share no memory
     conf.insert_json5("transport/shared_memory/enabled", "false")
     if lease_ms is not None:
         conf.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
