@@ -18,9 +18,9 @@ Callback = Callable[[str, bytes], None]
 
 # Zenoh's runtimes in a worker process (env ZENOH_RUNTIME, read when the session opens): one
 # receive thread, which also runs the handlers, so no two receive workers hand messages to each
-# other. (Handing every runtime over to that one thread, so that a handler's answer is written by
-# it, measured within noise once the A/B was free of order bias, and a handler blocked on a full
-# send queue would then wait on itself: docs/results.md.)
+# other. (Handing every runtime over to that one thread, so that it also writes a handler's
+# answers, measured about 4%, near the noise, and a handler whose messages fill the send queue
+# would then wait on itself: docs/results.md.)
 WORKER_RUNTIME = "(rx: (worker_threads: 1))"
 
 
