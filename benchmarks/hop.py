@@ -1,12 +1,12 @@
 """Benchmark: the cost of one Zenoh hop between worker processes, and of the work a hop carries.
 
-A ring of N processes, configured as the trial's workers are (peers joined through a router,
-`zenoh_config`, `bus.WORKER_RUNTIME`, callbacks on Zenoh's thread, all on one CPU as
-SCHED_BATCH), passes one message round and round. Printed: microseconds per hop, for each
-message size, with Zenoh's shared-memory transport off (as the workers run) and on, and with the
-services' own per-message work (decode + encode of a float32 array message) done at each hop.
-The same work in one process is printed for comparison: the difference between the two is what
-running it in a process of its own costs (caches left cold by the other processes).
+A ring of N processes, set up as the trial's workers are (peers joined through a router,
+`zenoh_config`, `bus.WORKER_RUNTIME`, the direct `ZenohBus`, all on one CPU as SCHED_BATCH),
+passes one message round and round. Printed: microseconds per hop, for each message size, with
+Zenoh's shared-memory transport off (as the workers run) and on, and with the services' own
+per-message work (decode + encode of a float32 array message) done at each hop. The same work
+in one process is printed for comparison: the difference between the two is what running it in
+a process of its own costs.
 
     .venv/bin/python benchmarks/hop.py [--processes 2 6] [--sizes 100 4000 17000] [--rounds 300]
 """
@@ -33,44 +33,43 @@ def _payload(size: int, work: bool) -> bytes:
 
 
 def node(index: int, n: int, rounds: int, size: int, work: bool, shm: bool, endpoint: str, cpu: int) -> None:
-    """One process of the ring: forward what arrives on ring/<index> to ring/<index + 1>."""
-    from services.runtime.bus import WORKER_RUNTIME
-    os.environ.setdefault("ZENOH_RUNTIME", WORKER_RUNTIME)
-    os.sched_setaffinity(0, {cpu})
-    os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
+    """One process of the ring: forward what arrives on ring/<index> to ring/<index + 1>, set up
+    as `gazelab serve --cpu` sets up a worker (its pinning, runtimes and direct bus)."""
+    from orchestrator.cli import pin_cpu
+    from orchestrator.worker import runtime_default
+    pin_cpu(cpu)
+    runtime_default()
     import zenoh
 
     from protocol.codec import decode, encode
-    from services.runtime.bus import zenoh_config
+    from services.runtime.bus import ZenohBus, zenoh_config
 
     conf = zenoh_config(connect=endpoint)
     if shm:
         conf.insert_json5("transport/shared_memory/enabled", "true")
     session = zenoh.open(conf)
-    pub = session.declare_publisher(f"ring/{(index + 1) % n}", congestion_control=zenoh.CongestionControl.BLOCK)
-    done, lock, count = threading.Event(), threading.Lock(), [0]
+    bus = ZenohBus(session, direct=True)
+    out, done, count = f"ring/{(index + 1) % n}", threading.Event(), [0]
 
-    def on_sample(sample):
-        with lock:
-            data = sample.payload.to_bytes()
-            if work:
-                data = encode(decode(data))
-            count[0] += 1
-            if index == 0 and count[0] > rounds:
-                done.set()
-                return
-            pub.put(data)
+    def on_message(_key, data):
+        if work:
+            data = encode(decode(data))
+        count[0] += 1
+        if index == 0 and count[0] > rounds:
+            done.set()
+            return
+        bus.publish(out, data)
 
-    sub = session.declare_subscriber(f"ring/{index}", zenoh.handlers.Callback(on_sample, indirect=False))
+    sub = bus.subscribe(f"ring/{index}", on_message)
     if index == 0:
         time.sleep(1.5)                  # every peer has declared its subscriber and linked up
         t0 = time.perf_counter()
-        pub.put(_payload(size, work))
+        bus.publish(out, _payload(size, work))
         done.wait()
         print(json.dumps({"us_per_hop": (time.perf_counter() - t0) / (rounds * n) * 1e6}), flush=True)
     else:
         sys.stdin.read()                 # until the driver closes our stdin
-    sub.undeclare()
+    bus.unsubscribe(sub)
     session.close()
 
 

@@ -97,7 +97,7 @@ def main(argv=None) -> int:
         return 130
 
 
-def _pin(cpu: int):
+def pin_cpu(cpu: int):
     """Keep this process (and the threads it will start) on one CPU, as a batch task.
 
     The processes of a trial pass one message along at a time; on a shared core, SCHED_BATCH
@@ -125,7 +125,7 @@ def _run(args) -> int:
             from orchestrator.commands import cmd_sweep
             return cmd_sweep(args)
         if args.verb in ("serve", "router") and args.cpu is not None:
-            _pin(args.cpu)
+            pin_cpu(args.cpu)
         if args.verb == "serve":
             from orchestrator.worker import serve
             return serve(args.kind, args.connect, args.id, args.lease_ms)

@@ -16,7 +16,6 @@ import time
 from dataclasses import dataclass, field
 
 from orchestrator.services import KIND_OF_ROLE, ROLES
-from services.runtime.bus import WORKER_RUNTIME
 
 
 def free_port() -> int:
@@ -45,8 +44,6 @@ class LocalCluster:
         # otherwise spin against the one process that is working
         env = dict(os.environ, PYTHONWARNINGS="ignore", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
                    MKL_NUM_THREADS="1")
-        # one Zenoh receive thread per process, which also runs the handlers (bus.WORKER_RUNTIME)
-        env.setdefault("ZENOH_RUNTIME", WORKER_RUNTIME)
         if self.cpu == "auto":
             self.cpu = max(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
         pin = () if self.cpu is None else ("--cpu", str(int(self.cpu)))   # each child pins itself at start

@@ -26,6 +26,12 @@ def default_worker_id(kind: str) -> str:
     return f"{kind}-{socket.gethostname()}-{os.getpid()}".replace("/", "-")
 
 
+def runtime_default():
+    """A worker's (and a router's) Zenoh runtimes, unless the environment sets its own; read when
+    the session opens, so this runs before it."""
+    os.environ.setdefault("ZENOH_RUNTIME", WORKER_RUNTIME)
+
+
 def serve(kind: str, connect: str, worker_id: str | None = None, lease_ms: int = 3000):
     import zenoh
 
@@ -36,7 +42,7 @@ def serve(kind: str, connect: str, worker_id: str | None = None, lease_ms: int =
     # Startup objects are frozen out of the collector and young collections are rarer.
     gc.freeze()
     gc.set_threshold(50_000, 20, 20)
-    os.environ.setdefault("ZENOH_RUNTIME", WORKER_RUNTIME)     # before the session starts Zenoh's runtimes
+    runtime_default()
     stop = {"flag": False}
     signal.signal(signal.SIGTERM, lambda *_: stop.__setitem__("flag", True))
     signal.signal(signal.SIGINT, lambda *_: stop.__setitem__("flag", True))
@@ -94,6 +100,7 @@ def run_router(listen: str, seconds: float | None = None):
     stop = {"flag": False}
     signal.signal(signal.SIGTERM, lambda *_: stop.__setitem__("flag", True))
     signal.signal(signal.SIGINT, lambda *_: stop.__setitem__("flag", True))
+    runtime_default()
     with zenoh.open(zenoh_config(listen=listen, mode="router")):
         t0 = time.monotonic()
         while not stop["flag"] and (seconds is None or time.monotonic() - t0 < seconds):

@@ -338,13 +338,12 @@ class World:
         """Nothing moves: no hand on a path (checked by the caller) and every free object asleep."""
         return all(o.body.is_sleeping for oid, o in self._objects.items() if oid not in held)
 
-    def _wake_near(self, a: _Arm, p) -> None:
+    def _wake_near(self, a: _Arm, p, held: set[str]) -> None:
         """Wake the free objects a low hand (or what it holds) may touch: PhysX does not wake a
         sleeping body for a kinematic one moving into it."""
         r = self.robot.hand.radius + self.robot.objects.diameter + 0.01
         if a.held is not None:
             r += math.hypot(a.held_offset[0], a.held_offset[1]) + self.robot.objects.diameter / 2
-        held = self._held_ids()
         for oid, o in self._objects.items():
             if oid not in held and o.body.is_sleeping:
                 q = o.entity.pose.p
@@ -377,7 +376,7 @@ class World:
                 a.target, a.target_held = p, a.held
                 a.body.set_kinematic_target(sapien.Pose(list(p)))
                 if p[2] < self.z_hover - 1e-6:
-                    self._wake_near(a, p)
+                    self._wake_near(a, p, held)
                 if a.held is not None:
                     o = a.held_offset
                     self._objects[a.held].body.set_kinematic_target(

@@ -13,6 +13,7 @@ from protocol import keys
 from services.arm.qlearning import default_qtable
 from services.arm.qmdp import discrete_state, select_action
 from services.arm.smdp import stays_put
+from services.memory import particle_filter as pf
 from services.runtime.service import Service
 
 
@@ -61,7 +62,7 @@ class ArmService(Service):
         for b in bel["landmarks"]:
             if b["id"] == self.arm.container:
                 container = b["particles"]
-            elif b["kind"] == "object" and b["id"] != self.held and self.arm.reaches(b["particles"].mean(axis=0)):
+            elif b["kind"] == "object" and b["id"] != self.held and self.arm.reaches(pf.mean(b["particles"])):
                 objects[b["id"]] = b["particles"]
         self.objects_known = bool(objects)
         state = discrete_state(self.arm_position, self.hand_status, self.objects_known)

@@ -93,15 +93,13 @@ class ArmValue:
     def value(self, landmark: str | None = None, posterior: np.ndarray | None = None,
               p_new: np.ndarray | None = None) -> np.ndarray:
         """max_a (1/J) Σ_j value(g^j, a); with `posterior` (O, J, 2) standing in for the landmark's
-        cloud, one value per imagined observation (O,) — the inner part of Eq. (4). `p_new` (O,)
-        is the posterior's success probability at its own mean, if the caller has it already."""
+        cloud and `p_new` (O,) its success probability at its own mean, one value per imagined
+        observation (O,) — the inner part of Eq. (4)."""
         shape = () if posterior is None else posterior.shape[:1]
         p_obj = {i: np.full(shape, p) for i, p in self.p_obj.items()}
         p_cont = None if self.p_cont is None else np.full(shape, self.p_cont)
         p_grasp = None if self.p_grasp is None else np.full(shape, self.p_grasp)
         if posterior is not None:
-            if p_new is None:
-                p_new = success_probability(posterior, pf.mean(posterior), self.threshold)   # (O,)
             if landmark in p_obj:
                 p_obj[landmark] = p_new
                 if landmark == self.view.grasp_target and p_grasp is not None:

@@ -14,6 +14,7 @@ import numpy as np
 from protocol import keys
 from protocol.messages import ARMS
 from services.gaze.strategies import GazeInput, make_strategy
+from services.memory import particle_filter as pf
 from services.runtime.service import SeqBuffer, Service
 
 
@@ -71,7 +72,7 @@ class GazeService(Service):
             x, y = self.robot.head.home_fixation
             target = [float(x), float(y), self.robot.landmark_height("object")]
         else:
-            m = np.mean(landmarks[choice.landmark], axis=0)
+            m = pf.mean(landmarks[choice.landmark])
             target = [float(m[0]), float(m[1]), self.robot.landmark_height(kinds[choice.landmark])]
         self.send(keys.gaze_command(self.trial), "gaze_command", seq=bel["seq"], target=target,
                   landmark=choice.landmark, strategy=self.config.strategy)

@@ -13,6 +13,7 @@ import numpy as np
 
 from protocol import keys
 from protocol.messages import EVENT_FIELDS
+from services.memory import particle_filter as pf
 from services.perception.triangulation import PerceptionParams, perceive
 from services.runtime.service import SeqBuffer, Service
 
@@ -56,7 +57,7 @@ class PerceptionService(Service):
     def run(self, seq):
         ev, prior = self.frames.pop(seq), self.prior(seq)
         frame = ev["camera"]
-        means = {b["id"]: b["particles"].mean(axis=0) for b in prior["landmarks"]}
+        means = {b["id"]: pf.mean(b["particles"]) for b in prior["landmarks"]}
         dets = [(d["landmark"], d["kind"], d["u"], d["v"]) for d in frame["detections"]]
         obs = perceive(self.robot, self.params, frame["pan"], frame["tilt"], np.asarray(frame["fixation"]),
                        dets, means, self.rng, fov=tuple(frame["fov"]), known=self.seen)
