@@ -12,6 +12,13 @@ import numpy as np
 
 TASKS = ("pickplace",)
 STRATEGIES = ("unc", "ru", "rug", "random", "roundrobin")
+# the paper's open readings kept as switches: field -> allowed values, the default first
+SWITCHES = {
+    "arm_decisions": ("after_fixation", "on_action_end"),
+    "current_value": ("cached", "recomputed"),
+    "lookahead_forgetting": ("on", "off"),
+    "container_reach": ("physics", "threshold"),
+}
 FOV_CHOICES_HINT = "e.g. 60x40, 50x35, 40x30, 35x25, 25x20"
 
 
@@ -46,6 +53,13 @@ class TrialConfig:
     forget_after_s: float = 1.5        # Sec. 3.4.1: unseen for 1.5 s ...
     forget_sd_m: float = 0.01          # ... adds N(0, 1.0 cm)
     range_mode: str = "support_plane"  # perception's range estimate (docs/choices.md)
+    # -- readings of the paper where it is open (docs/choices.md, "Switches"); the default is the
+    #    reading closest to the paper's text, the others are kept for ablations -------------
+    arm_decisions: str = "after_fixation"   # when an arm selects: after the next memory update (Fig. 2a) | at its action's end
+    current_value: str = "cached"           # Eq. (7)'s max_a V^a: the arm's own last selection (Eq. 2) | recomputed by the gaze
+    lookahead_forgetting: str = "on"        # the look-ahead applies the forgetting memory will apply before the fixation ends
+    container_reach: str = "physics"        # moveToContainer: the hand over the container, physics decides the drop | the grasp threshold
+    imagined_observations: int = 10         # O, imagined observations per perceptual action (Sec. 3.5.1)
     response_timeout_s: float = 20.0   # wall seconds the sim waits for any answer before failing the trial
     robot: str = ""                    # robot description path; "" = robots/gazebot.toml
 
@@ -65,6 +79,11 @@ class TrialConfig:
             raise ConfigError(f"--fov angles must be in (0, 180) degrees, got {h}x{v}")
         if self.particles < 10:
             raise ConfigError(f"particles must be >= 10, got {self.particles}")
+        for name, allowed in SWITCHES.items():
+            if getattr(self, name) not in allowed:
+                raise ConfigError(f"{name} must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
+        if not 1 <= self.imagined_observations <= 1000:
+            raise ConfigError(f"imagined_observations must be in 1..1000, got {self.imagined_observations}")
         if self.range_mode not in ("support_plane", "belief"):
             raise ConfigError(f"range_mode must be support_plane or belief, got {self.range_mode!r}")
 

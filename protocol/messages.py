@@ -150,6 +150,11 @@ OBSERVATION = mapping({"landmark": text(), "kind": text(KINDS), "omega": vector(
                        "geometry": vector(5), "new": boolean})
 BELIEF = mapping({"id": text(), "kind": text(KINDS), "particles": array(2, 2), "last_seen": number()})
 
+# a gaze model's decision, for the event log: each arm's best candidate and its score (Eq. 3, 5 or
+# 7 by strategy; null: the arm had no candidate) and the arm the gaze was allocated to
+CANDIDATE = mapping({"landmark": text(), "score": number()})
+DECISION = mapping({"arms": mapping({a: optional(CANDIDATE) for a in ARMS}), "allocated": optional(text(ARMS))})
+
 # the camera frame of a fixation's end: the head's odometry, the commanded fixation point and
 # the landmarks in view as pixel centroids
 CAMERA = mapping({"pan": number(), "tilt": number(), "fixation": vector(3), "fov": vector(2),
@@ -186,9 +191,9 @@ SCHEMAS: dict[str, Check] = {
                             "state": mapping({"armPosition": text(ARM_POSITIONS), "handStatus": text(HAND_STATUS),
                                               "tableStatus": text(TABLE_STATUS)}),
                             "values": anymap, "hand_target": optional(vector(2)), "at_object": optional(text()),
-                            "held": optional(text())}),
+                            "held": optional(text()), "p_success": optional(number(0.0))}),
     "gaze_command": mapping({**_HEAD, "seq": integer(), "target": vector(3), "landmark": optional(text()),
-                             "strategy": text()}),
+                             "strategy": text(), "decision": optional(DECISION)}),
     "error": mapping({**_HEAD, "service": text(), "error": text(), "fatal": boolean, "count": integer()}),
 }
 

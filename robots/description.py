@@ -103,6 +103,19 @@ class Robot:
         """Sim seconds one fixation takes: deciding where to look, then the saccade (Sec. 5.3)."""
         return self.decision + self.saccade
 
+    @property
+    def container_catch_radius(self) -> float:
+        """How far (m) from a container's centre an object's centre can be let go and be counted in:
+        the inner half-width (10 cm box, 5 mm walls: 4.5 cm), the footprint `placed` is judged on.
+        Measured in the simulator (tests/test_world.py): released 4.5 cm off centre it tips in,
+        5 cm off it rests on the wall."""
+        return min(self.containers.size[:2]) / 2 - self.containers.wall
+
+    def reach_radius(self, kind: str, threshold_m: float, container_reach: str) -> float:
+        """The offset (m) within which a reach of that landmark kind succeeds in Q-MDP (Eq. 2):
+        the threshold, or for a container under container_reach = "physics" its catch radius."""
+        return self.container_catch_radius if kind == "container" and container_reach == "physics" else threshold_m
+
     def landmark_height(self, kind: str) -> float:
         """Height of a landmark's centre above the table top (objects stand, containers rest)."""
         return self.objects.length / 2 if kind == "object" else self.containers.size[2] / 2

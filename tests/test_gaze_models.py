@@ -5,10 +5,10 @@ import pytest
 from protocol.config import TrialConfig
 from robots.description import load_robot
 from services.gaze.models import RU, RUG, Unc, arm_view
-from services.gaze.strategies import GazeInput, make_strategy
+from services.gaze.strategies import Choice, GazeInput, make_strategy
 
 ROBOT = load_robot()
-CFG = TrialConfig(threshold_cm=1.0, particles=300)
+CFG = TrialConfig(threshold_cm=1.0, particles=300, lookahead_forgetting="off")
 
 
 def cloud(rng, xy, sd, n=300):
@@ -96,7 +96,7 @@ def test_the_gaze_reads_each_arms_last_applied_command_and_waits_for_it():
     bus = LocalBus()
     gaze = GazeService("tg", TrialConfig(strategy="rug", seed=1), bus)
     seen = []
-    gaze.strategy.choose = lambda inp: (seen.append(dict(inp.arms)), type("C", (), {"landmark": None})())[1]
+    gaze.strategy.choose = lambda inp: (seen.append(dict(inp.arms)), Choice(None))[1]
     gaze.attach()
     answers = []
     bus.subscribe(keys.gaze_command("tg"), lambda k, p: answers.append(decode(p)))
@@ -116,3 +116,112 @@ def test_the_gaze_reads_each_arms_last_applied_command_and_waits_for_it():
     assert [a["seq"] for a in answers] == [5]
     assert seen[-1]["left"]["seq"] == 3 and seen[-1]["left"]["action"] == "graspObject"
     assert "right" not in seen[-1]
+
+
+# -- Eq. (2) in one place, Eq. (7)'s cached value, the look-ahead's forgetting ---------------------
+
+def _random_case(rng):
+    from services.arm.qlearning import default_qtable
+    q = default_qtable()
+    side = "left"
+    lms = {f"obj-{k}": cloud(rng, (rng.uniform(0.35, 0.6), rng.uniform(0.06, 0.3)), rng.uniform(0.001, 0.02))
+           for k in range(rng.integers(1, 4))}
+    lms["container-left"] = cloud(rng, (0.24, 0.33), rng.uniform(0.001, 0.03))
+    kinds = {k: ("container" if k.startswith("container") else "object") for k in lms}
+    at = "obj-0" if rng.random() < 0.5 else None
+    hand = None if at is None else (pf_mean(lms["obj-0"]) + rng.normal(0, 0.005, 2)).tolist()
+    c = cmd(side, pos="onObject" if at else "onTable", action="noAction", at=at, hand_target=hand)
+    return q, side, lms, kinds, c
+
+
+def pf_mean(p):
+    return np.asarray(p).mean(axis=0)
+
+
+@pytest.mark.parametrize("reach", ["physics", "threshold"])
+def test_the_gaze_values_an_arm_exactly_as_the_arm_selects_eq_2_in_one_place(reach):
+    """The look-ahead's current value is max_a of the very values the arm controller computes."""
+    from services.arm.qmdp import discrete_state, select_action
+    from services.gaze.models import ArmValue
+    rng = np.random.default_rng(11)
+    cfg = TrialConfig(threshold_cm=1.0, container_reach=reach)
+    radius = ROBOT.reach_radius("container", cfg.threshold_m, reach)
+    for _ in range(40):
+        q, side, lms, kinds, c = _random_case(rng)
+        means = {i: pf_mean(p) for i, p in lms.items()}
+        view = arm_view(ROBOT, side, c, means, kinds)
+        objects = {i: lms[i] for i in view.objects}
+        sel = select_action(q, discrete_state(*view.state[:2], bool(objects)), objects, lms["container-left"],
+                            view.hand_xy, view.grasp_target, cfg.threshold_m, "container-left", radius)
+        av = ArmValue(q, view, cfg.threshold_m, radius, lms)
+        assert float(av.value()) == pytest.approx(max(sel.values.values()), abs=1e-12)
+
+
+def test_eq_2_is_written_once():
+    """No service keeps its own copy of Q-MDP's success/failure value (Sec. 3.4.2)."""
+    import pathlib
+    import re
+    root = pathlib.Path(__file__).resolve().parents[1] / "services"
+    pattern = re.compile(r"q_second\s*-\s*1|q2\s*-\s*1|- 1\.0\)|\(1\.0 - p\)")
+    hits = [str(f.relative_to(root)) for f in root.rglob("*.py") if pattern.search(f.read_text())]
+    assert hits == ["arm/qmdp.py"]
+
+
+def test_rug_gain_uses_the_value_the_arm_cached_at_its_selection():
+    """Eq. (7): max_a V^a "is calculated during the manipulation action selection ... can be cached".
+    An arm that reports a high current value gains less from a look than one that reports a low
+    one, whatever the clouds say now; recomputed, both arms are judged on the clouds alone."""
+    rng = np.random.default_rng(5)
+    lms = {"obj-1": cloud(rng, (0.45, 0.15), 0.006), "obj-2": cloud(rng, (0.45, -0.15), 0.006)}
+    kinds = {k: "object" for k in lms}
+    arms = {"left": {**cmd("left"), "values": {"moveToObject": -1.0, "noAction": -9.0}},
+            "right": {**cmd("right"), "values": {"moveToObject": -9.0, "noAction": None}}}
+    inp = GazeInput(lms, kinds, arms)
+    cached = make(RUG).choose(inp)
+    assert cached.arm == "right"
+    recomputed = RUG(np.random.default_rng(0), robot=ROBOT,
+                     config=TrialConfig(lookahead_forgetting="off", current_value="recomputed")).choose(inp)
+    assert recomputed.candidates["left"][1] == pytest.approx(recomputed.candidates["right"][1], abs=0.5)
+    assert cached.candidates["right"][1] > cached.candidates["left"][1] + 5
+
+
+def test_allocation_goes_to_the_arm_with_the_higher_score_and_is_logged():
+    rng = np.random.default_rng(6)
+    lms = {"obj-1": cloud(rng, (0.45, 0.15), 0.003), "obj-2": cloud(rng, (0.45, -0.15), 0.02),
+           "container-left": cloud(rng, (0.24, 0.33), 0.002), "container-right": cloud(rng, (0.24, -0.33), 0.002)}
+    kinds = {k: ("container" if k.startswith("container") else "object") for k in lms}
+    inp = GazeInput(lms, kinds, {"left": cmd("left"), "right": cmd("right")})
+    for cls in (Unc, RU, RUG):
+        ch = make(cls).choose(inp)
+        scores = {a: c[1] for a, c in ch.candidates.items() if c is not None}
+        assert ch.arm == max(scores, key=scores.get) and ch.landmark == ch.candidates[ch.arm][0]
+        d = ch.decision()
+        assert d["allocated"] == ch.arm and d["arms"][ch.arm]["landmark"] == ch.landmark
+
+
+def test_the_look_ahead_forgets_as_memory_will_before_the_fixation_ends():
+    """Memory adds N(0, 1 cm) per full 1.5 s unseen (Sec. 3.4.1); the imagined fixation ends
+    robot.fixation_cost (2.65 s) later, so the look-ahead starts from clouds forgotten the same
+    number of times as VisualMemory.advance will forget them."""
+    from services.memory.visual_memory import VisualMemory
+    from services.perception.observation_model import default_model
+    rng = np.random.default_rng(8)
+    t = 10.0
+    lms = {f"obj-{k}": cloud(rng, (0.45, 0.1 + 0.05 * k), 0.0005, n=4000) for k in range(4)}
+    seen = {"obj-0": 9.9, "obj-1": 9.0, "obj-2": 7.0, "obj-3": 3.0}
+    unc = Unc(np.random.default_rng(0), robot=ROBOT, config=TrialConfig(particles=4000))
+    then = unc.clouds_then(GazeInput(lms, {k: "object" for k in lms}, {}, t, seen))
+    vm = VisualMemory((0.15, 0.7), (-0.45, 0.45), 4000, default_model(), 1.0, 1.5, 0.01, np.random.default_rng(1))
+    vm.landmarks = {}
+    from services.memory.visual_memory import Landmark
+    for k, p in lms.items():
+        vm.landmarks[k] = Landmark(k, "object", p.copy(), seen[k])
+    vm.advance(t)
+    before = {k: lm.particles.copy() for k, lm in vm.landmarks.items()}
+    vm.advance(t + ROBOT.fixation_cost)
+    for k in lms:
+        added_mem = np.std(vm.landmarks[k].particles - before[k])
+        added_gaze = np.std(then[k] - lms[k])
+        assert added_gaze == pytest.approx(added_mem, rel=0.1, abs=1e-9)
+    off = Unc(np.random.default_rng(0), robot=ROBOT, config=TrialConfig(particles=4000, lookahead_forgetting="off"))
+    assert all(off.clouds_then(GazeInput(lms, {k: "object" for k in lms}, {}, t, seen))[k] is lms[k] for k in lms)

@@ -77,6 +77,32 @@ def test_event_log_holds_fixations_actions_and_outcomes(rr300):
     assert seqs == list(range(len(seqs)))
 
 
+def test_arms_select_after_each_fixation_on_the_updated_memory(rr300):
+    """arm_decisions = after_fixation (Fig. 2a): an arm whose action ends waits for the frame that
+    ends the current fixation and selects on the memory that frame updated; on_action_end selects
+    at once."""
+    frames = {e["t"] for e in rr300.events if e["kind"] == "fixation"}
+    starts = [e["t"] for e in rr300.events if e["kind"] == "action"]
+    assert len(starts) > 20 and all(t in frames for t in starts)
+    assert all(e["data"]["p_success"] is None or 0 <= e["data"]["p_success"] <= 1
+               for e in rr300.events if e["kind"] == "action")
+    other = run_local(TrialConfig(strategy="roundrobin", seed=1, duration_s=60, arm_decisions="on_action_end"))
+    frames = {e["t"] for e in other.events if e["kind"] == "fixation"}
+    assert sum(e["t"] not in frames for e in other.events if e["kind"] == "action") > 5
+
+
+@pytest.mark.parametrize("strategy", ["unc", "ru", "rug"])
+def test_the_models_decisions_are_in_the_event_log(strategy):
+    res = run_local(TrialConfig(strategy=strategy, seed=1, duration_s=30))
+    decisions = [e["data"] for e in res.events if e["kind"] == "decision"]
+    fixations = [e for e in res.events if e["kind"] == "fixation"]
+    assert len(decisions) >= len(fixations) - 2 > 5
+    for d in decisions:
+        if d["allocated"] is not None:
+            scores = {a: c["score"] for a, c in d["arms"].items() if c is not None}
+            assert d["allocated"] == max(scores, key=scores.get) and d["arms"][d["allocated"]]["landmark"] == d["landmark"]
+
+
 def test_malformed_message_is_counted_reported_and_the_trial_goes_on(monkeypatch):
     from protocol.codec import encode
     from services.runtime import bus as busmod
@@ -92,7 +118,8 @@ def test_malformed_message_is_counted_reported_and_the_trial_goes_on(monkeypatch
                 original(self, key, b"\x93\x01\x02\x03")                      # msgpack, but not a map
                 original(self, key, encode({"v": SCHEMA_VERSION, "type": typ, "seq": "x"}))     # bad fields
     monkeypatch.setattr(busmod.LocalBus, "publish", publish)
-    res = run_local(TrialConfig(strategy="roundrobin", seed=2, duration_s=30))
+    # arm events exist when the arms select at their actions' ends
+    res = run_local(TrialConfig(strategy="roundrobin", seed=2, duration_s=30, arm_decisions="on_action_end"))
     assert res.summary["status"] == "completed"
     errs = [e for e in res.errors if not e["fatal"]]
     assert errs and any("payload must be a map" in e["error"] for e in errs)
@@ -271,7 +298,8 @@ def test_stepping_physics_ahead_while_the_gaze_answers_changes_nothing(monkeypat
 def test_memory_reports_a_repeated_event_and_goes_on(monkeypatch):
     from services.runtime import bus as busmod
 
-    clean = run_local(TrialConfig(strategy="roundrobin", seed=2, duration_s=60))
+    cfg = TrialConfig(strategy="roundrobin", seed=2, duration_s=60, arm_decisions="on_action_end")   # arm events
+    clean = run_local(cfg)
 
     original = busmod.LocalBus.publish
     sent = {"n": 0}
@@ -282,7 +310,7 @@ def test_memory_reports_a_repeated_event_and_goes_on(monkeypatch):
             sent["n"] += 1
             original(self, key, payload)                 # the same arm event once more
     monkeypatch.setattr(busmod.LocalBus, "publish", publish)
-    res = run_local(TrialConfig(strategy="roundrobin", seed=2, duration_s=60))
+    res = run_local(cfg)
     assert res.summary["status"] == "completed", res.summary
     assert sum("came twice" in e["error"] for e in res.errors if e["service"] == "memory") == 2
     assert comparable(res) == comparable(clean)           # the repeat changed nothing

@@ -177,3 +177,26 @@ def test_a_settled_object_is_checked_again_once_it_wakes():
     o.body.wake_up()
     events = w.advance(w.time + 3.0)
     assert [(e["kind"], e["landmark"], e["container"]) for e in events] == [("placed", oid, cid)]
+
+
+@pytest.mark.parametrize("offset, reach, arrives, placed", [
+    ((0.0, 0.049), "physics", True, False),    # over the container's wall: it arrives, the drop rests on the wall
+    ((0.0, 0.03), "physics", True, True),      # inside the catch radius: physics drops it in
+    ((0.0, 0.03), "threshold", False, None),   # the grasp threshold (1 cm) says it missed the container
+])
+def test_a_move_to_the_container_is_judged_by_where_the_hand_is_and_physics_decides_the_drop(offset, reach, arrives, placed):
+    w = World(ROBOT, 0.01, np.random.default_rng(1), container_reach=reach)
+    w.events_seen = []
+    oid = w.spawn_object()
+    w.events_seen.extend(w.advance(0.5))
+    arm, _, r2 = pick(w, oid)
+    assert r2["hand_status"] == "grasping"
+    cid = ROBOT.arms[arm].container
+    outward = np.asarray(offset) * (1 if arm == "left" else -1)
+    r3 = do(w, arm, "moveToContainer", w.true_xy(cid) + outward, cid)
+    assert (r3["outcome"] == "success") == arrives
+    if placed is None:
+        return
+    do(w, arm, "releaseObject")
+    w.events_seen.extend(w.advance(w.time + 3.0))
+    assert any(e["kind"] == "placed" for e in w.events_seen) == placed

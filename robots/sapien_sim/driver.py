@@ -10,7 +10,10 @@ reads:  @control (start/stop), arm/<side>/command, gaze/command
 writes: sim/event (one message per event; a fixation's end carries the camera frame), sim/log,
         sim/summary
 An arm that chose noAction is idle until the next frame (noAction's 0.01 s repeated would only
-poll an unchanged memory); it then acts again with the frame's event.
+poll an unchanged memory); it then acts again with the frame's event. With
+`arm_decisions = "after_fixation"` (the default, Fig. 2a) every arm does so after every action:
+its result waits for the frame that ends the current fixation, and it selects on the memory
+updated by that frame. With "on_action_end" it selects at once, on the memory as it is then.
 """
 from __future__ import annotations
 
@@ -39,7 +42,8 @@ class SimService(Service):
         self.awaiting: set[str] = set()
         self.answers: dict[str, dict] = {}
         self.arm_due: dict[str, float] = {}            # arm -> completion time of its action
-        self.idle: set[str] = set()
+        self.idle: set[str] = set()                    # arms that wait for the next frame to select
+        self.pending_results: list[dict] = []           # their results, sent with that frame
         self.applied = {a: -1 for a in ARMS}            # arm -> seq of its last command applied
         self.fixation_due: float | None = None
         self.fixation: dict | None = None               # the fixation under way: landmark, target, pan, tilt
@@ -73,7 +77,7 @@ class SimService(Service):
 
     def start(self):
         self.started_wall = time.perf_counter()
-        self.world = World(self.robot, self.config.threshold_m, self.config.rng("sim.world"))
+        self.world = World(self.robot, self.config.threshold_m, self.config.rng("sim.world"), self.config.container_reach)
         for _ in range(self.config.initial_objects):
             self.spawn()
         x, y = self.robot.head.home_fixation
@@ -117,9 +121,11 @@ class SimService(Service):
         self.arm_due[arm] = self.t + k
         self.stats[arm]["actions"] += 1
         self.log(arm, "action", {"action": action, "landmark": msg["landmark"], "target": msg["target"],
-                                 "duration": k, "state": msg["state"]})
+                                 "duration": k, "state": msg["state"], "p_success": msg.get("p_success")})
 
     def apply_gaze(self, msg):
+        if msg.get("decision") is not None:
+            self.log("gaze", "decision", {**msg["decision"], "landmark": msg["landmark"]})
         self.fixation = self.aim(msg["landmark"], msg["target"])
         self.fixation_due = self.t + self.robot.fixation_cost
 
@@ -154,18 +160,25 @@ class SimService(Service):
                 continue
             if what == "gaze":
                 self.fixation_due = None
-                self.emit("frame", acting=sorted(self.idle), frame=True)
+                results, self.pending_results = self.pending_results, []
+                self.emit("frame", acting=sorted(self.idle), frame=True, arm_results=results)
                 return
             del self.arm_due[what]
             res = self.world.finish_action(what)
             if res["outcome"] == "failure":
                 self.stats[what]["failures"] += 1
             self.log(what, "outcome", res)
-            self.emit("arm", acting=[what], frame=False, arm_results=[{
-                "arm": what, "action": res["action"], "outcome": res["outcome"],
-                "arm_position": res["arm_position"], "hand_status": res["hand_status"],
-                "landmark": res.get("landmark"),
-                "offset_m": None if res.get("offset_m") is None else float(res["offset_m"])}])
+            result = {"arm": what, "action": res["action"], "outcome": res["outcome"],
+                      "arm_position": res["arm_position"], "hand_status": res["hand_status"],
+                      "landmark": res.get("landmark"),
+                      "offset_m": None if res.get("offset_m") is None else float(res["offset_m"])}
+            if self.config.arm_decisions == "after_fixation":
+                # Fig. 2a: fixation, memory update, then the arms select. The arm waits for the
+                # frame that ends the current fixation; its result travels with that frame.
+                self.pending_results.append(result)
+                self.idle.add(what)
+                continue
+            self.emit("arm", acting=[what], frame=False, arm_results=[result])
             return
 
     def step_world(self, t: float):

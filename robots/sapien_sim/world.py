@@ -6,7 +6,9 @@ dynamic 4 cm cylinders standing on the table, and two kinematic spherical hands 
 minimum-jerk paths. It executes the six manipulation actions of Sec. 3.1 with their success
 rules: reaching and grasping succeed iff the offset between the hand centre and the landmark's
 true centre is within the threshold, raised to the controllers' floor of 0.5 cm; grasping is a
-magnet (Sec. 2.1). Contacts are real: a failed grasp comes down on the object's edge and can
+magnet (Sec. 2.1). With container_reach = "physics" (the trial default) a move to a container
+arrives when the hand ends over the container's footprint, whatever the threshold.
+Contacts are real: a failed grasp comes down on the object's edge and can
 push it, and a released object falls by physics, into a container, onto the table or off it.
 
 Time is discrete at robot.physics_rate_hz; stretches where no hand moves and every object sleeps
@@ -73,9 +75,10 @@ class _Object:
 class World:
     """The table-top world of one trial; see the module docstring."""
 
-    def __init__(self, robot: Robot, threshold_m: float, rng: np.random.Generator):
+    def __init__(self, robot: Robot, threshold_m: float, rng: np.random.Generator, container_reach: str = "threshold"):
         self.robot = robot
         self.threshold = max(float(threshold_m), robot.hand.threshold_floor)   # Sec. 3.1: floor 0.5 cm
+        self.container_reach = container_reach    # "physics": a move over the container's footprint arrives
         self.rng = rng
         self.dt = 1.0 / robot.physics_rate_hz
         self._k = 0                 # physics steps done; physics time = _k * dt
@@ -274,7 +277,11 @@ class World:
             present = lm is not None and (lm in self.containers or (lm in self._objects and lm not in
                                           {o.held for o in self.arms.values() if o is not a}))
             a.offset = float(np.linalg.norm(hxy - self.true_xy(lm))) if present else None
-            a.outcome = a.offset is not None and a.offset <= self.threshold
+            if action == "moveToContainer" and self.container_reach == "physics":
+                # the hand is over the container: whether what it lets go lands inside is for physics
+                a.outcome = present and self._over_container(hxy, outer=True) == lm
+            else:
+                a.outcome = a.offset is not None and a.offset <= self.threshold
             a.arm_position = ("onObject" if action == "moveToObject" else "onContainer") if a.outcome else "onTable"
         elif action == "moveToTable":
             a.arm_position = "onTable"

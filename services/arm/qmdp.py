@@ -70,57 +70,92 @@ def _mean_xy(particles: np.ndarray) -> np.ndarray:
     return np.asarray(particles, dtype=float).reshape(-1, 2).mean(axis=0)
 
 
+def action_values(q: Mapping[str, float], p_objects=None, p_container=None, p_grasp=None):
+    """Eq. (2) for every action of one state, given the success probability of each landmark action.
+
+    The one place Eq. (2) is computed: the arm's selection (`select_action`) and the gaze models'
+    look-ahead (Eq. 4, 7) both call it, the look-ahead with arrays of imagined probabilities.
+    q: Q(s, .) by action name. p_objects (..., n): moveToObject's success probability for each
+    of n objects (None or n = 0: unavailable); p_container (...) and p_grasp (...): None when
+    unavailable. Returns ({action: value (...)}, best object index (...) or None); an
+    unavailable action is -inf. Q(s, a2), the failure's value, is the second best Q among the
+    available actions.
+    """
+    has_obj = p_objects is not None and np.shape(p_objects)[-1] > 0
+    avail = [a for a in q if a in ALWAYS_SUCCEED or (a == "moveToObject" and has_obj)
+             or (a == "moveToContainer" and p_container is not None) or (a == "graspObject" and p_grasp is not None)]
+    ranked = sorted((q[a] for a in avail), reverse=True)
+    q_second = ranked[1] if len(ranked) > 1 else ranked[0]
+    shape = np.shape(p_objects)[:-1] if has_obj else np.shape(p_container if p_container is not None else
+                                                               (p_grasp if p_grasp is not None else 0.0))
+    values = {a: np.full(shape, -np.inf) for a in q}
+    for a in ALWAYS_SUCCEED:
+        if a in q:
+            values[a] = np.full(shape, float(q[a]))
+    best_object = None
+    if has_obj:
+        v = expected_value(np.asarray(p_objects, dtype=float), q["moveToObject"], q_second)     # (..., n)
+        best_object = np.argmax(v, axis=-1)                                                    # ties: first listed
+        values["moveToObject"] = np.take_along_axis(v, best_object[..., None], axis=-1)[..., 0]
+    if p_container is not None:
+        values["moveToContainer"] = expected_value(np.asarray(p_container, dtype=float), q["moveToContainer"], q_second)
+    if p_grasp is not None:
+        values["graspObject"] = expected_value(np.asarray(p_grasp, dtype=float), q["graspObject"], q_second)
+    return values, best_object
+
+
+def best_value(values: Mapping[str, np.ndarray]) -> np.ndarray:
+    """max_a of Eq. (2)'s values: the arm's current value max_a V^a (Eq. 7's second term)."""
+    return np.max(np.stack(list(values.values())), axis=0)
+
+
 def select_action(qtable: QTable, state, objects: Mapping[str, np.ndarray], container: np.ndarray | None,
                   hand_xy=None, grasp_target: str | None = None, threshold: float = 0.01,
-                  container_id: str | None = None) -> Selection:
+                  container_id: str | None = None, container_radius: float | None = None) -> Selection:
     """Q-MDP selection of one arm's manipulation action (Eq. 2); see the module docstring.
 
     objects: id -> particles (J, 2) of the objects in this arm's reach (not the held one);
     container: the arm's container particles (J, 2) or None if unseen; hand_xy: where the
     hand last moved to (x, y); grasp_target: the object the hand moved to, if any;
-    container_id names the container landmark in the Selection.
+    container_id names the container landmark in the Selection; container_radius: how far
+    from the container's centre a moveToContainer succeeds (default: the threshold).
     """
     if threshold <= 0:
         raise ValueError(f"threshold must be > 0 metres, got {threshold}")
     actions = qtable.actions
     q = dict(zip(actions, qtable.values(state).tolist()))
-    available = {a: True for a in ALWAYS_SUCCEED if a in q}
-    available["moveToObject"] = len(objects) > 0
-    available["moveToContainer"] = container is not None
-    available["graspObject"] = grasp_target is not None and grasp_target in objects and hand_xy is not None
-    ranked = sorted((q[a] for a in actions if available.get(a, False)), reverse=True)
-    q_second = ranked[1] if len(ranked) > 1 else ranked[0]
-
-    values = {a: -np.inf for a in actions}
-    success: dict[str, float] = {}
+    ids = list(objects)
+    clouds = [np.asarray(objects[i], dtype=float) for i in ids]
+    means = [_mean_xy(c) for c in clouds]
+    p_obj = np.array([float(success_probability(c, m, threshold)) for c, m in zip(clouds, means)])
+    p_cont = c_mean = None
+    if container is not None:
+        c_mean = _mean_xy(container)
+        p_cont = float(success_probability(np.asarray(container, dtype=float), c_mean,
+                                           threshold if container_radius is None else container_radius))
+    p_grasp = hxy = None
+    if grasp_target is not None and grasp_target in objects and hand_xy is not None:
+        hxy = np.asarray(hand_xy, dtype=float)[:2]
+        p_grasp = float(success_probability(np.asarray(objects[grasp_target], dtype=float), hxy, threshold))
+    v, best = action_values(q, p_obj if ids else None, p_cont, p_grasp)
+    values = {a: float(v[a]) for a in actions}
+    success: dict[str, float] = {a: 1.0 for a in ALWAYS_SUCCEED if a in q}
     landmarks: dict[str, str | None] = {a: None for a in actions}
     targets: dict[str, tuple[float, float] | None] = {a: None for a in actions}
-    for a in ALWAYS_SUCCEED:
-        if a in q:
-            values[a], success[a] = q[a], 1.0
-    if available["moveToObject"]:
-        ids = list(objects)
-        clouds = [np.asarray(objects[i], dtype=float) for i in ids]
-        means = np.array([_mean_xy(c) for c in clouds])                       # (objects, 2)
-        p = np.array([success_probability(c, m, threshold) for c, m in zip(clouds, means)])
-        v = expected_value(p, q["moveToObject"], q_second)
-        best = int(np.argmax(v))                                               # ties: first listed
-        values["moveToObject"], success["moveToObject"] = float(v[best]), float(p[best])
-        landmarks["moveToObject"], targets["moveToObject"] = ids[best], tuple(means[best].tolist())
-    if available["moveToContainer"]:
-        m = _mean_xy(container)
-        p = float(success_probability(np.asarray(container, dtype=float), m, threshold))
-        values["moveToContainer"], success["moveToContainer"] = float(expected_value(p, q["moveToContainer"], q_second)), p
-        landmarks["moveToContainer"], targets["moveToContainer"] = container_id, tuple(m.tolist())
-    if available["graspObject"]:
-        hxy = np.asarray(hand_xy, dtype=float)[:2]
-        p = float(success_probability(np.asarray(objects[grasp_target], dtype=float), hxy, threshold))
-        values["graspObject"], success["graspObject"] = float(expected_value(p, q["graspObject"], q_second)), p
-        landmarks["graspObject"], targets["graspObject"] = grasp_target, tuple(hxy.tolist())
+    if best is not None:
+        b = int(best)
+        success["moveToObject"], landmarks["moveToObject"] = float(p_obj[b]), ids[b]
+        targets["moveToObject"] = tuple(means[b].tolist())
+    if p_cont is not None:
+        success["moveToContainer"], landmarks["moveToContainer"] = p_cont, container_id
+        targets["moveToContainer"] = tuple(c_mean.tolist())
+    if p_grasp is not None:
+        success["graspObject"], landmarks["graspObject"] = p_grasp, grasp_target
+        targets["graspObject"] = tuple(hxy.tolist())
 
-    best_value = max(values.values())
-    if "noAction" in values and values["noAction"] == best_value:
+    top = max(values.values())
+    if "noAction" in values and values["noAction"] == top:
         action = "noAction"
     else:
-        action = next(a for a in actions if values[a] == best_value)
+        action = next(a for a in actions if values[a] == top)
     return Selection(action, landmarks[action], targets[action], values, success, landmarks)

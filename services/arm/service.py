@@ -68,7 +68,9 @@ class ArmService(Service):
         state = discrete_state(self.arm_position, self.hand_status, self.objects_known)
         sel = select_action(self.qtable, state, objects, container, self.hand_xy,
                             self.at_object if self.at_object in objects else None, self.config.threshold_m,
-                            container_id=self.arm.container)
+                            container_id=self.arm.container,
+                            container_radius=self.robot.reach_radius("container", self.config.threshold_m,
+                                                                     self.config.container_reach))
         action = sel.action
         if self.stays_put(action):
             action = "noAction"          # the hand is already there: wait for the next frame instead
@@ -82,4 +84,5 @@ class ArmService(Service):
                          "tableStatus": "objectsOnTable" if objects else "empty"},
                   values={k: (float(v) if np.isfinite(v) else None) for k, v in sel.values.items()},
                   hand_target=None if self.hand_xy is None else [float(v) for v in self.hand_xy],
-                  at_object=self.at_object, held=self.held)
+                  at_object=self.at_object, held=self.held,
+                  p_success=None if action == "noAction" else float(sel.success.get(action, 1.0)))

@@ -16,7 +16,19 @@ the state that action leads to (`smdp.pickplace_effect`), with the landmarks tha
   RU   V_ms^{p_i} = (1/O) Σ_o max_a (1/J) Σ_j value(g^{j,ω_o}, a)                (4)
        M_ms = max_i V_ms^{p_i} (5); gaze to the arm with the highest M_ms (6).
   RUG  gain_ms^{p_i} = M_ms^{p_i} - max_a V_ms^a (7); gaze to the highest gain (8).
-value(·) is Q-MDP's (Eq. 2): Q(s, a) on success, Q(s, a2) - 1 on failure (Sec. 3.4.2).
+value(·) is Q-MDP's (Eq. 2): Q(s, a) on success, Q(s, a2) - 1 on failure (Sec. 3.4.2), computed by
+`services.arm.qmdp.action_values`, the arm controller's own function (one Eq. 2, no copy here).
+
+Readings kept as switches (TrialConfig, docs/choices.md):
+* current_value: Eq. (7)'s max_a V_ms^a is "calculated during the manipulation action selection
+  using Equation (2). Thus, this value can be cached": "cached" takes the max of the values the arm
+  sent with its last selection; "recomputed" evaluates it from the clouds at gaze time.
+* lookahead_forgetting: the imagined fixation ends `robot.fixation_cost` seconds later; by then
+  memory will have applied its forgetting (Sec. 3.4.1: N(0, 1 cm) per 1.5 s unseen) to every
+  landmark, before the fixated one is updated. "on" applies that forgetting to the clouds the
+  look-ahead starts from (and to the recomputed current value); "off" starts from the clouds as they are.
+* container_reach: how far from a container's believed centre a moveToContainer succeeds
+  (`Robot.reach_radius`).
 """
 from __future__ import annotations
 
@@ -24,13 +36,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from services.arm.qmdp import ALWAYS_SUCCEED, expected_value, success_probability
+from services.arm.qmdp import action_values, best_value, success_probability
 from services.arm.smdp import PickPlaceWorld, pickplace_effect
 from services.gaze.strategies import Choice, GazeInput, Strategy
 from services.memory import particle_filter as pf
 from services.perception.observation_model import geometry
 
-IMAGINED_OBSERVATIONS = 10      # O, the imaginary observations per perceptual action
 
 
 @dataclass(frozen=True)
@@ -64,56 +75,52 @@ def arm_view(robot, side: str, cmd: dict | None, means: dict[str, np.ndarray], k
 
 class ArmValue:
     """Q-MDP's best value for one arm (Eq. 2 maximised over actions), vectorised so that the
-    success probability of one landmark can be replaced by imagined ones."""
+    success probability of one landmark can be replaced by imagined ones (Eq. 4)."""
 
-    def __init__(self, qtable, view: ArmView, threshold: float, clouds: dict[str, np.ndarray]):
+    def __init__(self, qtable, view: ArmView, threshold: float, container_radius: float,
+                 clouds: dict[str, np.ndarray]):
         self.view = view
-        q = dict(zip(qtable.actions, qtable.values(view.state).tolist()))
-        self.q = q
-        avail = [a for a in ALWAYS_SUCCEED if a in q]
-        if view.objects:
-            avail.append("moveToObject")
-        if view.container is not None:
-            avail.append("moveToContainer")
-        if view.grasp_target is not None and view.hand_xy is not None:
-            avail.append("graspObject")
-        ranked = sorted((q[a] for a in avail), reverse=True)
-        self.q2 = ranked[1] if len(ranked) > 1 else ranked[0]
-        self.always = max(q[a] for a in ALWAYS_SUCCEED if a in q)
+        self.q = dict(zip(qtable.actions, qtable.values(view.state).tolist()))
         self.threshold = threshold
-        self.p_obj = {i: float(success_probability(clouds[i], pf.mean(clouds[i]), threshold)) for i in view.objects}
+        self.objects = list(view.objects)
+        self.p_obj = np.array([float(success_probability(clouds[i], pf.mean(clouds[i]), threshold))
+                               for i in self.objects])                                       # (n,)
         self.p_cont = (None if view.container is None else
-                       float(success_probability(clouds[view.container], pf.mean(clouds[view.container]), threshold)))
-        self.p_grasp = (None if "graspObject" not in avail else
-                        float(success_probability(clouds[view.grasp_target], view.hand_xy, threshold)))
+                       float(success_probability(clouds[view.container], pf.mean(clouds[view.container]),
+                                                 container_radius)))
+        self.grasps = view.grasp_target is not None and view.hand_xy is not None
+        self.p_grasp = (float(success_probability(clouds[view.grasp_target], view.hand_xy, threshold))
+                        if self.grasps else None)
 
     def relevant(self, landmark: str) -> bool:
-        return landmark in self.p_obj or landmark == self.view.container
+        return landmark in self.objects or landmark == self.view.container
 
     def value(self, landmark: str | None = None, posterior: np.ndarray | None = None,
               p_new: np.ndarray | None = None) -> np.ndarray:
         """max_a (1/J) Σ_j value(g^j, a); with `posterior` (O, J, 2) standing in for the landmark's
         cloud and `p_new` (O,) its success probability at its own mean, one value per imagined
         observation (O,) — the inner part of Eq. (4)."""
-        shape = () if posterior is None else posterior.shape[:1]
-        p_obj = {i: np.full(shape, p) for i, p in self.p_obj.items()}
-        p_cont = None if self.p_cont is None else np.full(shape, self.p_cont)
-        p_grasp = None if self.p_grasp is None else np.full(shape, self.p_grasp)
+        O = () if posterior is None else posterior.shape[:1]
+        p_obj = np.broadcast_to(self.p_obj, (*O, len(self.objects))).copy()                # (O, n)
+        p_cont = None if self.p_cont is None else np.full(O, self.p_cont)
+        p_grasp = None if self.p_grasp is None else np.full(O, self.p_grasp)
         if posterior is not None:
-            if landmark in p_obj:
-                p_obj[landmark] = p_new
-                if landmark == self.view.grasp_target and p_grasp is not None:
+            if landmark in self.objects:
+                p_obj[..., self.objects.index(landmark)] = p_new
+                if landmark == self.view.grasp_target and self.grasps:
                     p_grasp = success_probability(posterior, self.view.hand_xy, self.threshold)
             elif landmark == self.view.container:
                 p_cont = p_new
-        best = np.full(shape, self.always)
-        for p in p_obj.values():
-            best = np.maximum(best, expected_value(p, self.q["moveToObject"], self.q2))
-        if p_cont is not None:
-            best = np.maximum(best, expected_value(p_cont, self.q["moveToContainer"], self.q2))
-        if p_grasp is not None:
-            best = np.maximum(best, expected_value(p_grasp, self.q["graspObject"], self.q2))
-        return best
+        values, _ = action_values(self.q, p_obj if self.objects else None, p_cont, p_grasp)
+        return best_value(values)
+
+
+def cached_value(cmd: dict | None) -> float | None:
+    """Eq. (7)'s max_a V_ms^a as the arm computed it at its last selection (Eq. 2), if it sent one."""
+    if not cmd or not cmd.get("values"):
+        return None
+    vals = [v for v in cmd["values"].values() if v is not None]
+    return max(vals) if vals else None
 
 
 class LookAhead(Strategy):
@@ -126,32 +133,62 @@ class LookAhead(Strategy):
         from services.perception.observation_model import default_model
         self.robot = robot
         self.threshold = config.threshold_m
+        self.container_radius = robot.reach_radius("container", config.threshold_m, config.container_reach)
         self.noise = config.noise
         self.om = om or default_model(config.range_mode)
         self.qtable = qtable or default_qtable("pickplace")
         self.jitter_scale = pf.kernel_scale(config.particles)
-        self.n_obs = IMAGINED_OBSERVATIONS
+        self.n_obs = config.imagined_observations
+        self.cached = config.current_value == "cached"
+        self.forgetting = config.lookahead_forgetting == "on"
+        self.forget_after, self.forget_sd = config.forget_after_s, config.forget_sd_m
+        self.horizon = robot.fixation_cost
 
-    def imagine(self, inp: GazeInput) -> tuple[list[str], np.ndarray]:
+    def clouds_then(self, inp: GazeInput) -> dict[str, np.ndarray]:
+        """The clouds as memory will hold them when the imagined fixation ends, before its update:
+        each full 1.5 s unseen crossed between now and then adds N(0, 1 cm) (Sec. 3.4.1), exactly
+        as `VisualMemory.advance` will. Without lookahead_forgetting, the clouds as they are."""
+        if not self.forgetting:
+            return dict(inp.landmarks)
+        out = {}
+        t_then = inp.t + self.horizon
+        for i, cloud in inp.landmarks.items():
+            seen = inp.last_seen.get(i, inp.t)
+            extra = (int(np.floor((t_then - seen) / self.forget_after + 1e-9))
+                     - int(np.floor((inp.t - seen) / self.forget_after + 1e-9)))
+            out[i] = pf.diffuse(self.rng, cloud, self.forget_sd * np.sqrt(extra)) if extra > 0 else cloud
+        return out
+
+    def imagine(self, inp: GazeInput, clouds: dict[str, np.ndarray]) -> tuple[list[str], np.ndarray]:
         """Posterior clouds after each imagined observation: ids, (L, O, J, 2)."""
-        ids = list(inp.landmarks)
-        clouds = np.stack([inp.landmarks[i] for i in ids])                           # (L, J, 2)
-        L, J = clouds.shape[:2]
+        ids = list(clouds)
+        prior = np.stack([clouds[i] for i in ids])                                        # (L, J, 2)
+        L, J = prior.shape[:2]
         O = self.n_obs
         head = np.asarray(self.robot.head.position)
-        centre = np.column_stack([pf.mean(clouds), [self.robot.landmark_height(inp.kinds[i]) for i in ids]])
-        bins = self.om.bins(geometry(head, centre, centre))                          # (L,) looking at it
-        truth = clouds[np.arange(L)[:, None], self.rng.integers(J, size=(L, O))]     # (L, O, 2)
-        omega = self.om.sample(self.rng, truth, np.repeat(bins[:, None], O, 1), 1, self.noise)[..., 0, :]
-        prior = clouds[:, None]                                                      # (L, 1, J, 2): one per landmark
-        ob_bins = np.repeat(bins[:, None], O, 1)                                     # (L, O)
-        loglik = self.om.log_likelihood(omega, prior, ob_bins, self.noise)            # (L, O, J)
-        _, cov = self.om.density(ob_bins, self.noise)                                 # (L, O, 2, 2)
-        return ids, pf.update(self.rng, prior, loglik, cov * self.jitter_scale)
+        centre = np.column_stack([pf.mean(prior), [self.robot.landmark_height(inp.kinds[i]) for i in ids]])
+        bins = self.om.bins(geometry(head, centre, centre))                               # (L,) looking at it
+        truth = prior[np.arange(L)[:, None], self.rng.integers(J, size=(L, O))]          # (L, O, 2)
+        ob_bins = np.repeat(bins[:, None], O, 1)                                          # (L, O)
+        omega = self.om.sample(self.rng, truth, ob_bins, 1, self.noise)[..., 0, :]       # (L, O, 2)
+        loglik = self.om.log_likelihood(omega, prior[:, None], ob_bins, self.noise)       # (L, O, J)
+        _, cov = self.om.density(ob_bins, self.noise)                                      # (L, O, 2, 2)
+        return ids, pf.update(self.rng, prior[:, None], loglik, cov * self.jitter_scale)
 
     def views(self, inp: GazeInput) -> list[ArmView]:
         means = {i: pf.mean(p) for i, p in inp.landmarks.items()}
         return [arm_view(self.robot, side, inp.arms.get(side), means, inp.kinds) for side in ("left", "right")]
+
+    @staticmethod
+    def allocate(candidates: dict[str, tuple[str, float] | None]) -> Choice:
+        """Gaze goes to the motor system with the highest score (Eq. 3, 6, 8); ties to the left arm."""
+        best = None
+        for arm, c in candidates.items():
+            if c is not None and (best is None or c[1] > candidates[best][1]):
+                best = arm
+        if best is None:
+            return Choice(None, None, None, candidates)
+        return Choice(candidates[best][0], best, float(candidates[best][1]), candidates)
 
 
 class Unc(LookAhead):
@@ -161,20 +198,20 @@ class Unc(LookAhead):
     def choose(self, inp):
         if not inp.landmarks:
             return Choice(None)
-        ids, post = self.imagine(inp)
-        clouds = np.stack([inp.landmarks[i] for i in ids])
-        reduction = pf.spread(clouds) - pf.spread(post).mean(axis=1)                 # (L,)  Eq. (3)
-        best = (None, None, -np.inf)
+        clouds = self.clouds_then(inp)
+        ids, post = self.imagine(inp, clouds)
+        prior = np.stack([clouds[i] for i in ids])
+        reduction = pf.spread(prior) - pf.spread(post).mean(axis=1)                       # (L,)  Eq. (3)
+        candidates = {}
         for v in self.views(inp):
             mine = [k for k, i in enumerate(ids) if i in v.objects or i == v.container]
-            if mine:
-                k = max(mine, key=lambda k: reduction[k])
-                if reduction[k] > best[2]:
-                    best = (v.arm, ids[k], float(reduction[k]))
-        if best[1] is None:                         # no arm can use any landmark: most uncertain overall
+            k = max(mine, key=lambda k: reduction[k]) if mine else None
+            candidates[v.arm] = None if k is None else (ids[k], float(reduction[k]))
+        choice = self.allocate(candidates)
+        if choice.landmark is None:             # no arm can use any landmark: most uncertain overall
             k = int(np.argmax(reduction))
-            return Choice(ids[k], None, float(reduction[k]))
-        return Choice(best[1], best[0], best[2])
+            return Choice(ids[k], None, float(reduction[k]), candidates)
+        return choice
 
 
 class RU(LookAhead):
@@ -185,23 +222,30 @@ class RU(LookAhead):
     def choose(self, inp):
         if not inp.landmarks:
             return Choice(None)
-        ids, post = self.imagine(inp)
-        clouds = {i: inp.landmarks[i] for i in ids}
-        p_new = success_probability(post, pf.mean(post), self.threshold)              # (L, O), both arms'
-        best = (None, None, -np.inf)
+        clouds = self.clouds_then(inp)
+        ids, post = self.imagine(inp, clouds)
+        radius = np.array([self.container_radius if inp.kinds[i] == "container" else self.threshold for i in ids])
+        p_new = success_probability(post, pf.mean(post), radius[:, None, None])          # (L, O), both arms'
+        candidates = {}
         for v in self.views(inp):
-            av = ArmValue(self.qtable, v, self.threshold, clouds)
-            now = float(av.value())                                                 # max_a V_ms^a
+            av = ArmValue(self.qtable, v, self.threshold, self.container_radius, clouds)
+            now = None
+            if self.use_gain:                                                            # max_a V_ms^a, Eq. (7)
+                now = cached_value(inp.arms.get(v.arm)) if self.cached else None
+                now = float(av.value()) if now is None else now
+            best = None
             for k, i in enumerate(ids):
                 if not av.relevant(i):
                     continue
-                predicted = float(av.value(i, post[k], p_new[k]).mean())             # V_ms^{p_i}, Eq. (4)
-                score = predicted - now if self.use_gain else predicted              # Eq. (7) or (5)
-                if score > best[2]:
-                    best = (v.arm, i, score)
-        if best[1] is None:
-            return Choice(ids[int(self.rng.integers(len(ids)))])
-        return Choice(best[1], best[0], best[2])
+                predicted = float(av.value(i, post[k], p_new[k]).mean())                  # V_ms^{p_i}, Eq. (4)
+                score = predicted - now if self.use_gain else predicted                  # Eq. (7) or (5)
+                if best is None or score > best[1]:
+                    best = (i, score)
+            candidates[v.arm] = best
+        choice = self.allocate(candidates)
+        if choice.landmark is None:
+            return Choice(ids[int(self.rng.integers(len(ids)))], None, None, candidates)
+        return choice
 
 
 class RUG(RU):

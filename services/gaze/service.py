@@ -67,7 +67,8 @@ class GazeService(Service):
     def decide(self, bel):
         landmarks = {b["id"]: b["particles"] for b in bel["landmarks"]}
         kinds = {b["id"]: b["kind"] for b in bel["landmarks"]}
-        choice = self.strategy.choose(GazeInput(landmarks, kinds, dict(self.arm_state)))
+        last_seen = {b["id"]: b["last_seen"] for b in bel["landmarks"]}
+        choice = self.strategy.choose(GazeInput(landmarks, kinds, dict(self.arm_state), bel["t"], last_seen))
         if choice.landmark is None:
             x, y = self.robot.head.home_fixation
             target = [float(x), float(y), self.robot.landmark_height("object")]
@@ -75,4 +76,4 @@ class GazeService(Service):
             m = pf.mean(landmarks[choice.landmark])
             target = [float(m[0]), float(m[1]), self.robot.landmark_height(kinds[choice.landmark])]
         self.send(keys.gaze_command(self.trial), "gaze_command", seq=bel["seq"], target=target,
-                  landmark=choice.landmark, strategy=self.config.strategy)
+                  landmark=choice.landmark, strategy=self.config.strategy, decision=choice.decision())

@@ -9,7 +9,7 @@ Every strategy sees the same `GazeInput` and returns a `Choice`.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -19,6 +19,8 @@ class GazeInput:
     landmarks: dict[str, np.ndarray]     # id -> particles (J, 2), in visual-memory order
     kinds: dict[str, str]                # id -> "object" | "container"
     arms: dict[str, dict]                # arm -> its latest arm_command (state, landmark, values)
+    t: float = 0.0                       # sim time of the beliefs (s)
+    last_seen: dict[str, float] = field(default_factory=dict)   # id -> when memory last saw it (s)
 
 
 @dataclass(frozen=True)
@@ -26,6 +28,15 @@ class Choice:
     landmark: str | None                 # None: no landmark known, look at the home fixation
     arm: str | None = None               # the motor system gaze was allocated to, if any
     score: float | None = None
+    # the models: each arm's best candidate (landmark, score), None if it had none (Eq. 3, 5, 7)
+    candidates: dict[str, tuple[str, float] | None] | None = None
+
+    def decision(self) -> dict | None:
+        """The event log's record of a model's decision (protocol DECISION), or None."""
+        if self.candidates is None:
+            return None
+        return {"arms": {a: None if c is None else {"landmark": c[0], "score": float(c[1])}
+                         for a, c in self.candidates.items()}, "allocated": self.arm}
 
 
 class Strategy:
