@@ -18,6 +18,9 @@ SWITCHES = {
     "current_value": ("cached", "recomputed"),
     "lookahead_forgetting": ("on", "off"),
     "container_reach": ("physics", "threshold"),
+    "forgetting": ("repeated", "once"),
+    "plan_state": ("next_decision", "last_selection"),
+    "imagined_update": ("resampled", "weighted"),
 }
 FOV_CHOICES_HINT = "e.g. 60x40, 50x35, 40x30, 35x25, 25x20"
 
@@ -59,6 +62,9 @@ class TrialConfig:
     current_value: str = "cached"           # Eq. (7)'s max_a V^a: the arm's own last selection (Eq. 2) | recomputed by the gaze
     lookahead_forgetting: str = "on"        # the look-ahead applies the forgetting memory will apply before the fixation ends
     container_reach: str = "physics"        # moveToContainer: the hand over the container, physics decides the drop | the grasp threshold
+    plan_state: str = "next_decision"      # the models plan each arm's next decision | the state of its last selection
+    imagined_update: str = "resampled"     # the look-ahead's particle filter update: the memory's own | weighted, not resampled
+    forgetting: str = "repeated"            # Sec. 3.4.1's N(0, 1 cm): every full 1.5 s unseen | once until seen again
     imagined_observations: int = 10         # O, imagined observations per perceptual action (Sec. 3.5.1)
     response_timeout_s: float = 20.0   # wall seconds the sim waits for any answer before failing the trial
     robot: str = ""                    # robot description path; "" = robots/gazebot.toml

@@ -75,3 +75,16 @@ def test_one_prior_broadcasts_over_many_imagined_observations():
     assert np.array_equal(a, b)
     for landmark in range(3):
         assert np.isin(a[landmark].reshape(-1, 2)[:, 0], clouds[landmark, :, 0]).all()
+
+
+def test_low_variance_resampling_keeps_each_particle_floor_or_ceil_of_j_times_its_weight():
+    rng = np.random.default_rng(3)
+    J = 500
+    parts = np.column_stack([np.arange(J, dtype=float), np.zeros(J)])
+    w = rng.random((6, J)) ** 4
+    w /= w.sum(-1, keepdims=True)
+    out = pf.resample(rng, parts[None], w)                                       # one prior, six weightings
+    for r in range(6):
+        counts = np.bincount(out[r, :, 0].astype(int), minlength=J)
+        assert counts.sum() == J
+        assert np.all(counts >= np.floor(J * w[r]) - 1e-9) and np.all(counts <= np.ceil(J * w[r]) + 1e-9)

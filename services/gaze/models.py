@@ -27,6 +27,9 @@ Readings kept as switches (TrialConfig, docs/choices.md):
   memory will have applied its forgetting (Sec. 3.4.1: N(0, 1 cm) per 1.5 s unseen) to every
   landmark, before the fixated one is updated. "on" applies that forgetting to the clouds the
   look-ahead starts from (and to the recomputed current value); "off" starts from the clouds as they are.
+* plan_state: "next_decision" plans for each arm in the state its running action leads to (the
+  decision the fixation will inform); "last_selection" in the state of its last selection, the
+  state its cached value (Eq. 7) belongs to.
 * container_reach: how far from a container's believed centre a moveToContainer succeeds
   (`Robot.reach_radius`).
 """
@@ -40,6 +43,7 @@ from services.arm.qmdp import action_values, best_value, success_probability
 from services.arm.smdp import PickPlaceWorld, pickplace_effect
 from services.gaze.strategies import Choice, GazeInput, Strategy
 from services.memory import particle_filter as pf
+from services.memory.visual_memory import forgetting_steps
 from services.perception.observation_model import geometry
 
 
@@ -55,7 +59,10 @@ class ArmView:
     grasp_target: str | None          # the object under its hand
 
 
-def arm_view(robot, side: str, cmd: dict | None, means: dict[str, np.ndarray], kinds: dict[str, str]) -> ArmView:
+def arm_view(robot, side: str, cmd: dict | None, means: dict[str, np.ndarray], kinds: dict[str, str],
+             project: bool = True) -> ArmView:
+    """The arm as the gaze plans for it: with `project`, in the state its running action leads to
+    (its next decision); without, in the state of its last selection."""
     arm = robot.arms[side]
     if cmd is None:
         pos, hand, held, at, hxy, action = "outsideTable", "empty", None, None, None, "noAction"
@@ -65,7 +72,7 @@ def arm_view(robot, side: str, cmd: dict | None, means: dict[str, np.ndarray], k
         hxy = None if cmd.get("hand_target") is None else np.asarray(cmd["hand_target"], dtype=float)
     objects = tuple(i for i, k in kinds.items()
                     if k == "object" and i != held and arm.reaches(means[i]))
-    world, event = pickplace_effect(PickPlaceWorld(pos, hand, len(objects)), action)
+    world, event = pickplace_effect(PickPlaceWorld(pos, hand, len(objects)), action if project else "noAction")
     if event == "grasped":                  # planning for after the grasp: the object is in the hand
         objects = tuple(i for i in objects if i != at)
     state = (world.armPosition, world.handStatus, "objectsOnTable" if objects else "empty")
@@ -75,7 +82,7 @@ def arm_view(robot, side: str, cmd: dict | None, means: dict[str, np.ndarray], k
 
 class ArmValue:
     """Q-MDP's best value for one arm (Eq. 2 maximised over actions), vectorised so that the
-    success probability of one landmark can be replaced by imagined ones (Eq. 4)."""
+    success probability of each candidate landmark can be replaced by imagined ones (Eq. 4)."""
 
     def __init__(self, qtable, view: ArmView, threshold: float, container_radius: float,
                  clouds: dict[str, np.ndarray]):
@@ -95,24 +102,68 @@ class ArmValue:
     def relevant(self, landmark: str) -> bool:
         return landmark in self.objects or landmark == self.view.container
 
-    def value(self, landmark: str | None = None, posterior: np.ndarray | None = None,
-              p_new: np.ndarray | None = None) -> np.ndarray:
-        """max_a (1/J) Σ_j value(g^j, a); with `posterior` (O, J, 2) standing in for the landmark's
-        cloud and `p_new` (O,) its success probability at its own mean, one value per imagined
-        observation (O,) — the inner part of Eq. (4)."""
-        O = () if posterior is None else posterior.shape[:1]
-        p_obj = np.broadcast_to(self.p_obj, (*O, len(self.objects))).copy()                # (O, n)
-        p_cont = None if self.p_cont is None else np.full(O, self.p_cont)
-        p_grasp = None if self.p_grasp is None else np.full(O, self.p_grasp)
-        if posterior is not None:
-            if landmark in self.objects:
-                p_obj[..., self.objects.index(landmark)] = p_new
-                if landmark == self.view.grasp_target and self.grasps:
-                    p_grasp = success_probability(posterior, self.view.hand_xy, self.threshold)
-            elif landmark == self.view.container:
-                p_cont = p_new
+    def value(self) -> float:
+        """max_a (1/J) Σ_j value(g^j, a) with the clouds as they are: Eq. (2)'s best value."""
+        values, _ = action_values(self.q, self.p_obj if self.objects else None, self.p_cont, self.p_grasp)
+        return float(best_value(values))
+
+    def predicted(self, landmarks: list[str], p_new: np.ndarray, p_grasp_new: np.ndarray | None) -> np.ndarray:
+        """V_ms^{p_i} of Eq. (4) for each candidate landmark i (C,): the inner max_a of Eq. (2) with
+        landmark i's imagined posterior in place of its cloud, averaged over the O observations.
+
+        p_new (C, O): each candidate's success probability at its own imagined posterior mean;
+        p_grasp_new (O,): the grasp target's imagined success at the hand, if it is a candidate."""
+        C, O = p_new.shape
+        p_obj = np.broadcast_to(self.p_obj, (C, O, len(self.objects))).copy()               # (C, O, n)
+        p_cont = None if self.p_cont is None else np.full((C, O), self.p_cont)
+        p_grasp = None if self.p_grasp is None else np.full((C, O), self.p_grasp)
+        for c, i in enumerate(landmarks):
+            if i in self.objects:
+                p_obj[c, :, self.objects.index(i)] = p_new[c]
+                if i == self.view.grasp_target and p_grasp is not None and p_grasp_new is not None:
+                    p_grasp[c] = p_grasp_new
+            elif i == self.view.container:
+                p_cont[c] = p_new[c]
         values, _ = action_values(self.q, p_obj if self.objects else None, p_cont, p_grasp)
-        return best_value(values)
+        return best_value(values).mean(axis=1)
+
+
+class Imagined:
+    """The imagined posteriors of every landmark after each imagined observation (Sec. 3.5.1).
+
+    "resampled": the memory's own update (`particle_filter.update`: weight, resample, jitter) on a
+    copy of each cloud, particles (L, O, J, 2). "weighted": the same Bayes posterior kept as the
+    prior's particles (L, 1, J, 2) with their normalised weights (L, O, J), before resampling: what
+    the resampled cloud estimates, without resampling's Monte-Carlo noise or the jitter.
+    """
+
+    def __init__(self, particles: np.ndarray, weights: np.ndarray | None = None):
+        self.particles, self.weights = particles, weights
+
+    def _avg(self, x: np.ndarray) -> np.ndarray:          # x (L, O, J) -> (L, O)
+        if self.weights is None:
+            return x.mean(axis=-1)
+        return np.einsum("loj,loj->lo", self.weights, x)
+
+    def mean(self) -> np.ndarray:                          # (L, O, 2)
+        if self.weights is None:
+            return pf.mean(self.particles)
+        return np.einsum("loj,ljd->lod", self.weights, self.particles[:, 0])
+
+    def _d2(self, target: np.ndarray) -> np.ndarray:       # target (L, O, 2) -> (L, O, J)
+        d = self.particles - target[..., None, :]
+        return d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]
+
+    def within(self, target: np.ndarray, radius) -> np.ndarray:
+        """Posterior probability that the landmark is within radius (m, scalar or (L, 1)) of target
+        (L, O, 2): Eq. (2)'s success probability, per landmark and observation (L, O)."""
+        r = np.asarray(radius, dtype=float)
+        r2 = (r * r)[..., None] if r.ndim else r * r
+        return self._avg((self._d2(target) <= r2).astype(float))
+
+    def spread(self) -> np.ndarray:
+        """dist(G_i^{ω_o}) of Eq. (3): mean distance of the posterior to its mean (L, O)."""
+        return self._avg(np.sqrt(self._d2(self.mean())))
 
 
 def cached_value(cmd: dict | None) -> float | None:
@@ -141,8 +192,10 @@ class LookAhead(Strategy):
         self.n_obs = config.imagined_observations
         self.cached = config.current_value == "cached"
         self.forgetting = config.lookahead_forgetting == "on"
-        self.forget_after, self.forget_sd = config.forget_after_s, config.forget_sd_m
+        self.forget_after, self.forget_sd, self.forget_rule = config.forget_after_s, config.forget_sd_m, config.forgetting
         self.horizon = robot.fixation_cost
+        self.project = config.plan_state == "next_decision"
+        self.weighted = config.imagined_update == "weighted"
 
     def clouds_then(self, inp: GazeInput) -> dict[str, np.ndarray]:
         """The clouds as memory will hold them when the imagined fixation ends, before its update:
@@ -154,13 +207,13 @@ class LookAhead(Strategy):
         t_then = inp.t + self.horizon
         for i, cloud in inp.landmarks.items():
             seen = inp.last_seen.get(i, inp.t)
-            extra = (int(np.floor((t_then - seen) / self.forget_after + 1e-9))
-                     - int(np.floor((inp.t - seen) / self.forget_after + 1e-9)))
+            extra = (forgetting_steps(t_then - seen, self.forget_after, self.forget_rule)
+                     - forgetting_steps(inp.t - seen, self.forget_after, self.forget_rule))
             out[i] = pf.diffuse(self.rng, cloud, self.forget_sd * np.sqrt(extra)) if extra > 0 else cloud
         return out
 
-    def imagine(self, inp: GazeInput, clouds: dict[str, np.ndarray]) -> tuple[list[str], np.ndarray]:
-        """Posterior clouds after each imagined observation: ids, (L, O, J, 2)."""
+    def imagine(self, inp: GazeInput, clouds: dict[str, np.ndarray]) -> tuple[list[str], Imagined]:
+        """Each landmark's posterior after each of O imagined observations: ids, Imagined (L, O)."""
         ids = list(clouds)
         prior = np.stack([clouds[i] for i in ids])                                        # (L, J, 2)
         L, J = prior.shape[:2]
@@ -172,12 +225,15 @@ class LookAhead(Strategy):
         ob_bins = np.repeat(bins[:, None], O, 1)                                          # (L, O)
         omega = self.om.sample(self.rng, truth, ob_bins, 1, self.noise)[..., 0, :]       # (L, O, 2)
         loglik = self.om.log_likelihood(omega, prior[:, None], ob_bins, self.noise)       # (L, O, J)
+        if self.weighted:
+            return ids, Imagined(prior[:, None], pf.normalised_weights(loglik))
         _, cov = self.om.density(ob_bins, self.noise)                                      # (L, O, 2, 2)
-        return ids, pf.update(self.rng, prior[:, None], loglik, cov * self.jitter_scale)
+        return ids, Imagined(pf.update(self.rng, prior[:, None], loglik, cov * self.jitter_scale))
 
     def views(self, inp: GazeInput) -> list[ArmView]:
         means = {i: pf.mean(p) for i, p in inp.landmarks.items()}
-        return [arm_view(self.robot, side, inp.arms.get(side), means, inp.kinds) for side in ("left", "right")]
+        return [arm_view(self.robot, side, inp.arms.get(side), means, inp.kinds, self.project)
+                for side in ("left", "right")]
 
     @staticmethod
     def allocate(candidates: dict[str, tuple[str, float] | None]) -> Choice:
@@ -201,7 +257,7 @@ class Unc(LookAhead):
         clouds = self.clouds_then(inp)
         ids, post = self.imagine(inp, clouds)
         prior = np.stack([clouds[i] for i in ids])
-        reduction = pf.spread(prior) - pf.spread(post).mean(axis=1)                       # (L,)  Eq. (3)
+        reduction = pf.spread(prior) - post.spread().mean(axis=1)                         # (L,)  Eq. (3)
         candidates = {}
         for v in self.views(inp):
             mine = [k for k, i in enumerate(ids) if i in v.objects or i == v.container]
@@ -225,23 +281,27 @@ class RU(LookAhead):
         clouds = self.clouds_then(inp)
         ids, post = self.imagine(inp, clouds)
         radius = np.array([self.container_radius if inp.kinds[i] == "container" else self.threshold for i in ids])
-        p_new = success_probability(post, pf.mean(post), radius[:, None, None])          # (L, O), both arms'
+        p_new = post.within(post.mean(), radius[:, None])                                 # (L, O), both arms'
         candidates = {}
         for v in self.views(inp):
             av = ArmValue(self.qtable, v, self.threshold, self.container_radius, clouds)
-            now = None
-            if self.use_gain:                                                            # max_a V_ms^a, Eq. (7)
+            ks = [k for k, i in enumerate(ids) if av.relevant(i)]
+            if not ks:
+                candidates[v.arm] = None
+                continue
+            p_grasp_new = None
+            if av.grasps and v.grasp_target in ids:
+                g = ids.index(v.grasp_target)
+                hand = np.broadcast_to(v.hand_xy, (len(ids), self.n_obs, 2))
+                p_grasp_new = post.within(hand, self.threshold)[g]                           # (O,)
+            predicted = av.predicted([ids[k] for k in ks], p_new[ks], p_grasp_new)           # V_ms^{p_i}, Eq. (4)
+            if self.use_gain:                                                                # Eq. (7)
                 now = cached_value(inp.arms.get(v.arm)) if self.cached else None
-                now = float(av.value()) if now is None else now
-            best = None
-            for k, i in enumerate(ids):
-                if not av.relevant(i):
-                    continue
-                predicted = float(av.value(i, post[k], p_new[k]).mean())                  # V_ms^{p_i}, Eq. (4)
-                score = predicted - now if self.use_gain else predicted                  # Eq. (7) or (5)
-                if best is None or score > best[1]:
-                    best = (i, score)
-            candidates[v.arm] = best
+                score = predicted - (av.value() if now is None else now)
+            else:
+                score = predicted                                                            # Eq. (5)
+            b = int(np.argmax(score))                                                        # ties: first in memory
+            candidates[v.arm] = (ids[ks[b]], float(score[b]))
         choice = self.allocate(candidates)
         if choice.landmark is None:
             return Choice(ids[int(self.rng.integers(len(ids)))], None, None, candidates)

@@ -4,7 +4,8 @@ Pure logic, no I/O. The four operations of Sec. 3.2 / 3.4.1:
   new landmark seen  -> particles uniform over the table, then updated with the observation;
   landmark seen      -> weight by p(ω|g) from the OM, resample with replacement, jitter by the OM
                         (its covariance scaled by the regularised filter's h^2, pf.kernel_scale);
-  unseen for 1.5 s   -> N(0, 1.0 cm) added (forgetting), once per 1.5 s unseen;
+  unseen for 1.5 s   -> N(0, 1.0 cm) added (forgetting): once per full 1.5 s unseen ("repeated",
+                        the default), or only once until it is seen again ("once");
   placed or fallen   -> removed.
 """
 from __future__ import annotations
@@ -14,6 +15,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from services.memory import particle_filter as pf
+
+
+def forgetting_steps(unseen_s: float, forget_after_s: float, rule: str = "repeated") -> int:
+    """How many N(0, sd) forgetting steps a landmark unseen for `unseen_s` seconds has had (Sec. 3.4.1:
+    "if a landmark is not seen for 1.5sec, Gaussian noise ... is added"): one per full interval
+    ("repeated"), or at most one ("once")."""
+    due = int(np.floor(unseen_s / forget_after_s + 1e-9))
+    return due if rule == "repeated" else min(due, 1)
 
 
 @dataclass
@@ -27,13 +36,14 @@ class Landmark:
 
 class VisualMemory:
     def __init__(self, table_x, table_y, n_particles: int, om, noise_factor: float,
-                 forget_after_s: float, forget_sd_m: float, rng: np.random.Generator):
+                 forget_after_s: float, forget_sd_m: float, rng: np.random.Generator, forgetting: str = "repeated"):
         self.table_x, self.table_y = tuple(table_x), tuple(table_y)
         self.n = n_particles
         self.om = om
         self.noise_factor = noise_factor
         self.forget_after = forget_after_s
         self.forget_sd = forget_sd_m
+        self.forgetting = forgetting
         self.rng = rng
         self.landmarks: dict[str, Landmark] = {}
         self.jitter_scale = pf.kernel_scale(n_particles)     # jitter = h^2 * OM covariance
@@ -41,7 +51,7 @@ class VisualMemory:
     def advance(self, t: float):
         """Forgetting up to time t: each full 1.5 s unseen adds N(0, 1 cm) (Sec. 3.4.1)."""
         for lm in self.landmarks.values():
-            due = int(np.floor((t - lm.last_seen) / self.forget_after + 1e-9))
+            due = forgetting_steps(t - lm.last_seen, self.forget_after, self.forgetting)
             k = due - lm.forgotten
             if k > 0:
                 lm.particles = pf.diffuse(self.rng, lm.particles, self.forget_sd * np.sqrt(k))

@@ -1,0 +1,71 @@
+"""Benchmark: milliseconds of one gaze-model decision (both arms, every candidate landmark).
+
+One decision imagines O observations of each of L landmarks (J particles each), updates a copy
+of each cloud per observation (Sec. 3.5.1), and evaluates Eq. (4)-(8) for both arms. The beliefs
+are constructed: L - 2 objects spread over both arms' sides with clouds of 0.3-2 cm, and the two
+containers; the left arm is over an object (a grasp candidate), the right arm on the table.
+Prints the median and 95th percentile per strategy and size.
+
+    .venv/bin/python benchmarks/gaze.py [--repeats 200] [--strategy rug]
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from protocol.config import TrialConfig
+from robots.description import load_robot
+from services.gaze.strategies import GazeInput, make_strategy
+
+SIZES = ((8, 500, 20), (8, 300, 10))    # (landmarks, particles, imagined observations): the issue's, the defaults
+
+
+def beliefs(L: int, J: int, rng) -> GazeInput:
+    lms, kinds, seen = {}, {}, {}
+    for k in range(L - 2):
+        side = 1 if k % 2 == 0 else -1
+        xy = (rng.uniform(0.35, 0.6), side * rng.uniform(0.06, 0.3))
+        lms[f"obj-{k}"] = np.asarray(xy) + rng.normal(0, rng.uniform(0.003, 0.02), (J, 2))
+        kinds[f"obj-{k}"] = "object"
+        seen[f"obj-{k}"] = float(rng.uniform(0, 9))
+    for cid, xy in (("container-left", (0.24, 0.33)), ("container-right", (0.24, -0.33))):
+        lms[cid] = np.asarray(xy) + rng.normal(0, 0.01, (J, 2))
+        kinds[cid] = "container"
+        seen[cid] = 2.0
+    hand = lms["obj-0"].mean(axis=0).tolist()
+    arms = {"left": {"arm": "left", "action": "moveToObject", "landmark": "obj-0", "target": hand,
+                     "state": {"armPosition": "onTable", "handStatus": "empty", "tableStatus": "objectsOnTable"},
+                     "values": {"moveToObject": -3.3, "noAction": -3.4}, "hand_target": hand,
+                     "at_object": "obj-0", "held": None},
+            "right": {"arm": "right", "action": "noAction", "landmark": None, "target": None,
+                      "state": {"armPosition": "onTable", "handStatus": "empty", "tableStatus": "objectsOnTable"},
+                      "values": {"moveToObject": -3.5, "noAction": -3.4}, "hand_target": None,
+                      "at_object": None, "held": None}}
+    return GazeInput(lms, kinds, arms, 10.0, seen)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=200, help="decisions timed per size")
+    ap.add_argument("--strategy", default="rug", help="unc, ru or rug")
+    args = ap.parse_args()
+    robot = load_robot()
+    print(f"{'strategy':<9}{'landmarks':>10}{'particles':>10}{'obs':>5}{'median ms':>11}{'p95 ms':>9}")
+    for L, J, O in SIZES:
+        cfg = TrialConfig(strategy=args.strategy, particles=J, imagined_observations=O)
+        strat = make_strategy(args.strategy, np.random.default_rng(1), robot=robot, config=cfg)
+        inp = beliefs(L, J, np.random.default_rng(2))
+        for _ in range(10):                       # warm-up: imports, caches
+            strat.choose(inp)
+        times = []
+        for _ in range(args.repeats):
+            t0 = time.perf_counter()
+            strat.choose(inp)
+            times.append((time.perf_counter() - t0) * 1e3)
+        print(f"{args.strategy:<9}{L:>10}{J:>10}{O:>5}{np.median(times):>11.2f}{np.percentile(times, 95):>9.2f}")
+
+
+if __name__ == "__main__":
+    main()
