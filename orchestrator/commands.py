@@ -95,6 +95,7 @@ def cmd_learn(args) -> int:
         nonlocal bar
         if bar is None:
             bar = tqdm(total=total, desc=f"learn {args.what}", file=sys.stderr)
+        bar.total = total         # the Q-learner's total shrinks to the episodes run once its policy is stable
         bar.n = done
         bar.refresh()
 

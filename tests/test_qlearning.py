@@ -1,4 +1,4 @@
-"""SMDP Q-learning (Eq. 1) against value iteration on the same sampled SMDP; the shipped table."""
+"""SMDP Q-learning (Eq. 1) against the exact SMDP (services/arm/exact_smdp.py); the shipped table."""
 from __future__ import annotations
 
 import dataclasses
@@ -9,62 +9,39 @@ import pytest
 
 from robots.description import load_robot
 from services.arm.learning_env import PickPlaceLearningEnv
-from services.arm.qlearning import ALPHA, EPISODES, RULE, QTable, default_qtable, learn_qtable, q_learning
+from services.arm.exact_smdp import Reference, reference_policy
+from services.arm.qlearning import (ALPHA, EPISODES, EPSILON, RULE, QTable, default_qtable, learn_qtable,
+                                    q_learning)
 from services.arm.smdp import PICKPLACE, PICKPLACE_START, PickPlaceWorld, pickplace_effect
-from services.arm.value_iteration import SMDPModel, estimate_model, target_sd, value_iteration
 
 ROBOT = load_robot()
-OFTEN = 200          # a (state, action) pair updated this often is compared
+CLOSE = 0.1          # |Q - Q_exact| allowed after the decaying phase (measured, seeds 0-7: at most 0.041)
 
 
 @pytest.fixture(scope="module")
 def learnt() -> QTable:
-    return learn_qtable(ROBOT, seed=0)
+    # a shorter paper phase than the default 20 000 episodes keeps the test at ~2 s; the
+    # decaying phase is the default one (the shipped table, made with the defaults, is tested
+    # in test_exact_smdp)
+    return learn_qtable(ROBOT, episodes=2000, seed=1)
 
 
-def vi_for(q: np.ndarray, seed: int = 100) -> tuple[SMDPModel, np.ndarray]:
-    model = estimate_model(ROBOT, q, episodes=5000, seed=seed)
-    return model, value_iteration(model)
+@pytest.fixture(scope="module")
+def reference() -> Reference:
+    return reference_policy(ROBOT, EPSILON)
 
 
-def tolerance(model: SMDPModel, q_vi: np.ndarray) -> np.ndarray:
-    # A constant step alpha leaves Q fluctuating around its fixed point with sd about
-    # sqrt(alpha / (2 - alpha)) x the sd of the one-step target (0.33 x for alpha = 0.2);
-    # allow 3 of those, plus 0.3 for the noise of Q(s') carried into every target.
-    # Measured over seeds 0-5: worst |Q - Q_VI| / tolerance = 0.81; with gamma^k -> gamma, ~8.
-    return 0.3 + 3 * np.sqrt(ALPHA / (2 - ALPHA)) * target_sd(model, q_vi)
+def rows(reference: Reference) -> list[int]:
+    return [PICKPLACE.index(s) for s in reference.reachable()]
 
 
-def disagreements(q: np.ndarray, visits: np.ndarray, model: SMDPModel, q_vi: np.ndarray) -> list[str]:
-    tol = tolerance(model, q_vi)
-    out = []
-    for s in range(PICKPLACE.n_states):
-        ok = visits[s] >= OFTEN
-        if not ok.any():
-            continue
-        name = tuple(PICKPLACE.state(s))
-        bad = ok & ~(np.abs(q[s] - q_vi[s]) <= tol[s])
-        out += [f"{name} {PICKPLACE.actions[a]}: Q={q[s, a]:.3f} VI={q_vi[s, a]:.3f} tol={tol[s, a]:.3f}"
-                for a in np.flatnonzero(bad)]
-        if visits[s].sum() >= 5 * OFTEN:
-            a_q, v_best = int(np.argmax(q[s])), np.nanmax(q_vi[s])
-            # the same greedy action, unless value iteration itself calls it a tie within noise
-            if q_vi[s, a_q] < v_best - tol[s, a_q]:
-                out.append(f"{name}: greedy {PICKPLACE.actions[a_q]} but VI says {PICKPLACE.actions[int(np.nanargmax(q_vi[s]))]}")
-    return out
-
-
-def test_qlearning_agrees_with_value_iteration_on_often_visited_states(learnt):
-    model, q_vi = vi_for(learnt.q)
-    assert disagreements(learnt.q, learnt.visits, model, q_vi) == []
-    # the pick cycle states are all among the compared ones and VI's greedy policy does the cycle
-    for state, action in [(("onObject", "empty", "objectsOnTable"), "graspObject"),
-                          (("onObject", "grasping", "empty"), "moveToContainer"),
-                          (("onContainer", "grasping", "empty"), "releaseObject"),
-                          (("onContainer", "empty", "objectsOnTable"), "moveToObject")]:
-        s = PICKPLACE.index(state)
-        assert learnt.visits[s].sum() >= 5 * OFTEN
-        assert PICKPLACE.actions[int(np.nanargmax(q_vi[s]))] == action
+def test_learning_converges_to_the_exact_aliased_solution(learnt, reference):
+    """After the paper's phase, the decaying step settles the greedy policy: the exact one."""
+    assert learnt.meta["policy_stable"] and learnt.meta["episodes_run"] > learnt.meta["episodes"]
+    assert {s: learnt.best_action(s) for s in reference.reachable()} == \
+        {s: reference.best_action(s) for s in reference.reachable()}
+    i = rows(reference)
+    assert np.abs(learnt.q[i] - reference.q[i]).max() < CLOSE
 
 
 class DiscountPerAction(PickPlaceLearningEnv):
@@ -75,21 +52,12 @@ class DiscountPerAction(PickPlaceLearningEnv):
         return s, r, 1.0, done, event
 
 
-def test_agreement_check_rejects_gamma_instead_of_gamma_to_the_duration():
-    q, visits = q_learning(DiscountPerAction(ROBOT, RULE), np.random.default_rng(0), EPISODES)
-    model, q_vi = vi_for(q)
-    assert len(disagreements(q, visits, model, q_vi)) >= 5
-
-
-def test_value_iteration_solves_a_known_smdp():
-    # state 0 --a0 (r=-1, gamma^k = 0.5)--> state 1 --a0 (r=0)--> terminal; a1 loops (r=-1, 0.9).
-    counts = np.zeros((2, 2, 3))
-    counts[0, 0, 1] = counts[1, 0, 2] = counts[0, 1, 0] = counts[1, 1, 1] = 10
-    disc = np.zeros((2, 2, 3))
-    disc[0, 0, 1], disc[1, 0, 2], disc[0, 1, 0], disc[1, 1, 1] = 0.5, 0.7, 0.9, 0.9
-    model = SMDPModel(counts, np.array([[-1.0, -1.0], [0.0, -1.0]]), np.zeros((2, 2)), disc, disc ** 2, 0.9)
-    q = value_iteration(model)
-    np.testing.assert_allclose(q, [[-1.0, -1.9], [0.0, -1.0]], atol=1e-8)
+def test_the_exact_check_rejects_gamma_instead_of_gamma_to_the_duration(reference):
+    # measured, 20 000 episodes: constant-alpha Q-learning with gamma^k is within 0.3-0.65 of the
+    # exact Q (seeds 0-2), with gamma per action 3.0 off
+    q, _ = q_learning(DiscountPerAction(ROBOT, RULE), np.random.default_rng(0), 5000)
+    i = rows(reference)
+    assert np.abs(q[i] - reference.q[i]).max() > 1.5
 
 
 def greedy_rollout(qt: QTable, n_steps: int = 12) -> list[str | None]:
@@ -113,7 +81,7 @@ def test_learnt_policy_picks_and_places_from_the_start_state(learnt):
 def test_shipped_qtable_was_made_with_the_defaults_and_does_the_task():
     qt = default_qtable()
     assert qt.meta["env_rule"] == RULE and qt.meta["episodes"] == EPISODES and qt.meta["alpha"] == ALPHA
-    assert qt.meta["robot"] == ROBOT.name and qt.meta["gamma"] == 0.9
+    assert qt.meta["robot"] == ROBOT.name and qt.meta["gamma"] == 0.9 and qt.meta["policy_stable"]
     assert greedy_rollout(qt)[-1] == "placed"
     # holding one object while another is on the table: carry on (filled from the 1-object state)
     assert qt.best_action(("onObject", "grasping", "objectsOnTable")) == "moveToContainer"
@@ -137,7 +105,7 @@ def test_durations_come_from_the_robot_description():
             k = np.array(k)
             assert abs(k.mean() - mean) < 0.05 + 4 * sd / np.sqrt(len(k))
             assert k.min() >= (0.0 if name == "noAction" else robot.min_duration)
-    assert learn_qtable(slow, episodes=10).meta["durations"]["moveToTable"] == [7.0, 0.5]
+    assert learn_qtable(slow, episodes=10, max_decay_episodes=10).meta["durations"]["moveToTable"] == [7.0, 0.5]
 
 
 def test_an_action_that_stays_put_takes_noaction_time():
@@ -205,7 +173,7 @@ def test_qtable_round_trips_through_json_and_rejects_other_formats(tmp_path, lea
 
 
 def test_learning_is_reproducible_from_the_seed():
-    a, b, c = (learn_qtable(ROBOT, episodes=300, seed=s) for s in (4, 4, 5))
+    a, b, c = (learn_qtable(ROBOT, episodes=300, seed=s, block=200, max_decay_episodes=400) for s in (4, 4, 5))
     np.testing.assert_array_equal(a.q, b.q)
     assert not np.array_equal(a.q, c.q)
 

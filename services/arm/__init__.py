@@ -3,7 +3,8 @@
 * `smdp`: tasks as SMDPs (pick & place; room for Johansson), durations, transition semantics.
 * `learning_env`: the fully observable per-arm task simulator used for learning.
 * `qlearning`: SMDP Q-learning (Eq. 1), `QTable`, the shipped table (`default_qtable`).
-* `value_iteration`: value iteration on the sampled SMDP model, the cross-check.
+* `exact_smdp`: the exact SMDP over the full hidden state, solved exactly; the reference the
+  learnt table is tested against.
 * `qmdp`: Q-MDP action selection from particle beliefs (Eq. 2), `success_probability`.
 The Zenoh service around them is `service.py`.
 """

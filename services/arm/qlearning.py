@@ -1,11 +1,13 @@
 """SMDP Q-learning of an arm's policy under complete observability (Sec. 3.3, Eq. 1).
 
 Owns `QTable` (the learnt Q-values with how they were made, saved as versioned JSON),
-`learn_qtable` and `default_qtable` (the shipped table in data/).
+`SMDPQLearner`, `learn_qtable` and `default_qtable` (the shipped table in data/).
 
 Eq. (1): Q(s,a) <- Q(s,a) + alpha [r + gamma^{k_a} max_a' Q(s',a') - Q(s,a)], with
 alpha = 0.2, gamma = 0.9 per second and k_a the sampled duration of a (seconds); a
 terminal s' (all objects in containers) has value 0. Exploration is epsilon-greedy.
+After the paper's phase (constant alpha), alpha decays per (s, a) until the greedy policy
+is stable (`learn_qtable`); the result is tested against `exact_smdp`.
 """
 from __future__ import annotations
 
@@ -30,7 +32,11 @@ DATA_DIR = Path(__file__).parent / "data"
 ALPHA = 0.2               # Sec. 3.3
 GAMMA = 0.9               # Sec. 3.3, per second of action duration
 EPSILON = 0.1             # our choice (see learn_qtable)
-EPISODES = 20_000         # our choice
+EPISODES = 20_000         # our choice: the paper's phase (constant alpha)
+DECAY_VISITS = 10         # our choice: then alpha / (1 + m/N), N = this (see learn_qtable)
+BLOCK = 2000              # episodes between checks of the greedy policy
+STABLE_BLOCKS = 5         # the policy counts as stable when unchanged over this many blocks
+MAX_DECAY_EPISODES = 200_000
 MAX_STEPS = 200           # actions per learning episode before it is cut (bootstrapped, not terminal)
 RULE = "sequential-clear" # learning-episode rule, chosen by measurement: see learning_env
 
@@ -100,70 +106,136 @@ class QTable:
             raise FileNotFoundError(f"Q-table {path} does not exist; create it with `gazelab learn qtable`") from None
 
 
-def q_learning(env, rng: np.random.Generator, episodes: int, alpha: float = ALPHA, gamma: float = GAMMA,
-               epsilon: float = EPSILON, max_steps: int = MAX_STEPS,
-               progress: Callable[[int, int], None] | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Run Eq. (1) on an environment with reset(rng) / step(a, rng); returns (q, visits).
+class SMDPQLearner:
+    """Eq. (1) on an environment with reset(rng) / fast_step(a, z), its Q and counts kept between runs.
 
     Q starts at 0, an upper bound on every return (all rewards are <= 0), so untried actions
     look good and get tried. Greedy ties break at random, so the start does not favour
-    the first action.
+    the first action. Behaviour is epsilon-greedy around the current Q.
     """
-    n_s, n_a = env.task.n_states, env.task.n_actions
-    q = [[0.0] * n_a for _ in range(n_s)]          # python lists: ~5x faster than numpy rows here
-    visits = np.zeros((n_s, n_a), dtype=np.int64)
-    every = max(1, episodes // 100)
-    block, i = 4096, 4096
-    for ep in range(episodes):
-        s = env.reset(rng)
-        for _ in range(max_steps):
-            if i == block:
-                u, ra, z, ut = (rng.random(block).tolist(), rng.integers(n_a, size=block).tolist(),
-                                rng.standard_normal(block).tolist(), rng.random(block).tolist())
-                i = 0
-            row = q[s]
-            if u[i] < epsilon:
-                a = ra[i]
-            else:
-                m = max(row)
-                best = [j for j in range(n_a) if row[j] == m]
-                a = best[0] if len(best) == 1 else best[int(ut[i] * len(best))]
-            s2, r, k, done, _ = env.fast_step(a, z[i])
-            i += 1
-            target = r if done else r + gamma ** k * max(q[s2])          # Eq. (1)
-            row[a] += alpha * (target - row[a])
-            visits[s, a] += 1
-            if done:
-                break
-            s = s2
-        if progress is not None and ((ep + 1) % every == 0 or ep + 1 == episodes):
-            progress(ep + 1, episodes)
-    q = np.array(q)
-    return q, visits
+
+    def __init__(self, env, gamma: float = GAMMA, epsilon: float = EPSILON, max_steps: int = MAX_STEPS):
+        self.env, self.gamma, self.epsilon, self.max_steps = env, gamma, epsilon, max_steps
+        n_s, n_a = env.task.n_states, env.task.n_actions
+        self.q = [[0.0] * n_a for _ in range(n_s)]       # python lists: ~5x faster than numpy rows here
+        self.visits = [[0] * n_a for _ in range(n_s)]    # updates of each (s, a), all runs
+        self.decayed = [[0] * n_a for _ in range(n_s)]   # updates of each (s, a) under a decaying step
+        self.episodes = 0
+
+    def run(self, rng: np.random.Generator, episodes: int, alpha: float = ALPHA, decay: float | None = None,
+            progress: Callable[[int], None] | None = None) -> None:
+        """`episodes` more episodes of Eq. (1). decay None: the constant step alpha (Sec. 3.3);
+        decay N: the step of a pair after m decaying updates is alpha / (1 + m / N)."""
+        n_a, gamma, epsilon, env = self.env.task.n_actions, self.gamma, self.epsilon, self.env
+        q, visits, decayed = self.q, self.visits, self.decayed
+        every = max(1, episodes // 100)
+        block, i = 4096, 4096
+        for ep in range(episodes):
+            s = env.reset(rng)
+            for _ in range(self.max_steps):
+                if i == block:
+                    u, ra, z, ut = (rng.random(block).tolist(), rng.integers(n_a, size=block).tolist(),
+                                    rng.standard_normal(block).tolist(), rng.random(block).tolist())
+                    i = 0
+                row = q[s]
+                if u[i] < epsilon:
+                    a = ra[i]
+                else:
+                    m = max(row)
+                    best = [j for j in range(n_a) if row[j] == m]
+                    a = best[0] if len(best) == 1 else best[int(ut[i] * len(best))]
+                s2, r, k, done, _ = env.fast_step(a, z[i])
+                i += 1
+                target = r if done else r + gamma ** k * max(q[s2])          # Eq. (1)
+                if decay is None:
+                    step = alpha
+                else:
+                    step = alpha / (1.0 + decayed[s][a] / decay)
+                    decayed[s][a] += 1
+                row[a] += step * (target - row[a])
+                visits[s][a] += 1
+                if done:
+                    break
+                s = s2
+            self.episodes += 1
+            if progress is not None and ((ep + 1) % every == 0 or ep + 1 == episodes):
+                progress(ep + 1)
+
+    def greedy(self) -> tuple[int, ...]:
+        """The greedy action of every state (-1 where nothing was ever updated); ties to the first."""
+        return tuple(int(np.argmax(row)) if sum(n) else -1 for row, n in zip(self.q, self.visits))
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.array(self.q), np.array(self.visits, dtype=np.int64)
+
+
+def q_learning(env, rng: np.random.Generator, episodes: int, alpha: float = ALPHA, gamma: float = GAMMA,
+               epsilon: float = EPSILON, max_steps: int = MAX_STEPS,
+               progress: Callable[[int, int], None] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's phase alone: Eq. (1) with the constant step alpha; returns (q, visits)."""
+    learner = SMDPQLearner(env, gamma, epsilon, max_steps)
+    learner.run(rng, episodes, alpha, progress=None if progress is None else (lambda n: progress(n, episodes)))
+    return learner.arrays()
 
 
 def learn_qtable(robot: Robot, episodes: int = EPISODES, seed: int = 0,
                  progress: Callable[[int, int], None] | None = None, *, rule: str = RULE,
                  epsilon: float = EPSILON, alpha: float = ALPHA, gamma: float = GAMMA,
-                 max_steps: int = MAX_STEPS) -> QTable:
+                 max_steps: int = MAX_STEPS, decay: float = DECAY_VISITS, block: int = BLOCK,
+                 stable_blocks: int = STABLE_BLOCKS, max_decay_episodes: int = MAX_DECAY_EPISODES) -> QTable:
     """Learn the pick & place Q-table by SMDP Q-learning (Eq. 1) in the learning simulator.
+
+    Two phases. The paper's: `episodes` episodes with alpha = 0.2, gamma = 0.9/s, gamma^k,
+    epsilon-greedy. Then the same rule with the step of each (s, a) decaying as
+    alpha / (1 + m/N) after its m-th update (N = `decay`), in blocks of `block` episodes,
+    until the greedy policy of the visited states is unchanged over `stable_blocks`
+    consecutive blocks (at most `max_decay_episodes`). A constant step leaves Q(s, a)
+    fluctuating by about sqrt(alpha / (2 - alpha)) = 0.33 times the sd of its target
+    (~0.1-0.4 here), more than the 0.05 that separates the best two actions in some
+    states; steps with sum infinite and sum of squares finite (Robbins-Monro) make
+    Q-learning converge (Bradtke & Duff 1995), on the aliased named states to the fixed
+    point of the occupancy-weighted model (Singh, Jaakkola & Jordan 1994), which is what
+    `exact_smdp.reference_policy` computes. See docs/choices.md "The arms".
 
     epsilon = 0.1: Q starts at 0, above every return, so untried actions are tried anyway;
     0.1 still tries every action in every visited state thousands of times, while the
-    behaviour stays near-greedy, so the hidden object counts it meets (tableStatus aliases
-    them) are those of the policy being learnt. epsilon 0.05, 0.1 and 0.2 all gave a
-    policy that does the task (seeds 0-7). 20 000 episodes take about 3 s.
+    behaviour stays near-greedy. It stays 0.1 in both phases, so the behaviour, and with
+    it the hidden object counts met in each named state, stay those of the paper's phase.
     """
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
     env = PickPlaceLearningEnv(robot, rule)
     rng = np.random.default_rng(seed)
+    learner = SMDPQLearner(env, gamma, epsilon, max_steps)
     t0 = time.perf_counter()
-    q, visits = q_learning(env, rng, episodes, alpha, gamma, epsilon, max_steps, progress)
+    cap = episodes + max_decay_episodes               # the progress bar's total until the policy is stable
+    learner.run(rng, episodes, alpha, progress=None if progress is None else (lambda n: progress(n, cap)))
+    history, decay_run = [learner.greedy()], 0
+    stable = False
+    while not stable and decay_run < max_decay_episodes:
+        n = min(block, max_decay_episodes - decay_run)
+        learner.run(rng, n, alpha, decay)
+        decay_run += n
+        if progress is not None:
+            progress(learner.episodes, cap)
+        history.append(learner.greedy())
+        stable = len(history) > stable_blocks and len(set(history[-stable_blocks - 1:])) == 1
+    changed = [j for j in range(1, len(history)) if history[j] != history[j - 1]]
+    stable_since = episodes + block * changed[-1] if changed else episodes   # end of the block it last changed in
+    if progress is not None:
+        progress(learner.episodes, learner.episodes)      # done: the total becomes the episodes run
+    q, visits = learner.arrays()
     task = env.task
     q, filled = fill_unvisited(q, visits)
     meta = {"alpha": alpha, "gamma": gamma, "epsilon": epsilon, "episodes": episodes, "seed": seed,
             "max_steps": max_steps, "robot": robot.name, "robot_version": robot.version,
             "durations": {a: list(task.duration_params(robot, a)) for a in task.actions},
             "min_duration": robot.min_duration, "env_rule": rule, "max_objects": env.max_objects,
+            "decay": {"schedule": "alpha / (1 + m / N), m = decaying updates of (s, a) so far",
+                      "N": decay, "block_episodes": block, "stable_blocks": stable_blocks,
+                      "max_episodes": max_decay_episodes, "episodes_run": decay_run},
+            "episodes_run": episodes + decay_run, "policy_stable": stable,
+            "policy_stable_since_episode": stable_since,
             "filled_from": {"|".join(k): "|".join(v) for k, v in filled.items()},
             "learn_seconds": round(time.perf_counter() - t0, 2)}
     return QTable(task.name, task.variables, task.actions, q, visits, meta)
