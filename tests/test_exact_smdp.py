@@ -9,7 +9,7 @@ from scipy import integrate, stats
 
 from robots.description import load_robot
 from services.arm.exact_smdp import (HiddenState, action_discounts, build_model, epsilon_greedy, expected_discount,
-                                     occupancy, reference_policy, transition)
+                                     occupancy, reference_policy, start_return, transition)
 from services.arm.learning_env import PickPlaceLearningEnv
 from services.arm.qlearning import EPSILON, RULE, default_qtable
 from services.arm.smdp import PICKPLACE, PickPlaceWorld
@@ -107,3 +107,19 @@ def test_reference_follows_the_robot_description():
     d = action_discounts(slow)
     assert d["moveToObject"] == pytest.approx(expected_discount(9.0, 0.5, slow.min_duration))
     assert d["moveToObject"] < action_discounts(ROBOT)["moveToObject"]
+
+
+def test_no_single_change_of_the_reference_policy_earns_more_from_the_start(reference):
+    """The aliased fixed point also maximises the expected return from the start (exact_smdp.start_return)."""
+    pi = np.array([int(np.argmax(row)) if not np.isnan(row).all() else 5 for row in reference.q])
+    best = start_return(reference.model, pi)
+    assert best == pytest.approx(-3.4248, abs=1e-4)
+    for s in reference.reachable():
+        for a in range(6):
+            other = pi.copy()
+            other[PICKPLACE.index(s)] = a
+            assert start_return(reference.model, other) <= best + 1e-12, (s, PICKPLACE.actions[a])
+    start = PICKPLACE.index(("outsideTable", "empty", "objectsOnTable"))
+    other = pi.copy()
+    other[start] = PICKPLACE.action_index("moveToContainer")
+    assert start_return(reference.model, other) < best - 0.005      # the container first: -3.433

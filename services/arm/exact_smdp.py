@@ -1,10 +1,17 @@
 """The exact pick & place SMDP over the full hidden state, solved exactly (Sec. 3.1, 3.3).
 
 Owns `HiddenState`, the exact model (`build_model`: transitions, rewards, E[gamma^k]),
-its solution (`solve`) and `aliased_policy`, the greedy action of each of the 16 named
-states reachable from the start. It is the reference the learnt Q-table is tested
-against, written from the paper and smdp.py's module docstring, not from the learning
-simulator's code (it calls neither `smdp.pickplace_effect` nor `learning_env`).
+its exact solution (`solve`), the occupancy-weighted 16-state SMDP (`occupancy`, `aliased`)
+and `reference_policy`, the greedy action of each named state reachable from the start.
+It is the reference the learnt Q-table is tested against, written from the paper and
+smdp.py's module docstring, not from the learning simulator's code (it calls neither
+`smdp.pickplace_effect` nor `learning_env`; it takes only the state names from smdp).
+
+Why the comparison is on the occupancy-weighted named states (docs/choices.md "The arms"):
+the optimum over hidden states is not one action per named state (with many objects still
+to come it heads for the container first, or never picks), and the arm sees only the named
+state. Weighting each named state's hidden counts by their exact expected visits gives the
+SMDP whose fixed point Q-learning on the named states converges to.
 
 Hidden state h = (armPosition, handStatus, objects on the table, objects still to come).
 The named state is (armPosition, handStatus, tableStatus) with tableStatus = objectsOnTable
@@ -283,3 +290,17 @@ def reference_policy(robot: Robot, epsilon: float, gamma: float = GAMMA, max_obj
             return Reference(q, hidden_greedy, model, q_hidden)
         policy = new
     raise RuntimeError("no named-state policy is its own fixed point")
+
+
+def start_return(model: ExactModel, policy: np.ndarray) -> float:
+    """Expected discounted return from the episode start of a named-state policy (16,) of action indices.
+
+    The objective a named-state policy can be judged by without any occupancy weights;
+    measured over all 6^7 policies of the 7 reachable named states, the best (-3.4248) acts
+    as `reference_policy` does in every state it reaches.
+    """
+    named = np.array([PICKPLACE.index(h.named()) for h in model.states])
+    rows, a = np.arange(len(model.states)), policy[named]
+    m = model.smdp
+    v = np.linalg.solve(np.eye(len(rows)) - m.D[rows, a, None] * m.P[rows, a], m.R[rows, a])
+    return float(v @ model.start)
