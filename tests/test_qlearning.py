@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from robots.description import load_robot
-from services.arm.learning_env import PickPlaceLearningEnv
 from services.arm.exact_smdp import Reference, reference_policy
+from services.arm.learning_env import PickPlaceLearningEnv
 from services.arm.qlearning import (ALPHA, EPISODES, EPSILON, RULE, QTable, default_qtable, learn_qtable,
                                     q_learning)
 from services.arm.smdp import PICKPLACE, PICKPLACE_START, PickPlaceWorld, pickplace_effect
