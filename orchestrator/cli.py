@@ -40,6 +40,8 @@ def build_parser() -> Parser:
     t.add_argument("--range-mode", choices=("support_plane", "belief"), default="support_plane",
                    help="perception's range to a landmark: where the viewing ray meets its believed height, or "
                         "the distance to its belief mean (Sec. 3.4.1's wording; see docs/choices.md)")
+    t.add_argument("--visual-search", choices=("on", "off"), default="off",
+                   help="the visual-search perceptual action of Sec. 4.3 (Eq. 9): look for objects not yet in memory")
     t.add_argument("--transport", choices=("local", "zenoh"), default="local",
                    help="local: all services in this process; zenoh: each its own process via a router")
     t.add_argument("--db", default="results.db", help="SQLite results store")
@@ -67,13 +69,15 @@ def build_parser() -> Parser:
     r.add_argument("--cpu", type=int, default=None, help="run on this CPU only")
 
     le = sub.add_parser("learn", formatter_class=_fmt, help="the offline learning phase",
-                        description="Learn the artefacts of the offline phase: the arms' Q-table (Sec. 3.3) or the "
-                                    "observation model (Sec. 3.4.1). Writes a versioned file.")
-    le.add_argument("what", choices=("qtable", "om"), help="what to learn")
+                        description="Learn the artefacts of the offline phase: the arms' Q-table (Sec. 3.3), the "
+                                    "observation model (Sec. 3.4.1) or the visual search's probabilities "
+                                    "(Sec. 4.3, Eq. 9). Writes a versioned file.")
+    le.add_argument("what", choices=("qtable", "om", "search"), help="what to learn")
     le.add_argument("--task", default="pickplace", help="task (qtable)")
     le.add_argument("--out", default=None, help="output file (default: the shipped artefact's name in the cwd)")
     le.add_argument("--seed", type=int, default=0, help="seed")
     le.add_argument("--episodes", type=int, default=None, help="Q-learning episodes (qtable)")
+    le.add_argument("--trials", type=int, default=None, help="simulated trials per FoV (search; default 4)")
     le.add_argument("--range-mode", choices=("support_plane", "belief"), default="support_plane",
                     help="perception's range estimate the OM is learnt through (om)")
 

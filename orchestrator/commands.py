@@ -12,7 +12,8 @@ from protocol.config import ConfigError, TrialConfig, parse_fov
 def _config(args, **over) -> TrialConfig:
     return TrialConfig(task=args.task, strategy=args.strategy, threshold_cm=args.threshold, noise=args.noise,
                        fov=parse_fov(args.fov), seed=args.seed, duration_s=args.duration,
-                       range_mode=getattr(args, "range_mode", "support_plane"), **over)
+                       range_mode=getattr(args, "range_mode", "support_plane"),
+                       visual_search=getattr(args, "visual_search", "off"), **over)
 
 
 def cmd_trial(args) -> int:
@@ -30,7 +31,8 @@ def cmd_trial(args) -> int:
         print(json.dumps(s, sort_keys=True))
     else:
         print(f"trial {s['trial_id']}  {s['task']}  strategy={s['strategy']}  seed={s['seed']}  "
-              f"threshold={s['threshold_cm']} cm  noise={s['noise']}  fov={s['fov']}  [{res.transport}]")
+              f"threshold={s['threshold_cm']} cm  noise={s['noise']}  fov={s['fov']}  "
+              f"visual search {s['visual_search']}  [{res.transport}]")
         if s["status"] != "completed":
             print(f"  {s['status']}: {s['error']}")
         else:
@@ -107,6 +109,15 @@ def cmd_learn(args) -> int:
         out = Path(args.out or shipped_path(args.range_mode).name)
         om.save(out)
         what = f"observation model: {om.n_bins} densities"
+    elif args.what == "search":
+        from services.gaze.learn_search import TRIALS_PER_FOV, learn_search
+        from services.gaze.search import DEFAULT_PATH
+        if args.trials is not None and args.trials < 1:
+            raise ConfigError("--trials must be >= 1")
+        model = learn_search(robot, seed=args.seed, trials=args.trials or TRIALS_PER_FOV, progress=progress)
+        out = Path(args.out or DEFAULT_PATH.name)
+        model.save(out)
+        what = f"visual search model: P(obj_new | vm) and P(obj_seeing | p_vs) for {len(model.fovs)} FoVs"
     else:
         if args.task != "pickplace":
             raise ConfigError(f"unknown task {args.task!r}; choose one of: pickplace")

@@ -12,6 +12,7 @@ import numpy as np
 
 TASKS = ("pickplace",)
 STRATEGIES = ("unc", "ru", "rug", "random", "roundrobin")
+VISUAL_SEARCH = ("on", "off")
 FOV_CHOICES_HINT = "e.g. 60x40, 50x35, 40x30, 35x25, 25x20"
 
 
@@ -39,6 +40,7 @@ class TrialConfig:
     seed: int = 1
     duration_s: float = 300.0          # Sec. 1.2: trials of 5 minutes
     sweep: str = ""
+    visual_search: str = "off"         # Sec. 4.3: the visual-search perceptual action (Eq. 9), on|off
     # -- parameters shared by every strategy (docs/choices.md) ---------------------------
     particles: int = 300               # J, particles per landmark (Sec. 3.2)
     initial_objects: int = 3           # objects on the table at t = 0
@@ -63,6 +65,8 @@ class TrialConfig:
         h, v = self.fov
         if not (0 < h < 180 and 0 < v < 180):
             raise ConfigError(f"--fov angles must be in (0, 180) degrees, got {h}x{v}")
+        if self.visual_search not in VISUAL_SEARCH:
+            raise ConfigError(f"--visual-search must be on or off, got {self.visual_search!r}")
         if self.particles < 10:
             raise ConfigError(f"particles must be >= 10, got {self.particles}")
         if self.range_mode not in ("support_plane", "belief"):
@@ -75,7 +79,8 @@ class TrialConfig:
     def summary_fields(self) -> dict:
         """What a trial summary says of its configuration."""
         return {"task": self.task, "strategy": self.strategy, "seed": self.seed, "threshold_cm": self.threshold_cm,
-                "noise": self.noise, "fov": f"{self.fov[0]:g}x{self.fov[1]:g}"}
+                "noise": self.noise, "fov": f"{self.fov[0]:g}x{self.fov[1]:g}",
+                "visual_search": self.visual_search}
 
     def to_dict(self) -> dict:
         d = asdict(self)

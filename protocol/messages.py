@@ -188,7 +188,7 @@ SCHEMAS: dict[str, Check] = {
                             "values": anymap, "hand_target": optional(vector(2)), "at_object": optional(text()),
                             "held": optional(text())}),
     "gaze_command": mapping({**_HEAD, "seq": integer(), "target": vector(3), "landmark": optional(text()),
-                             "strategy": text()}),
+                             "strategy": text(), "search": optional(boolean)}),
     "error": mapping({**_HEAD, "service": text(), "error": text(), "fatal": boolean, "count": integer()}),
 }
 

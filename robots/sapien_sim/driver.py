@@ -121,6 +121,8 @@ class SimService(Service):
 
     def apply_gaze(self, msg):
         self.fixation = self.aim(msg["landmark"], msg["target"])
+        if msg.get("search"):
+            self.fixation["search"] = True          # a visual search (Sec. 4.3): logged, aimed as any other
         self.fixation_due = self.t + self.robot.fixation_cost
 
     def aim(self, landmark, target) -> dict:
@@ -225,7 +227,8 @@ class SimService(Service):
             dets = [{"landmark": lid, "kind": kind, "u": float(uv[i, 0]), "v": float(uv[i, 1])}
                     for i, (lid, kind, _) in enumerate(lms) if vis[i]]
         self.log("gaze", "fixation", {"landmark": fx["landmark"], "target": fx["target"],
-                                      "seen": [d["landmark"] for d in dets]})
+                                      "seen": [d["landmark"] for d in dets],
+                                      **({"search": True} if fx.get("search") else {})})
         return {"pan": fx["pan"], "tilt": fx["tilt"], "fixation": fx["target"], "fov": list(fov), "detections": dets}
 
     # -- end ------------------------------------------------------------------------------

@@ -5,7 +5,8 @@ reads:  memory/beliefs of frame events (seq n, naming the arms that act at n), a
 writes: gaze/command (seq n: where to look after event n)
 A fixation costs the robot's decision time plus its saccade (Sec. 5.3); the sim applies that.
 Random and Round Robin read no arm, so they answer as soon as the beliefs come, and receive
-no arm traffic at all.
+no arm traffic at all, unless the trial has visual search on (Sec. 4.3, search.py: Eq. 9
+needs each arm's state).
 """
 from __future__ import annotations
 
@@ -13,8 +14,8 @@ import numpy as np
 
 from protocol import keys
 from protocol.messages import ARMS
-from services.gaze.strategies import GazeInput, make_strategy
-from services.memory import particle_filter as pf
+from services.gaze.search import with_visual_search
+from services.gaze.strategies import GazeInput, fixation_point, make_strategy
 from services.runtime.service import SeqBuffer, Service
 
 
@@ -23,7 +24,8 @@ class GazeService(Service):
 
     def __init__(self, *a, **kw):
         super().__init__(*a, **kw)
-        self.strategy = make_strategy(self.config.strategy, self.rng, robot=self.robot, config=self.config)
+        self.strategy = with_visual_search(      # Sec. 4.3: the search as one more perceptual action, if on
+            make_strategy(self.config.strategy, self.rng, robot=self.robot, config=self.config), self.robot, self.config)
         self.beliefs = SeqBuffer(keep=64)
         self.commands = {arm: SeqBuffer(keep=64) for arm in ARMS}
         self.arm_state: dict[str, dict] = {}
@@ -67,12 +69,9 @@ class GazeService(Service):
     def decide(self, bel):
         landmarks = {b["id"]: b["particles"] for b in bel["landmarks"]}
         kinds = {b["id"]: b["kind"] for b in bel["landmarks"]}
-        choice = self.strategy.choose(GazeInput(landmarks, kinds, dict(self.arm_state)))
-        if choice.landmark is None:
-            x, y = self.robot.head.home_fixation
-            target = [float(x), float(y), self.robot.landmark_height("object")]
-        else:
-            m = pf.mean(landmarks[choice.landmark])
-            target = [float(m[0]), float(m[1]), self.robot.landmark_height(kinds[choice.landmark])]
+        inp = GazeInput(landmarks, kinds, dict(self.arm_state))
+        choice = self.strategy.choose(inp)
+        target = list(fixation_point(self.robot, choice, inp))
         self.send(keys.gaze_command(self.trial), "gaze_command", seq=bel["seq"], target=target,
-                  landmark=choice.landmark, strategy=self.config.strategy)
+                  landmark=choice.landmark, strategy=self.config.strategy,
+                  **({"search": True} if getattr(choice, "search", False) else {}))

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from services.memory import particle_filter as pf
+
 
 @dataclass(frozen=True)
 class GazeInput:
@@ -26,6 +28,8 @@ class Choice:
     landmark: str | None                 # None: no landmark known, look at the home fixation
     arm: str | None = None               # the motor system gaze was allocated to, if any
     score: float | None = None
+    target: tuple[float, float, float] | None = None   # the fixation point, if not the landmark's (search.py)
+    search: bool = False                 # a visual-search perceptual action (Sec. 4.3, search.py)
 
 
 class Strategy:
@@ -58,6 +62,11 @@ class RoundRobinGaze(Strategy):
         super().__init__(rng, **kw)
         self._last: str | None = None
 
+    @property
+    def last(self) -> str | None:
+        """The landmark fixated last (None before the first)."""
+        return self._last
+
     def choose(self, inp):
         ids = list(inp.landmarks)
         if not ids:
@@ -70,6 +79,19 @@ class RoundRobinGaze(Strategy):
             nxt = ids[0]
         self._last = nxt
         return Choice(nxt)
+
+
+def fixation_point(robot, choice: Choice, inp: GazeInput) -> tuple[float, float, float]:
+    """Where a choice looks: its own target, else the landmark's mean at its centre height
+    (Sec. 3.5.1), else (no landmark) the home fixation at object height."""
+    target = getattr(choice, "target", None)
+    if target is not None:
+        return tuple(float(v) for v in target)
+    if choice.landmark is None:
+        x, y = robot.head.home_fixation
+        return (float(x), float(y), robot.landmark_height("object"))
+    m = pf.mean(inp.landmarks[choice.landmark])
+    return (float(m[0]), float(m[1]), robot.landmark_height(inp.kinds[choice.landmark]))
 
 
 def strategies() -> dict[str, type[Strategy]]:

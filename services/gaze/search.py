@@ -1,0 +1,315 @@
+"""Visual search (Sec. 4.3, Eq. 9): a perceptual action that looks at a part of the table not
+seen recently, to find objects that are not yet in visual memory.
+
+Owns the search regions, the search model (the two probabilities of Eq. 9, learnt offline by
+`learn_search.py` and shipped as data/search-v1.json), the gain of Eq. 9, and `VisualSearch`,
+the wrapper that offers the search to any gaze strategy as one more perceptual action.
+
+  gain_ms^vs = P(obj_new | vm_ms) P(obj_seeing | p_vs, obj_new) [max_a Q(s', a) - Q(s', a_s)]   (9)
+
+s is the arm's state as the gaze models plan for it (its state at its next decision,
+`models.arm_view`), s' the same with tableStatus = objectsOnTable, a_s = argmax_a Q(s, a) what
+the arm does now. The paper writes the last term max_a Q(s, a); read literally with this
+task's values it is never positive (docs/choices.md, "Visual search"), so the current value is
+that of the arm's current action in the state the search would reveal.
+
+Search regions: for each arm, REGION_GRID fixation points at the cell centres of its side of
+the spawn region (robot description: objects.spawn_x, spawn_y), at object height. The wrapper
+remembers, per region, the last fixation whose image contained the region's point (its own
+commanded fixations projected with the trial's FoV, `robots.camera.project`); a search for an
+arm fixates the region of its side seen least recently.
+
+How each strategy weighs the search (docs/choices.md): it is available for an arm only when
+Eq. 9's gain is positive; RUG compares the gain with its own fixation gain (Eq. 7-8); RU the
+value max_a Q(s, a) + gain with its M (Eq. 5-6); Unc the expected uncertainty reduction
+P_new P_see [dist(uniform cloud) - dist(after one central observation)] with its Eq. (3);
+Random and Round Robin take the search as one more entry of their list of landmarks.
+"""
+from __future__ import annotations
+
+import functools
+import json
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from protocol.messages import ARMS
+from robots.camera import look_at, project
+from services.arm.qmdp import ALWAYS_SUCCEED
+from services.gaze.models import arm_view
+from services.gaze.strategies import Choice, GazeInput, Strategy, fixation_point
+from services.memory import particle_filter as pf
+
+FORMAT_VERSION = 1
+DATA_DIR = Path(__file__).parent / "data"
+DEFAULT_PATH = DATA_DIR / "search-v1.json"
+PAPER_FOVS = ((60.0, 40.0), (50.0, 35.0), (40.0, 30.0), (35.0, 25.0), (25.0, 20.0))   # Sec. 4.3
+REGION_GRID = (2, 1)        # search regions per side: x (near, far) x |y|; see docs/choices.md
+MAX_COUNT = 5               # P(obj_new | vm_ms) is learnt for 0, 1, ..., MAX_COUNT (or more) objects
+SEARCH_CONTAINERS = True    # also search for an arm's container while memory lacks it (not in the paper)
+
+
+# -- regions ---------------------------------------------------------------------------------
+
+def search_regions(robot) -> dict[str, np.ndarray]:
+    """Per arm, the search fixation points (K, 3): cell centres of its side of the spawn region."""
+    o = robot.objects
+    nx, ny = REGION_GRID
+    xs = np.linspace(*o.spawn_x, 2 * nx + 1)[1::2]
+    ys = np.linspace(*o.spawn_y, 2 * ny + 1)[1::2]
+    z = robot.landmark_height("object")
+    out = {}
+    for side in ARMS:
+        sgn = 1.0 if robot.arms[side].reach_y[1] > 0 else -1.0
+        out[side] = np.array([[x, sgn * y, z] for x in xs for y in ys])
+    return out
+
+
+def in_view(robot, fov, fixation, points) -> np.ndarray:
+    """Which points (N, 3) the camera sees when fixating `fixation` (3,) as the sim aims it."""
+    head = np.asarray(robot.head.position, float)
+    pan, tilt = look_at(head, np.asarray(fixation, float))
+    pan = float(np.clip(pan, *robot.head.pan_limits))
+    tilt = float(np.clip(tilt, *robot.head.tilt_limits))
+    return project(head, pan, tilt, np.asarray(points, float), robot.camera.width, robot.camera.height,
+                   tuple(fov))[1]
+
+
+def least_recently_seen(last_seen: np.ndarray) -> int:
+    """The region seen longest ago (never seen: -1, first); ties go to the first listed."""
+    return int(np.argmin(last_seen))
+
+
+# -- the model (Eq. 9's probabilities) --------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class SearchModel:
+    """P(obj_new | vm_ms) and P(obj_seeing | p_vs, obj_new), learnt for the paper's FoVs.
+
+    fovs (F, 2) degrees; p_new (F, MAX_COUNT + 1) by objects in memory reachable by the arm;
+    p_see {side: (F, K)} by search region; regions {side: (K, 3)} m; meta: how, seed, counts."""
+    fovs: np.ndarray
+    p_new: np.ndarray
+    p_see: dict[str, np.ndarray]
+    regions: dict[str, np.ndarray]
+    meta: dict = field(default_factory=dict)
+
+    def fov_index(self, fov) -> int:
+        """The learnt FoV nearest to `fov` (Euclidean in degrees): a FoV between the paper's
+        takes the probabilities of the closest one."""
+        return int(np.argmin(np.hypot(*(self.fovs - np.asarray(fov, float)).T)))
+
+    def prob_new(self, fov, n_objects: int) -> float:
+        return float(self.p_new[self.fov_index(fov), min(int(n_objects), MAX_COUNT)])
+
+    def prob_see(self, fov, side: str, region: int) -> float:
+        return float(self.p_see[side][self.fov_index(fov), region])
+
+    def to_json(self) -> dict:
+        return {"format_version": FORMAT_VERSION, "fovs": self.fovs.tolist(), "p_new": self.p_new.tolist(),
+                "p_see": {s: v.tolist() for s, v in self.p_see.items()},
+                "regions": {s: v.tolist() for s, v in self.regions.items()}, "meta": self.meta}
+
+    def save(self, path: str | Path) -> None:
+        """Write the model as JSON, one top-level field per line."""
+        d = self.to_json()
+        Path(path).write_text("{\n" + ",\n".join(f" {json.dumps(k)}: {json.dumps(v)}" for k, v in d.items()) + "\n}\n")
+
+    @classmethod
+    def load(cls, path: str | Path) -> "SearchModel":
+        """Read a model written by `save`; a wrong format version or a missing field is an error."""
+        path = Path(path)
+        try:
+            d = json.loads(path.read_text())
+            if d.get("format_version") != FORMAT_VERSION:
+                raise ValueError(f"{path}: search model format {d.get('format_version')!r}, this code reads {FORMAT_VERSION}")
+            return cls(np.asarray(d["fovs"], float), np.asarray(d["p_new"], float),
+                       {s: np.asarray(v, float) for s, v in d["p_see"].items()},
+                       {s: np.asarray(v, float) for s, v in d["regions"].items()}, d.get("meta", {}))
+        except FileNotFoundError:
+            raise FileNotFoundError(f"search model {path} does not exist; make it with `gazelab learn search`") from None
+        except (KeyError, json.JSONDecodeError) as e:
+            raise ValueError(f"{path} is not a search model file ({e})") from None
+
+
+@functools.cache
+def default_search_model() -> SearchModel:
+    """The shipped search model (data/search-v1.json), loaded once."""
+    return SearchModel.load(DEFAULT_PATH)
+
+
+# -- Eq. (9) -----------------------------------------------------------------------------------
+
+def current_action(q_s: np.ndarray, actions, available) -> int:
+    """argmax over the available actions of Q(s, a), noAction winning exact ties (as Q-MDP's
+    selection breaks them): what the arm does now."""
+    idx = [k for k, a in enumerate(actions) if a in available]
+    best = max(q_s[k] for k in idx)
+    if "noAction" in available and q_s[list(actions).index("noAction")] == best:
+        return list(actions).index("noAction")
+    return next(k for k in idx if q_s[k] == best)
+
+
+def gain(p_new: float, p_see: float, q_s, q_s_new, actions, available_now, available_after) -> float:
+    """Eq. (9): gain_ms^vs = P(obj_new | vm_ms) P(obj_seeing | p_vs, obj_new)
+    [max_a Q(s', a) - Q(s', a_s)], a_s = argmax_a Q(s, a) over the actions available now, the
+    max over those available once the new landmark is known.
+
+    q_s: Q(s, .) of the arm's planned state; q_s_new: Q(s', .) (for a new object: tableStatus
+    objectsOnTable). When the arm already knows an object, s' = s, nothing new becomes
+    available, and the gain is 0."""
+    q_s, q_s_new = np.asarray(q_s, float), np.asarray(q_s_new, float)
+    a_s = current_action(q_s, actions, available_now)
+    after = max(q_s_new[k] for k, a in enumerate(actions) if a in available_after)
+    return float(p_new * p_see * max(0.0, after - q_s_new[a_s]))
+
+
+def state_with_objects(state: tuple[str, str, str]) -> tuple[str, str, str]:
+    """s' of Eq. (9): the state the search would reveal (an object on the arm's side)."""
+    return (state[0], state[1], "objectsOnTable")
+
+
+def available_actions(view) -> set[str]:
+    """The actions Q-MDP can evaluate for an arm now (`qmdp.select_action`'s rule): those that
+    need no landmark, and those whose landmark is in memory."""
+    out = set(ALWAYS_SUCCEED)
+    if view.objects:
+        out.add("moveToObject")
+    if view.container is not None:
+        out.add("moveToContainer")
+    if view.grasp_target is not None and view.hand_xy is not None:
+        out.add("graspObject")
+    return out
+
+
+@dataclass(frozen=True)
+class Search:
+    """One arm's visual-search perceptual action and what each strategy weighs it by."""
+    arm: str
+    looks_for: str                  # "object" (Eq. 9) or "container" (docs/choices.md)
+    target: tuple[float, float, float]
+    p_new: float
+    p_see: float
+    gain: float                     # Eq. (9)
+    value: float                    # RU: Q(s, a_s) + gain
+    reduction: float                # Unc: P_new P_see (dist(uniform) - dist(one observation))
+
+
+# -- the wrapper -------------------------------------------------------------------------------
+
+class VisualSearch(Strategy):
+    """A gaze strategy with the visual search of Sec. 4.3 as one more perceptual action."""
+    reads_arms = True               # Eq. (9) needs each arm's state, whatever the strategy
+
+    def __init__(self, inner: Strategy, robot, config, model: SearchModel | None = None, qtable=None):
+        from services.arm.qlearning import default_qtable
+        super().__init__(config.rng("gaze.search"))
+        self.inner = inner
+        self.name = inner.name
+        self.robot = robot
+        self.config = config
+        self.fov = tuple(config.fov)
+        self.model = model or default_search_model()
+        self.qtable = qtable or default_qtable("pickplace")
+        self.regions = search_regions(robot)
+        self.containers = {side: np.array([*getattr(robot.containers, side), robot.landmark_height("container")])
+                           for side in ARMS}
+        for side, pts in self.regions.items():
+            if side not in self.model.regions or not np.allclose(self.model.regions[side], pts):
+                raise ValueError(f"the search model's regions for the {side} arm are not this robot's; "
+                                 "relearn it with `gazelab learn search`")
+        self.last_seen = {side: np.full(len(pts), -1) for side, pts in self.regions.items()}
+        self.fixations = 0
+        self._searched = False          # Round Robin: the search entry was the last one taken
+        self._spread_drop: float | None = None
+        x, y = robot.head.home_fixation
+        self.fixated((x, y, robot.landmark_height("object")))          # the sim's first fixation
+
+    def fixated(self, target) -> None:
+        """Note a fixation: every region whose point falls in its image was seen now."""
+        for side, pts in self.regions.items():
+            self.last_seen[side][in_view(self.robot, self.fov, target, pts)] = self.fixations
+        self.fixations += 1
+
+    def spread_drop(self) -> float:
+        """dist(uniform cloud over the table) - E[dist after one observation at the centre of view],
+        with the memory's own update (Sec. 3.4.1); computed once, with a fixed generator."""
+        if self._spread_drop is None:
+            from services.perception.observation_model import default_model, geometry
+            om = default_model(self.config.range_mode)
+            rng = np.random.default_rng(0)
+            t, head = self.robot.table, np.asarray(self.robot.head.position, float)
+            truth = np.array([np.mean(t.x), 0.0])
+            g = np.array([*truth, self.robot.landmark_height("object")])
+            b = om.bins(geometry(head, g, g))[None].repeat(32, 0)                        # (32,)
+            cloud = np.stack([pf.uniform(rng, t.x, t.y, self.config.particles) for _ in range(32)])  # (32, J, 2)
+            omega = om.sample(rng, np.broadcast_to(truth, (32, 2)), b, 1, self.config.noise)[:, 0]
+            _, cov = om.density(b, self.config.noise)
+            post = pf.update(rng, cloud, om.log_likelihood(omega, cloud, b, self.config.noise),
+                             cov * pf.kernel_scale(self.config.particles))
+            self._spread_drop = float(pf.spread(cloud).mean() - pf.spread(post).mean())
+        return self._spread_drop
+
+    def candidates(self, inp: GazeInput) -> list[Search]:
+        """Each arm's searches whose gain (Eq. 9) is positive: for a new object, at the region of
+        its side seen least recently; for its container while memory lacks it, where the robot
+        description puts it (SEARCH_CONTAINERS)."""
+        means = {i: pf.mean(p) for i, p in inp.landmarks.items()}
+        acts = self.qtable.actions
+        out = []
+        for side in ARMS:
+            v = arm_view(self.robot, side, inp.arms.get(side), means, inp.kinds)
+            q_s = self.qtable.values(v.state)
+            now = available_actions(v)
+            value_now = float(q_s[current_action(q_s, acts, now)])
+            region = least_recently_seen(self.last_seen[side])
+            looks = [("object", self.model.prob_new(self.fov, len(v.objects)),
+                      self.model.prob_see(self.fov, side, region), self.qtable.values(state_with_objects(v.state)),
+                      now | {"moveToObject"}, self.regions[side][region])]
+            if SEARCH_CONTAINERS and v.container is None:
+                looks.append(("container", 1.0, 1.0, q_s, now | {"moveToContainer"}, self.containers[side]))
+            for what, p_new, p_see, q_new, after, target in looks:
+                g = gain(p_new, p_see, q_s, q_new, acts, now, after)
+                if g > 0:
+                    out.append(Search(side, what, tuple(float(c) for c in target), p_new, p_see, g, value_now + g,
+                                      p_new * p_see * self.spread_drop() if self.name == "unc" else 0.0))
+        return out
+
+    def choose(self, inp):
+        cands = self.candidates(inp)
+        choice = self.pick(inp, cands) if cands else self.inner.choose(inp)
+        self._searched = choice.search
+        target = fixation_point(self.robot, choice, inp)
+        self.fixated(target)
+        return choice if choice.search else replace(choice, target=target)
+
+    def pick(self, inp: GazeInput, cands: list[Search]) -> Choice:
+        """The strategy's choice with the search among its perceptual actions."""
+        ids = list(inp.landmarks)
+        name = self.inner.name
+        if name in ("random", "roundrobin"):
+            best = max(cands, key=lambda c: c.gain)
+            if name == "random":
+                take = int(self.rng.integers(len(ids) + 1)) == len(ids)     # one more entry of the list
+            else:                   # the search is the entry after the last landmark in memory
+                last = getattr(self.inner, "last", None)
+                take = not ids or (not self._searched and (last is None or last not in ids or last == ids[-1]))
+            return self.search(best, best.gain) if take else self.inner.choose(inp)
+        choice = self.inner.choose(inp)
+        key = {"rug": lambda c: c.gain, "ru": lambda c: c.value, "unc": lambda c: c.reduction}[name]
+        best = max(cands, key=key)
+        if choice.score is None or key(best) > choice.score:
+            return self.search(best, key(best))
+        return choice
+
+    @staticmethod
+    def search(c: Search, score: float) -> Choice:
+        return Choice(None, c.arm, score, target=c.target, search=True)
+
+
+def with_visual_search(strategy: Strategy, robot, config, **kw) -> Strategy:
+    """The strategy itself, or with the visual search when the trial has it on (Sec. 4.3)."""
+    if getattr(config, "visual_search", "off") != "on":
+        return strategy
+    return VisualSearch(strategy, robot, config, **kw)
