@@ -17,7 +17,9 @@ Search regions: for each arm, REGION_GRID fixation points at the cell centres of
 the spawn region (robot description: objects.spawn_x, spawn_y), at object height. The wrapper
 remembers, per region, the last fixation whose image contained the region's point (its own
 commanded fixations projected with the trial's FoV, `robots.camera.project`); a search for an
-arm fixates the region of its side seen least recently.
+arm fixates the region of its side seen least recently. Not in the paper: while memory lacks
+an arm's container, the arm may also search for it where the robot description puts it, with
+the same gain (P_new = P_see = 1, the new action moveToContainer; SEARCH_CONTAINERS).
 
 How each strategy weighs the search (docs/choices.md): it is available for an arm only when
 Eq. 9's gain is positive; RUG compares the gain with its own fixation gain (Eq. 7-8); RU the
