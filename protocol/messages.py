@@ -153,7 +153,8 @@ BELIEF = mapping({"id": text(), "kind": text(KINDS), "particles": array(2, 2), "
 # a gaze model's decision, for the event log: each arm's best candidate and its score (Eq. 3, 5 or
 # 7 by strategy; null: the arm had no candidate) and the arm the gaze was allocated to
 CANDIDATE = mapping({"landmark": text(), "score": number()})
-DECISION = mapping({"arms": mapping({a: optional(CANDIDATE) for a in ARMS}), "allocated": optional(text(ARMS))})
+DECISION = mapping({"arms": mapping({a: optional(CANDIDATE) for a in ARMS}), "allocated": optional(text(ARMS)),
+                    "search": optional(boolean)})
 
 # the camera frame of a fixation's end: the head's odometry, the commanded fixation point and
 # the landmarks in view as pixel centroids
@@ -193,7 +194,7 @@ SCHEMAS: dict[str, Check] = {
                             "values": anymap, "hand_target": optional(vector(2)), "at_object": optional(text()),
                             "held": optional(text()), "p_success": optional(number(0.0))}),
     "gaze_command": mapping({**_HEAD, "seq": integer(), "target": vector(3), "landmark": optional(text()),
-                             "strategy": text(), "decision": optional(DECISION)}),
+                             "strategy": text(), "decision": optional(DECISION), "search": optional(boolean)}),
     "error": mapping({**_HEAD, "service": text(), "error": text(), "fatal": boolean, "count": integer()}),
 }
 
