@@ -9,11 +9,30 @@ from pathlib import Path
 from protocol.config import ConfigError, TrialConfig, parse_fov
 
 
+def parse_settings(items) -> dict:
+    """`--set FIELD=VALUE` pairs as TrialConfig fields, each VALUE read as its field's type."""
+    fields = TrialConfig.__dataclass_fields__
+    out = {}
+    for item in items or ():
+        name, sep, value = str(item).partition("=")
+        name = name.strip().replace("-", "_")
+        if not sep or name not in fields:
+            raise ConfigError(f"--set {item!r}: expected FIELD=VALUE with FIELD one of: "
+                              f"{', '.join(sorted(f for f in fields if f not in ('fov', 'seed', 'strategy', 'task')))}")
+        kind = type(getattr(TrialConfig(), name))
+        try:
+            out[name] = value if kind is str else (kind(float(value)) if kind is int else kind(value))
+        except ValueError:
+            raise ConfigError(f"--set {name}: {value!r} is not a valid {kind.__name__}") from None
+    return out
+
+
 def _config(args, **over) -> TrialConfig:
-    return TrialConfig(task=args.task, strategy=args.strategy, threshold_cm=args.threshold, noise=args.noise,
-                       fov=parse_fov(args.fov), seed=args.seed, duration_s=args.duration,
-                       range_mode=getattr(args, "range_mode", "support_plane"),
-                       visual_search=getattr(args, "visual_search", "off"), **over)
+    kw = dict(task=args.task, strategy=args.strategy, threshold_cm=args.threshold, noise=args.noise,
+              fov=parse_fov(args.fov), seed=args.seed, duration_s=args.duration,
+              range_mode=getattr(args, "range_mode", "support_plane"),
+              visual_search=getattr(args, "visual_search", "off"))
+    return TrialConfig(**{**kw, **parse_settings(getattr(args, "set", None)), **over})
 
 
 def cmd_trial(args) -> int:

@@ -15,7 +15,7 @@ STRATEGIES = ("unc", "ru", "rug", "random", "roundrobin")
 # the paper's open readings kept as switches: field -> allowed values, the default first
 SWITCHES = {
     "arm_decisions": ("after_fixation", "on_action_end"),
-    "current_value": ("cached", "recomputed"),
+    "current_value": ("recomputed", "cached"),
     "lookahead_forgetting": ("on", "off"),
     "container_reach": ("physics", "threshold"),
     "forgetting": ("repeated", "once"),
@@ -61,7 +61,7 @@ class TrialConfig:
     # -- readings of the paper where it is open (docs/choices.md, "Switches"); the default is the
     #    reading closest to the paper's text, the others are kept for ablations -------------
     arm_decisions: str = "after_fixation"   # when an arm selects: after the next memory update (Fig. 2a) | at its action's end
-    current_value: str = "cached"           # Eq. (7)'s max_a V^a: the arm's own last selection (Eq. 2) | recomputed by the gaze
+    current_value: str = "recomputed"       # Eq. (7)'s max_a V^a by Eq. (2) for the state and time M is for | the arm's last selection's
     lookahead_forgetting: str = "on"        # the look-ahead applies the forgetting memory will apply before the fixation ends
     container_reach: str = "physics"        # moveToContainer: the hand over the container, physics decides the drop | the grasp threshold
     plan_state: str = "next_decision"      # the models plan each arm's next decision | the state of its last selection

@@ -177,7 +177,8 @@ def test_rug_gain_uses_the_value_the_arm_cached_at_its_selection():
     arms = {"left": {**cmd("left"), "values": {"moveToObject": -1.0, "noAction": -9.0}},
             "right": {**cmd("right"), "values": {"moveToObject": -9.0, "noAction": None}}}
     inp = GazeInput(lms, kinds, arms)
-    cached = make(RUG).choose(inp)
+    cached = RUG(np.random.default_rng(0), robot=ROBOT,
+                 config=TrialConfig(lookahead_forgetting="off", current_value="cached")).choose(inp)
     assert cached.arm == "right"
     recomputed = RUG(np.random.default_rng(0), robot=ROBOT,
                      config=TrialConfig(lookahead_forgetting="off", current_value="recomputed")).choose(inp)

@@ -215,7 +215,8 @@ class LookAhead(Strategy):
     def imagine(self, inp: GazeInput, clouds: dict[str, np.ndarray]) -> tuple[list[str], Imagined]:
         """Each landmark's posterior after each of O imagined observations: ids, Imagined (L, O)."""
         ids = list(clouds)
-        prior = np.stack([clouds[i] for i in ids])                                        # (L, J, 2)
+        # float32, as the particles travel: the batch (L, O, J, 2) is the gaze's hot path
+        prior = np.stack([clouds[i] for i in ids]).astype(np.float32)                     # (L, J, 2)
         L, J = prior.shape[:2]
         O = self.n_obs
         head = np.asarray(self.robot.head.position)

@@ -34,7 +34,7 @@ def uniform(rng: np.random.Generator, x: tuple[float, float], y: tuple[float, fl
 
 def normalised_weights(log_weights: np.ndarray) -> np.ndarray:
     """Weights ∝ exp(log p(ω|g)), normalised over the last axis, robust to underflow. (..., J)"""
-    lw = log_weights - np.max(log_weights, axis=-1, keepdims=True)
+    lw = log_weights - np.max(log_weights, axis=-1, keepdims=True)        # float32 stays float32
     w = np.exp(lw)
     return w / np.sum(w, axis=-1, keepdims=True)
 
@@ -46,8 +46,9 @@ def resample(rng: np.random.Generator, particles: np.ndarray, weights: np.ndarra
     set with probability proportional to their weight". Each row draws J sorted positions
     (j + u) / J, j = 0..J-1, from one uniform u (Thrun et al. 2008, Table 4.4): every particle is
     drawn with probability proportional to its weight, as a multinomial draw would, and kept
-    floor(J w) or ceil(J w) times, so resampling adds as little noise as it can. The sorted
-    positions make the one flat search below about three times faster than multinomial draws.
+    floor(J w) or ceil(J w) times, so resampling adds as little noise as it can. Each particle's
+    count follows from the cdf directly, so no search is needed (about 3.5x faster than
+    multinomial draws with a search, for the gaze's 8 x 20 x 500 batch).
 
     particles (..., J, 2), weights (..., J) summing to 1 -> (..., J, 2). The particles' leading
     axes may be 1 where the weights' are not (one prior, many imagined observations): they
@@ -57,20 +58,24 @@ def resample(rng: np.random.Generator, particles: np.ndarray, weights: np.ndarra
     j = weights.shape[-1]
     w = weights.reshape(-1, j)
     rows = w.shape[0]
-    cdf = np.cumsum(w, axis=1)
+    cdf = np.cumsum(w, axis=1, dtype=np.float64)
     cdf[:, -1] = 1.0
-    u = (np.arange(j)[None, :] + rng.random((rows, 1))) / j                 # (rows, J), sorted per row
-    # one searchsorted over all rows: offset row r's values by r so rows never mix
-    offs = np.arange(rows)[:, None]
-    idx = np.searchsorted((cdf + offs).ravel(), (u + offs).ravel(), side="right").reshape(rows, j) - offs * j
-    idx = np.minimum(idx, j - 1).reshape(*lead, j, 1)
-    return np.take_along_axis(particles, idx, axis=-2)
+    u = rng.random((rows, 1))
+    # particle g^j is drawn once for each position (k + u) / J in (cdf_{j-1}, cdf_j]: a count, so the
+    # indices come from one repeat instead of a search
+    upto = np.clip(np.floor(j * cdf - u).astype(np.int64) + 1, 0, j)      # positions <= cdf_j
+    counts = np.diff(upto, axis=1, prepend=0)
+    idx = np.repeat(np.tile(np.arange(j), rows), counts.ravel()).reshape(rows, j)
+    # each row's particles: its own block of the (possibly broadcast) particle array
+    blocks = np.broadcast_to(np.arange(int(np.prod(particles.shape[:-2]))).reshape(particles.shape[:-2]), lead)
+    out = particles.reshape(-1, particles.shape[-1])[blocks.reshape(rows)[:, None] * j + idx]
+    return out.reshape(*lead, j, particles.shape[-1])
 
 
 def jitter(rng: np.random.Generator, particles: np.ndarray, cov: np.ndarray) -> np.ndarray:
     """Add N(0, cov) to every particle; cov (..., 2, 2) broadcast over the particle axis."""
-    chol = np.linalg.cholesky(cov + 1e-12 * np.eye(2))                    # (..., 2, 2) lower
-    z = rng.standard_normal(particles.shape)                                # (..., J, 2)
+    chol = np.linalg.cholesky(cov + 1e-12 * np.eye(2)).astype(particles.dtype)   # (..., 2, 2) lower
+    z = rng.standard_normal(particles.shape, dtype=particles.dtype)        # (..., J, 2); float32 for the gaze
     l00, l10, l11 = (chol[..., i, j][..., None] for i, j in ((0, 0), (1, 0), (1, 1)))
     out = particles.copy()
     out[..., 0] += l00 * z[..., 0]

@@ -124,13 +124,18 @@ class ObservationModel:
         if f <= 0:
             raise ValueError(f"noise_factor must be > 0, got {noise_factor}")
         b = np.asarray(bins)
-        # (..., P, 2)
-        e = np.asarray(omega, float)[..., None, :] - np.asarray(particles, float) - (self.mean[b] * f)[..., None, :]
-        inv = self._inv[b][..., None, :, :] / (f * f)                      # (..., 1, 2, 2)
-        m = (e[..., 0] * (inv[..., 0, 0] * e[..., 0] + inv[..., 0, 1] * e[..., 1])
-             + e[..., 1] * (inv[..., 1, 0] * e[..., 0] + inv[..., 1, 1] * e[..., 1]))
-        logdet = (self._logdet[b] + 4.0 * np.log(f))[..., None]
-        return -0.5 * m - 0.5 * logdet - np.log(2 * np.pi)
+        particles = np.asarray(particles)
+        dt = np.float32 if particles.dtype == np.float32 else np.float64    # the gaze's batch stays float32
+        particles = particles.astype(dt, copy=False)
+        # the observation's offset from each particle, less the bin's mean offset: (..., P, 2)
+        centre = (np.asarray(omega, float) - self.mean[b] * f).astype(dt)
+        e0 = centre[..., 0, None] - particles[..., 0]
+        e1 = centre[..., 1, None] - particles[..., 1]
+        inv = (self._inv[b] / (f * f)).astype(dt)                           # (..., 2, 2)
+        i00, i01, i10, i11 = (inv[..., i, j, None] for i, j in ((0, 0), (0, 1), (1, 0), (1, 1)))
+        m = e0 * (i00 * e0 + i01 * e1) + e1 * (i10 * e0 + i11 * e1)
+        logdet = (self._logdet[b] + 4.0 * np.log(f))[..., None].astype(dt)
+        return -0.5 * m - 0.5 * logdet - dt(np.log(2 * np.pi))
 
     def sample(self, rng: np.random.Generator, true_xy, bins, n: int, noise_factor: float = 1.0) -> np.ndarray:
         """Imagined observations (..., n, 2) of landmarks at true_xy (..., 2) seen in bins (...)."""
