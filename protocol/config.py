@@ -11,7 +11,9 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 TASKS = ("pickplace",)
-STRATEGIES = ("unc", "ru", "rug", "random", "roundrobin")
+STRATEGIES = ("unc", "ru", "rug", "random", "roundrobin", "oracle")
+# "oracle" is not in the paper: an upper bound in which memory holds the true positions (Dirac
+# beliefs) and the gaze is not needed; only its trials carry ground truth (PROTOCOL.md, event.truth)
 FOV_CHOICES_HINT = "e.g. 60x40, 50x35, 40x30, 35x25, 25x20"
 
 
@@ -39,6 +41,7 @@ class TrialConfig:
     seed: int = 1
     duration_s: float = 300.0          # Sec. 1.2: trials of 5 minutes
     sweep: str = ""
+    experiment: str = ""               # which experiment of the sweep (sensitivity, noise, fov, ...)
     # -- parameters shared by every strategy (docs/choices.md) ---------------------------
     particles: int = 300               # J, particles per landmark (Sec. 3.2)
     initial_objects: int = 3           # objects on the table at t = 0

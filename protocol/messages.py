@@ -158,7 +158,9 @@ EVENT_FIELDS = {"seq": integer(), "t": number(0.0), "kind": text(("start", "fram
                 "acting": listof(text(ARMS), 2), "arm_results": listof(ARM_RESULT, 2),
                 "world": listof(WORLD_EVENT), "frame": boolean,
                 # per arm, the seq of the last arm_command the sim has applied (-1: none yet)
-                "commands": mapping({a: integer(-1) for a in ARMS})}
+                "commands": mapping({a: integer(-1) for a in ARMS}),
+                # oracle trials only: every landmark on the table (not held) at its true centre
+                "truth": optional(listof(mapping({"landmark": text(), "kind": text(KINDS), "xy": vector(2)})))}
 # what beliefs repeat of the event they answer (who acts, the arms' results, their commands)
 BELIEF_ECHO = ("frame", "acting", "arm_results", "commands")
 

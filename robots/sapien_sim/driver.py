@@ -197,10 +197,18 @@ class SimService(Service):
         self.send(keys.sim_event(self.trial, keys.event_tag(frame, acting)), "event", seq=self.seq, t=self.t, kind=kind,
                   acting=list(acting), arm_results=list(arm_results), world=self.world_events, frame=frame,
                   commands=dict(self.applied),
-                  camera=camera)
+                  camera=camera, **self.truth())
         self.world_events = []
         if frame and not acting:
             self.prestep()
+
+    def truth(self) -> dict:
+        """The oracle bound only (not in the paper): the true centre of every landmark on the table,
+        for memory to hold as Dirac beliefs. No other strategy's events carry it."""
+        if self.config.strategy != "oracle":
+            return {}
+        return {"truth": [{"landmark": lid, "kind": kind, "xy": [float(p[0]), float(p[1])]}
+                          for lid, kind, p in self.world.landmarks()]}
 
     def prestep(self):
         """While the gaze's answer travels, step physics to the next event: after a frame that no

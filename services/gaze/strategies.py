@@ -72,9 +72,18 @@ class RoundRobinGaze(Strategy):
         return Choice(nxt)
 
 
+class OracleGaze(Strategy):
+    """The oracle bound (not in the paper): memory holds the true positions, so the gaze is not
+    needed; it keeps looking at the home fixation, the table centre."""
+    name = "oracle"
+
+    def choose(self, inp):
+        return Choice(None)
+
+
 def strategies() -> dict[str, type[Strategy]]:
     from services.gaze.models import RU, RUG, Unc
-    return {c.name: c for c in (Unc, RU, RUG, RandomGaze, RoundRobinGaze)}
+    return {c.name: c for c in (Unc, RU, RUG, RandomGaze, RoundRobinGaze, OracleGaze)}
 
 
 def make_strategy(name: str, rng: np.random.Generator, **kw) -> Strategy:

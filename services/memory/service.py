@@ -4,6 +4,8 @@ reads:  sim/event of the events that end an arm's action; perception/observation
         the events that end a fixation (each event n comes once, from one of the two)
 writes: memory/beliefs (seq n = the memory after applying event n, tagged like the event and
         repeating who acts and the arms' results, so an arm or the gaze reads one message per event)
+oracle trials (the upper bound, not in the paper): the events carry every landmark's true position
+        and memory holds it as a Dirac belief, so the arms' Q-MDP runs unchanged on the truth
 answers: memory/query?seq=N -> the beliefs once seq >= N is applied, else an error saying where it is
 """
 from __future__ import annotations
@@ -87,12 +89,15 @@ class MemoryService(Service):
 
     def apply(self, ev: dict, ob: dict | None):
         t = ev["t"]
-        self.vm.advance(t)
-        for w in ev["world"]:
-            if w["kind"] in ("placed", "fallen"):
-                self.vm.remove(w["landmark"])
-        if ob is not None:
-            self.vm.observe(t, ob["observations"])
+        if self.config.strategy == "oracle":          # the upper bound: beliefs are the true positions
+            self.vm.hold_truth(t, ev["truth"])
+        else:
+            self.vm.advance(t)
+            for w in ev["world"]:
+                if w["kind"] in ("placed", "fallen"):
+                    self.vm.remove(w["landmark"])
+            if ob is not None:
+                self.vm.observe(t, ob["observations"])
         self.last = make("beliefs", seq=ev["seq"], t=t, **{k: ev[k] for k in BELIEF_ECHO}, landmarks=[
             {"id": lm.id, "kind": lm.kind, "particles": lm.particles.astype(WIRE_DTYPE), "last_seen": lm.last_seen}
             for lm in self.vm.landmarks.values()])

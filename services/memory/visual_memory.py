@@ -69,6 +69,16 @@ class VisualMemory:
             lm.last_seen = t
             lm.forgotten = 0
 
+    def hold_truth(self, t: float, truth: list[dict]):
+        """The oracle bound (not in the paper): every landmark on the table at its true centre, all J
+        particles on it (a Dirac belief, as in the learning phase of Sec. 3.3); the others removed."""
+        on_table = {lm["landmark"] for lm in truth}
+        for lid in [k for k in self.landmarks if k not in on_table]:
+            del self.landmarks[lid]
+        for lm in truth:
+            self.landmarks[lm["landmark"]] = Landmark(lm["landmark"], lm["kind"],
+                                                      np.tile(np.asarray(lm["xy"], dtype=float), (self.n, 1)), t)
+
     def remove(self, landmark: str):
         self.landmarks.pop(landmark, None)
 

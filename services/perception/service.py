@@ -62,7 +62,7 @@ class PerceptionService(Service):
         obs = perceive(self.robot, self.params, frame["pan"], frame["tilt"], np.asarray(frame["fixation"]),
                        dets, means, self.rng, fov=tuple(frame["fov"]), known=self.seen)
         self.seen.update(o.landmark for o in obs)
-        event = {k: ev[k] for k in EVENT_FIELDS}          # the event without its camera frame
+        event = {k: ev[k] for k in EVENT_FIELDS if k in ev}      # the event without its camera frame
         self.send(keys.observations(self.trial), "observations", seq=seq, t=ev["t"], event=event,
                   fixation=list(frame["fixation"]), observations=[
                       {"landmark": o.landmark, "kind": o.kind, "omega": [float(v) for v in o.omega],
