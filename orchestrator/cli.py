@@ -45,13 +45,24 @@ def build_parser() -> Parser:
     t.add_argument("--db", default="results.db", help="SQLite results store")
     t.add_argument("--json", action="store_true", help="print the summary as JSON")
 
-    s = sub.add_parser("sweep", formatter_class=_fmt, help="run a named sweep of trials and print its table",
-                       description="Run a sweep of trials in parallel and print mean objects placed per strategy.")
-    s.add_argument("name", nargs="?", default="quick", help="sweep: quick")
-    s.add_argument("--trials", type=int, default=3, help="trials per strategy")
-    s.add_argument("--duration", type=float, default=300.0, help="simulated seconds per trial (Sec. 1.2: 5 min)")
-    s.add_argument("--workers", type=int, default=2, help="trials run at once")
+    s = sub.add_parser("sweep", formatter_class=_fmt, help="run the experiments of Sec. 4 (or a sweep file) as a sweep",
+                       description="Run a sweep of trials on parallel worker processes, storing each trial as it "
+                                   "ends, and print mean objects placed per strategy and value. Named sweeps: "
+                                   "sensitivity (threshold 0.5-3.0 cm, Sec. 4.1), noise (1.0-2.5, Sec. 4.2), fov "
+                                   "(60x40 to 25x20 with visual search, Sec. 4.3), paper (all three), quick (3 trials "
+                                   "per strategy at the default condition); every strategy plus the oracle bound, "
+                                   "15 trials of 300 s. Or a sweep file NAME.toml (README: sweep files).")
+    s.add_argument("name", nargs="?", default="quick", help="sensitivity | noise | fov | paper | quick | FILE.toml")
+    s.add_argument("--trials", type=int, default=None, help="trials per strategy and value (default 15; quick 3)")
+    s.add_argument("--duration", type=float, default=None, help="simulated seconds per trial (default 300, Sec. 1.2)")
+    s.add_argument("--workers", type=int, default=None, help="trials run at once (default: one per core)")
+    s.add_argument("--transport", choices=("local", "zenoh"), default="local",
+                   help="local: each trial's services in its worker process; zenoh: each trial on its own cluster")
     s.add_argument("--db", default="results.db", help="SQLite results store")
+    s.add_argument("--resume", action="store_true",
+                   help="finish a sweep already in the store: run only its trials not stored yet")
+    s.add_argument("--seed-base", type=int, default=None, help="trial i of every cell has seed SEED_BASE + i (default 1)")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
 
     sv = sub.add_parser("serve", formatter_class=_fmt, help="run one long-lived worker joined to a router",
                         description="A worker process: declares its liveliness and serves trials as assigned.")
@@ -77,11 +88,16 @@ def build_parser() -> Parser:
     le.add_argument("--range-mode", choices=("support_plane", "belief"), default="support_plane",
                     help="perception's range estimate the OM is learnt through (om)")
 
-    rs = sub.add_parser("results", formatter_class=_fmt, help="query the results store",
-                        description="List, show or query stored trials.")
-    rs.add_argument("action", choices=("list", "show", "query"), help="list | show ID | query SQL")
+    rs = sub.add_parser("results", formatter_class=_fmt, help="query or export the results store",
+                        description="List, show, query (read-only SQL) or export (CSV/Parquet) stored trials. The "
+                                    "store is opened read-only, so this is safe while a sweep writes.")
+    rs.add_argument("action", choices=("list", "show", "query", "export"), help="list | show ID | query SQL | export")
     rs.add_argument("arg", nargs="?", default=None, help="trial id (show) or SQL (query)")
     rs.add_argument("--db", default="results.db", help="SQLite results store")
+    rs.add_argument("--format", choices=("csv", "parquet"), default="csv", help="export: file format")
+    rs.add_argument("--events", action="store_true", help="export: also the event logs, to OUT's stem + .events")
+    rs.add_argument("--out", default=None, help="export: the trials file (e.g. trials.csv)")
+    rs.add_argument("--sweep", default=None, help="list/export: only this sweep's trials")
     return p
 
 

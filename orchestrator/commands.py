@@ -42,44 +42,31 @@ def cmd_trial(args) -> int:
     return 0 if s["status"] == "completed" else 1
 
 
-def _run_one(cfg_dict):
-    from orchestrator.trial import run_local
-    res = run_local(TrialConfig.from_dict(cfg_dict))
-    return cfg_dict, res.summary, res.events
-
-
 def cmd_sweep(args) -> int:
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from orchestrator.runner import run_sweep, table
+    from orchestrator.store import check_writable, open_readonly
+    from orchestrator.sweep import resolve
 
-    from tqdm import tqdm
-
-    from orchestrator.store import check_writable, open_store, store_trial
-    from protocol.config import STRATEGIES
-
-    if args.name != "quick":
-        raise ConfigError(f"unknown sweep {args.name!r}; available: quick")
-    if args.trials < 1 or args.workers < 1 or args.duration <= 0:
-        raise ConfigError("--trials and --workers must be >= 1 and --duration > 0")
+    sweep = resolve(args.name, trials=args.trials, duration_s=args.duration, seed_base=args.seed_base)
+    if args.workers is not None and args.workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {args.workers}")
     check_writable(args.db)
-    sweep_id = f"quick-{time.strftime('%Y%m%d-%H%M%S')}"
-    configs = [TrialConfig(strategy=s, seed=seed, duration_s=args.duration, sweep=sweep_id).to_dict()
-               for s in STRATEGIES for seed in range(1, args.trials + 1)]
-    con = open_store(args.db)
-    with ProcessPoolExecutor(max_workers=args.workers) as pool:
-        futs = [pool.submit(_run_one, c) for c in configs]
-        for f in tqdm(as_completed(futs), total=len(futs), desc=f"sweep {args.name}", unit="trial", file=sys.stderr):
-            cfg, summary, events = f.result()
-            store_trial(con, cfg, summary, events, "local")      # each trial committed as it ends
-    rows = con.execute(
-        "SELECT strategy, count(*), avg(objects_placed), min(objects_placed), max(objects_placed), avg(fixations)"
-        " FROM trials WHERE sweep=? AND status='completed' GROUP BY strategy ORDER BY avg(objects_placed) DESC",
-        (sweep_id,)).fetchall()
+    n = len(sweep.configs())
+    out = run_sweep(sweep, args.db, args.workers, args.transport, args.resume, progress=not args.quiet)
+    con = open_readonly(args.db)
+    lines = table(con, sweep)
     con.close()
-    print(f"\nsweep {sweep_id}: {args.trials} trial(s) of {args.duration:g} s per strategy, threshold 1.0 cm, "
-          f"noise 1.0, FoV 60x40 (stored in {args.db})")
-    print(f"{'strategy':<12}{'trials':>7}{'placed (mean)':>15}{'min':>6}{'max':>6}{'fixations':>11}")
-    for s, n, mean, lo, hi, fx in rows:
-        print(f"{s:<12}{n:>7}{mean:>15.2f}{lo:>6}{hi:>6}{fx:>11.1f}")
+    print(f"sweep {sweep.name}: {n} trials ({sweep.trials} per strategy and value, {sweep.duration_s:g} s each, "
+          f"seeds {sweep.seed_base}-{sweep.seed_base + sweep.trials - 1}); ran {out.ran} now"
+          + (f" ({out.failed} failed, stored with their errors)" if out.failed else "")
+          + (f", {out.stored_before} stored before" if out.stored_before else "")
+          + (f"; {out.sim_s / out.wall_s:.0f} simulated s per wall s" if out.ran and out.wall_s > 0 else "")
+          + f"; stored in {args.db}")
+    print("\n".join(lines))
+    if out.interrupted:
+        print(f"interrupted: every trial that ended is stored; `gazelab sweep {args.name} --resume` "
+              "finishes the sweep", file=sys.stderr)
+        return 130
     return 0
 
 
@@ -127,15 +114,21 @@ def cmd_learn(args) -> int:
 def cmd_results(args) -> int:
     import sqlite3
 
-    from orchestrator.store import StoreError
+    from orchestrator.store import open_readonly
 
-    if not Path(args.db).exists():
-        raise StoreError(f"--db {args.db} does not exist; run a trial or a sweep first")
-    con = sqlite3.connect(args.db)
+    if args.action == "export":
+        if not args.out:
+            raise ConfigError("results export needs --out FILE (e.g. --out trials.csv)")
+        out = Path(args.out)
+        if not out.parent.exists() or out.is_dir():
+            raise ConfigError(f"--out {out}: give a file in an existing folder")
+    con = open_readonly(args.db)                 # StoreError: missing, foreign or newer file -> exit 2
     try:
         if args.action == "list":
+            where, params = ("WHERE sweep=?", (args.sweep,)) if args.sweep else ("", ())
             rows = con.execute("SELECT trial_id, sweep, strategy, threshold_cm, noise, fov_h, fov_v, seed, status,"
-                               " objects_placed, fixations FROM trials ORDER BY created, trial_id").fetchall()
+                               f" objects_placed, fixations FROM trials {where} ORDER BY created, trial_id",
+                               params).fetchall()
             print(f"{'trial':<15}{'sweep':<22}{'strategy':<12}{'thr':>5}{'noise':>6}{'fov':>8}{'seed':>6}"
                   f"{'status':>11}{'placed':>7}{'fix':>5}")
             for r in rows:
@@ -150,11 +143,23 @@ def cmd_results(args) -> int:
             print(json.dumps(json.loads(row[0]), indent=2, sort_keys=True))
             n = con.execute("SELECT kind, count(*) FROM events WHERE trial_id=? GROUP BY kind", (args.arg,)).fetchall()
             print("events: " + ", ".join(f"{k} {c}" for k, c in n))
+        elif args.action == "export":
+            from orchestrator.export import export
+            try:
+                written = export(con, args.format, args.out, events=args.events, sweep=args.sweep)
+            except ImportError as e:
+                raise ConfigError(f"--format parquet needs pandas and pyarrow ({e}); pip install pandas pyarrow") from None
+            for path, n in written:
+                print(f"wrote {path} ({n} rows)")
         else:
             if not args.arg:
                 raise ConfigError("results query needs SQL, e.g. \"SELECT strategy, avg(objects_placed) FROM trials GROUP BY strategy\"")
             try:
                 cur = con.execute(args.arg)
+            except sqlite3.OperationalError as e:
+                if "readonly" in str(e) or "query_only" in str(e) or "read-only" in str(e):
+                    raise ConfigError(f"results query is read-only: {e} (the store is changed only by trials and sweeps)") from None
+                raise ConfigError(f"SQL error: {e}") from None
             except sqlite3.Error as e:
                 raise ConfigError(f"SQL error: {e}") from None
             cols = [d[0] for d in cur.description or []]

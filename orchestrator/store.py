@@ -1,13 +1,20 @@
 """The results store: SQLite in WAL mode, one row per trial, one row per logged event.
 
 A trial is written in one transaction when it ends, so a crash mid-sweep loses no stored
-trial and never leaves half of one.
+trial and never leaves half of one. The store carries its schema version (PRAGMA user_version);
+a file that is not a gazelab store (another program's database, not SQLite at all, a newer
+schema) is refused with one line, and an older gazelab store gains the columns added since
+(ADDED_COLUMNS) when it is opened for writing. `open_readonly` is what users' queries get:
+the database opened with SQLite's mode=ro, so a query cannot change it, also while a sweep writes.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import sqlite3
 from pathlib import Path
+
+SCHEMA_VERSION = 2          # PRAGMA user_version; 0 with a trials table = a store from before versions
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS trials (
@@ -45,9 +52,56 @@ CREATE INDEX IF NOT EXISTS events_kind ON events(trial_id, kind);
 CREATE INDEX IF NOT EXISTS trials_cfg ON trials(sweep, strategy, threshold_cm, noise, fov_h, fov_v);
 """
 
+# Columns added to `trials` since the first schema, in order. A new store and an old one both
+# get them here (ALTER TABLE ADD COLUMN), so every schema change is one line of this list and
+# SCHEMA_VERSION + 1. Readers must tolerate a column's absence only in read-only opens of old stores.
+ADDED_COLUMNS = (
+    ("experiment", "TEXT NOT NULL DEFAULT ''"),     # v2: the experiment of the sweep (sensitivity, noise, fov, ...)
+    ("config_hash", "TEXT NOT NULL DEFAULT ''"),    # v2: config_hash(config): a sweep's trial identity for --resume
+)
+ADDED_INDEXES = "CREATE INDEX IF NOT EXISTS trials_sweep_hash ON trials(sweep, config_hash);"
+# the columns of the first schema: a `trials` table without them is not ours
+_BASE_COLUMNS = {"trial_id", "sweep", "task", "strategy", "threshold_cm", "noise", "fov_h", "fov_v", "seed",
+                 "status", "config", "summary"}
+
 
 class StoreError(RuntimeError):
     """The results store cannot be opened or written; the message says where and why."""
+
+
+def config_hash(config: dict) -> str:
+    """A trial's identity within a sweep: its full configuration (everything but the trial id,
+    which is not part of it), as canonical JSON, hashed. Same settings and seed, same hash."""
+    return hashlib.sha256(json.dumps(config, sort_keys=True, separators=(",", ":")).encode()).hexdigest()[:20]
+
+
+def _recognise(con: sqlite3.Connection, path) -> tuple[int, set[str]]:
+    """(schema version, columns of trials) of a gazelab store, (0, set()) of an empty file; else StoreError."""
+    try:
+        version = con.execute("PRAGMA user_version").fetchone()[0]
+        tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+        cols = {r[1] for r in con.execute("PRAGMA table_info(trials)")}
+    except sqlite3.DatabaseError as e:
+        raise StoreError(f"--db {path} is not a gazelab results store: not an SQLite database ({e})") from None
+    if version > SCHEMA_VERSION:
+        raise StoreError(f"--db {path} has schema version {version}, which this gazelab does not know "
+                         f"(it reads versions up to {SCHEMA_VERSION}): a newer gazelab's store or another program's database")
+    if tables and not _BASE_COLUMNS <= cols:
+        raise StoreError(f"--db {path} is an SQLite database but not a gazelab results store "
+                         f"(tables: {', '.join(sorted(tables)) or 'none'}); give another --db")
+    return version, cols
+
+
+def _migrate(con: sqlite3.Connection, cols: set[str]):
+    """Bring a new or older gazelab store to SCHEMA_VERSION: only additions, in one transaction."""
+    with con:
+        con.execute("BEGIN IMMEDIATE")
+        cols = {r[1] for r in con.execute("PRAGMA table_info(trials)")}      # again, under the write lock
+        for name, decl in ADDED_COLUMNS:
+            if name not in cols:
+                con.execute(f"ALTER TABLE trials ADD COLUMN {name} {decl}")
+        con.execute(ADDED_INDEXES)
+        con.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
 
 
 def open_store(path: str | Path) -> sqlite3.Connection:
@@ -58,11 +112,31 @@ def open_store(path: str | Path) -> sqlite3.Connection:
         raise StoreError(f"--db {path}: folder {path.parent} does not exist")
     try:
         con = sqlite3.connect(str(path), timeout=30)
+        version, cols = _recognise(con, path)
         con.execute("PRAGMA journal_mode=WAL")
         con.execute("PRAGMA synchronous=NORMAL")
         con.executescript(SCHEMA)
+        if version < SCHEMA_VERSION or not {c for c, _ in ADDED_COLUMNS} <= cols:
+            _migrate(con, cols)
     except sqlite3.Error as e:
         raise StoreError(f"--db {path} cannot be opened for writing ({e}); check the path and its permissions") from None
+    return con
+
+
+def open_readonly(path: str | Path) -> sqlite3.Connection:
+    """The store opened read-only (SQLite URI mode=ro, query_only): a user's SQL cannot change it.
+    Works while a sweep writes (WAL readers see the last committed trial)."""
+    path = Path(path)
+    if not path.exists():
+        raise StoreError(f"--db {path} does not exist; run a trial or a sweep first")
+    if path.is_dir():
+        raise StoreError(f"--db {path} is a directory; give a file path such as results.db")
+    try:
+        con = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True, timeout=30)
+        _recognise(con, path)
+        con.execute("PRAGMA query_only=ON")
+    except sqlite3.Error as e:
+        raise StoreError(f"--db {path} cannot be opened for reading ({e})") from None
     return con
 
 
@@ -83,12 +157,14 @@ def store_trial(con: sqlite3.Connection, config: dict, summary: dict, events: li
     with con:
         con.execute(
             "INSERT INTO trials (trial_id, sweep, task, strategy, threshold_cm, noise, fov_h, fov_v, seed, duration_s,"
-            " status, objects_placed, fixations, sim_time_s, wall_s, error, config, summary, transport)"
-            " VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
+            " status, objects_placed, fixations, sim_time_s, wall_s, error, config, summary, transport,"
+            " experiment, config_hash)"
+            " VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
             (summary["trial_id"], config.get("sweep", ""), config["task"], config["strategy"], config["threshold_cm"],
              config["noise"], fov[0], fov[1], config["seed"], config["duration_s"], summary["status"],
              summary.get("objects_placed"), summary.get("fixations"), summary.get("sim_time_s"),
-             summary.get("wall_s"), summary.get("error"), json.dumps(config), json.dumps(summary), transport))
+             summary.get("wall_s"), summary.get("error"), json.dumps(config), json.dumps(summary), transport,
+             config.get("experiment", ""), config_hash(config)))
         con.executemany(
             "INSERT INTO events (trial_id, seq, t, source, kind, data) VALUES (?,?,?,?,?,?)",
             [(summary["trial_id"], e["seq"], e["t"], e["source"], e["kind"], json.dumps(e["data"])) for e in events])

@@ -140,13 +140,14 @@ def wait_for_workers(session, workers: dict[str, tuple[str, str]], timeout_s: fl
         time.sleep(0.1)
 
 
-def run_zenoh(config: TrialConfig, trial_id: str | None = None, lease_ms: int = 3000) -> TrialResult:
+def run_zenoh(config: TrialConfig, trial_id: str | None = None, lease_ms: int = 3000, cpu="auto") -> TrialResult:
+    """A trial on its own local cluster (router + one process per role) on one core (`cpu`)."""
     import zenoh
 
     from orchestrator.cluster import LocalCluster
     from services.runtime.bus import ZenohBus, zenoh_config
 
-    with LocalCluster(lease_ms=lease_ms) as cluster:
+    with LocalCluster(lease_ms=lease_ms, cpu=cpu) as cluster:
         with zenoh.open(zenoh_config(connect=cluster.endpoint, lease_ms=lease_ms)) as session:
             bus = ZenohBus(session)
             wait_for_workers(session, cluster.workers, 60.0, cluster)

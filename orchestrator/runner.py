@@ -1,0 +1,215 @@
+"""Run a sweep: its trials on local worker processes, each stored as it ends, resumable.
+
+N trials run at once, one per worker process (default: one per core this process may use).
+Each trial is committed to the store in one transaction when it ends, identified within its
+sweep by `config_hash` (its full configuration: settings, seed, sweep and experiment names), so
+  * a killed or interrupted sweep keeps every trial stored before;
+  * `--resume` runs exactly the trials of the grid whose hash is not stored yet (failed ones
+    included: a failed trial is stored with its error, counted, and not run again);
+  * without --resume, a sweep name that already has trials in the store is refused (exit 2):
+    one sweep name, one grid, so the report never mixes two runs by accident.
+A trial that raises is stored as failed with the error; the sweep goes on. Ctrl-C stops the
+workers (their trials under way are dropped, and rerun by --resume) and keeps what is stored.
+With `--transport zenoh` each trial runs on its own local cluster of processes, the clusters of
+the N workers each pinned to a core of its own.
+"""
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import signal
+import sys
+import time
+import traceback
+from dataclasses import dataclass
+
+from orchestrator.store import config_hash, open_store, store_trial
+from orchestrator.sweep import Sweep, value_label
+from protocol.config import ConfigError, TrialConfig
+
+
+class SweepExists(ConfigError):
+    """The sweep's name already has trials in the store and --resume was not given."""
+
+
+@dataclass
+class Plan:
+    todo: list[dict]          # configs (dicts) still to run, in grid order
+    stored: int               # trials of the grid already in the store
+
+
+def plan(con, sweep: Sweep, resume: bool, db: str = "the store") -> Plan:
+    configs = [c.to_dict() for c in sweep.configs()]
+    grid = {config_hash(c): c for c in configs}
+    stored = {h for (h,) in con.execute("SELECT config_hash FROM trials WHERE sweep=?", (sweep.name,))}
+    if stored and not resume:
+        raise SweepExists(f"sweep {sweep.name!r} already has {len(stored)} trial(s) in {db}: add --resume to finish "
+                          f"it, or give another --db (a sweep name stands for one grid)")
+    foreign = stored - set(grid)
+    if foreign:
+        raise ConfigError(f"--resume: {len(foreign)} stored trial(s) of sweep {sweep.name!r} are not in this grid "
+                          "(was it started with other --trials, --duration, --seed-base or settings?); resume it "
+                          "with the settings it was started with")
+    return Plan([c for h, c in grid.items() if h not in stored], len(stored))
+
+
+# -- the worker processes ------------------------------------------------------------------------
+
+_CPU: int | None = None
+
+
+def _init_worker(cpus, transport: str, parent: int):
+    """Each worker: leave Ctrl-C to the parent, die with it, one BLAS thread, its own core for zenoh."""
+    global _CPU
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))     # unwind: a zenoh cluster stops its processes
+    try:                                                        # Linux: SIGTERM when the sweep process dies
+        import ctypes
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)    # PR_SET_PDEATHSIG
+        if os.getppid() != parent:                              # it died before that
+            os._exit(143)
+    except (OSError, AttributeError):
+        pass
+    if transport == "zenoh" and cpus is not None:
+        try:
+            _CPU = cpus.get(timeout=5)
+        except Exception:
+            _CPU = None
+
+
+def run_one(cfg: dict, transport: str):
+    """One trial in a worker: (config, summary, events); a trial that raises comes back as failed."""
+    from orchestrator.trial import _failed_summary, new_trial_id, run_local, run_zenoh
+    t0 = time.perf_counter()
+    trial_id = new_trial_id()
+    config = TrialConfig.from_dict(cfg)
+    try:
+        if transport == "zenoh":
+            res = run_zenoh(config, trial_id, cpu=_CPU if _CPU is not None else "auto")
+        else:
+            res = run_local(config, trial_id)
+        return cfg, res.summary, res.events
+    except SystemExit:                    # SIGTERM (the sweep stops or died): the cluster has unwound
+        os._exit(143)
+    except Exception as e:                                        # noqa: BLE001 - stored, counted, sweep goes on
+        where = traceback.extract_tb(e.__traceback__)[-1]
+        err = f"{type(e).__name__}: {e} ({os.path.basename(where.filename)}:{where.lineno})"
+        return cfg, _failed_summary(trial_id, config, err, time.perf_counter() - t0), []
+
+
+def default_workers() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+@dataclass
+class Outcome:
+    ran: int = 0
+    failed: int = 0
+    stored_before: int = 0
+    interrupted: bool = False
+    sim_s: float = 0.0
+    wall_s: float = 0.0
+
+
+def run_sweep(sweep: Sweep, db: str, workers: int | None = None, transport: str = "local", resume: bool = False,
+              progress: bool = True) -> Outcome:
+    import multiprocessing as mp
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    from tqdm import tqdm
+
+    workers = workers or default_workers()
+    if workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
+    if transport not in ("local", "zenoh"):
+        raise ConfigError(f"unknown transport {transport!r}; choose local or zenoh")
+    con = open_store(db)
+    p = plan(con, sweep, resume, db)
+    out = Outcome(stored_before=p.stored)
+    if not p.todo:
+        con.close()
+        return out
+    workers = min(workers, len(p.todo))
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")          # inherited by the workers: one compute thread each
+    ctx = mp.get_context("spawn")                # no inherited store handle, threads or SAPIEN state
+    cpus = None
+    if transport == "zenoh":
+        cpus = ctx.Queue()
+        allowed = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+        for i in range(workers):
+            cpus.put(allowed[-1 - i % len(allowed)] if allowed else None)
+    bar = tqdm(total=len(p.todo), desc=f"sweep {sweep.name}" + (f" ({p.stored} stored before)" if p.stored else ""),
+               unit="trial", file=sys.stderr, disable=not progress, dynamic_ncols=True, smoothing=0.1)
+    bar.set_postfix(failed=0)
+    t0 = time.perf_counter()
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
+                               initargs=(cpus, transport, os.getpid()))
+    pending = iter(p.todo)
+    running = set()
+    try:
+        # keep at most 2 trials per worker queued: Ctrl-C then has little to cancel
+        for cfg in itertools.islice(pending, 2 * workers):
+            running.add(pool.submit(run_one, cfg, transport))
+        while running:
+            done, running = wait(running, return_when=FIRST_COMPLETED)
+            for f in done:
+                cfg, summary, events = f.result()
+                store_trial(con, cfg, summary, events, transport)
+                out.ran += 1
+                if summary["status"] != "completed":
+                    out.failed += 1
+                    bar.set_postfix(failed=out.failed)
+                else:
+                    out.sim_s += summary.get("sim_time_s") or 0.0
+                bar.update(1)
+                nxt = next(pending, None)
+                if nxt is not None:
+                    running.add(pool.submit(run_one, nxt, transport))
+    except KeyboardInterrupt:
+        out.interrupted = True
+        procs = list((getattr(pool, "_processes", None) or {}).values())    # shutdown() forgets them
+        pool.shutdown(wait=False, cancel_futures=True)
+        for proc in procs:
+            if proc.is_alive():
+                proc.terminate()          # SIGTERM: a zenoh trial unwinds its cluster, then the worker exits
+        for proc in procs:
+            proc.join(timeout=10)
+    finally:
+        out.wall_s = time.perf_counter() - t0
+        bar.close()
+        if not out.interrupted:
+            pool.shutdown(wait=True)
+        con.close()
+    return out
+
+
+def table(con, sweep: Sweep) -> list[str]:
+    """Mean objects placed per strategy (rows) and varied value (columns), per experiment."""
+    rows = con.execute("SELECT experiment, config, status, objects_placed FROM trials WHERE sweep=?", (sweep.name,))
+    cells: dict[tuple, list] = {}
+    failed: dict[str, int] = {}
+    for exp_name, cfg, status, placed in rows:
+        if status != "completed":
+            failed[exp_name] = failed.get(exp_name, 0) + 1
+            continue
+        cfg = json.loads(cfg)
+        exp = next((e for e in sweep.experiments if e.name == exp_name), None)
+        if exp is None:
+            continue
+        cells.setdefault((exp_name, value_label(exp, cfg), cfg["strategy"]), []).append(placed)
+    lines = []
+    for exp in sweep.experiments:
+        labels = [value_label(exp, {**c, "strategy": None}) for c in exp.cells()]
+        varied = ", ".join(exp.vary) or "strategy only"
+        lines.append(f"experiment {exp.name} (varies {varied}): mean objects placed (trials)"
+                     + (f"; {failed[exp.name]} failed" if failed.get(exp.name) else ""))
+        lines.append(f"{'strategy':<12}" + "".join(f"{lab:>14}" for lab in labels))
+        for s in exp.strategies:
+            row = f"{s:<12}"
+            for lab in labels:
+                v = cells.get((exp.name, lab, s), [])
+                row += f"{(f'{sum(v) / len(v):.2f} ({len(v)})' if v else '-'):>14}"
+            lines.append(row)
+    return lines
