@@ -15,7 +15,9 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: setup
-	$(BIN)/gazelab sweep quick
+	$(BIN)/gazelab sweep quick --resume
+	$(BIN)/gazelab report --sweep quick --out report/
+	@echo "report: $(CURDIR)/report/report.html (and report/report.md)"
 
 test: setup
 	$(BIN)/python -m pytest -q
@@ -25,6 +27,7 @@ test-slow: setup
 
 bench: setup
 	$(BIN)/python benchmarks/trial.py
+	$(BIN)/python benchmarks/sweep.py
 
 clean:
 	rm -rf $(VENV) *.egg-info

@@ -237,7 +237,7 @@ def load_toml(path: str | Path, trials: int | None = None, duration_s: float | N
     both = set(vary) & set(fixed)
     if both:
         k = sorted(both)[0]
-        fail("vary", k, f"{k} is both varied and fixed")
+        fail("fixed", k, f"{k} is both varied and fixed")
     if "duration_s" in vary and duration_s is not None:
         fail("vary", "duration_s", "--duration cannot override a varied duration_s")
     if "trials" in doc and doc["trials"] < 1:
