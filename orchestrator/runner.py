@@ -110,6 +110,10 @@ class Outcome:
     interrupted: bool = False
     sim_s: float = 0.0
     wall_s: float = 0.0
+    stored_at: list = None          # wall seconds from the start at which each trial was stored
+
+    def __post_init__(self):
+        self.stored_at = [] if self.stored_at is None else self.stored_at
 
 
 def run_sweep(sweep: Sweep, db: str, workers: int | None = None, transport: str = "local", resume: bool = False,
@@ -157,6 +161,7 @@ def run_sweep(sweep: Sweep, db: str, workers: int | None = None, transport: str 
             for f in done:
                 cfg, summary, events = f.result()
                 store_trial(con, cfg, summary, events, transport)
+                out.stored_at.append(time.perf_counter() - t0)
                 out.ran += 1
                 if summary["status"] != "completed":
                     out.failed += 1
