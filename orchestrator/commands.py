@@ -43,7 +43,7 @@ def cmd_trial(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from orchestrator.runner import run_sweep, table
+    from orchestrator.runner import SweepBroken, run_sweep, table
     from orchestrator.store import check_writable, open_readonly
     from orchestrator.sweep import resolve
 
@@ -52,7 +52,11 @@ def cmd_sweep(args) -> int:
         raise ConfigError(f"--workers must be >= 1, got {args.workers}")
     check_writable(args.db)
     n = len(sweep.configs())
-    out = run_sweep(sweep, args.db, args.workers, args.transport, args.resume, progress=not args.quiet)
+    try:
+        out = run_sweep(sweep, args.db, args.workers, args.transport, args.resume, progress=not args.quiet)
+    except SweepBroken as e:
+        print(f"gazelab sweep: stopped: {e}", file=sys.stderr)
+        return 1
     con = open_readonly(args.db)
     lines = table(con, sweep)
     con.close()

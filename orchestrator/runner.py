@@ -15,7 +15,7 @@ the N workers each pinned to a core of its own.
 """
 from __future__ import annotations
 
-import itertools
+import collections
 import json
 import os
 import signal
@@ -31,6 +31,13 @@ from protocol.config import ConfigError, TrialConfig
 
 class SweepExists(ConfigError):
     """The sweep's name already has trials in the store and --resume was not given."""
+
+
+class SweepBroken(RuntimeError):
+    """Worker processes kept dying: the sweep stops, keeping what is stored."""
+
+
+MAX_POOL_RESTARTS = 3
 
 
 @dataclass
@@ -120,6 +127,7 @@ def run_sweep(sweep: Sweep, db: str, workers: int | None = None, transport: str 
               progress: bool = True) -> Outcome:
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
 
     from tqdm import tqdm
 
@@ -148,30 +156,57 @@ def run_sweep(sweep: Sweep, db: str, workers: int | None = None, transport: str 
                unit="trial", file=sys.stderr, disable=not progress, dynamic_ncols=True, smoothing=0.1)
     bar.set_postfix(failed=0)
     t0 = time.perf_counter()
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
-                               initargs=(cpus, transport, os.getpid()))
-    pending = iter(p.todo)
-    running = set()
+
+    def new_pool():
+        return ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
+                                   initargs=(cpus, transport, os.getpid()))
+
+    def record(cfg, summary, events):
+        store_trial(con, cfg, summary, events, transport)
+        out.stored_at.append(time.perf_counter() - t0)
+        out.ran += 1
+        if summary["status"] != "completed":
+            out.failed += 1
+            bar.set_postfix(failed=out.failed)
+        else:
+            out.sim_s += summary.get("sim_time_s") or 0.0
+        bar.update(1)
+
+    pool = new_pool()
+    queue = collections.deque(p.todo)
+    inflight: dict = {}                # future -> config
+    restarts = 0
     try:
-        # keep at most 2 trials per worker queued: Ctrl-C then has little to cancel
-        for cfg in itertools.islice(pending, 2 * workers):
-            running.add(pool.submit(run_one, cfg, transport))
-        while running:
-            done, running = wait(running, return_when=FIRST_COMPLETED)
+        while queue or inflight:
+            # one trial per worker at a time: Ctrl-C has nothing queued to cancel, and a dead worker's
+            # trial is known
+            while queue and len(inflight) < workers:
+                cfg = queue.popleft()
+                inflight[pool.submit(run_one, cfg, transport)] = cfg
+            done, _ = wait(list(inflight), return_when=FIRST_COMPLETED)
             for f in done:
-                cfg, summary, events = f.result()
-                store_trial(con, cfg, summary, events, transport)
-                out.stored_at.append(time.perf_counter() - t0)
-                out.ran += 1
-                if summary["status"] != "completed":
-                    out.failed += 1
-                    bar.set_postfix(failed=out.failed)
-                else:
-                    out.sim_s += summary.get("sim_time_s") or 0.0
-                bar.update(1)
-                nxt = next(pending, None)
-                if nxt is not None:
-                    running.add(pool.submit(run_one, nxt, transport))
+                cfg = inflight.pop(f)
+                try:
+                    record(*f.result())
+                except BrokenProcessPool:
+                    # a worker process died (killed by the OS, a crash in native code): with one trial
+                    # under way it is that trial's failure; with more, they run again on a new pool
+                    lost = [cfg, *inflight.values()]
+                    inflight.clear()
+                    pool.shutdown(wait=False, cancel_futures=True)
+                    restarts += 1
+                    if len(lost) == 1:
+                        from orchestrator.trial import _failed_summary, new_trial_id
+                        record(cfg, _failed_summary(new_trial_id(), TrialConfig.from_dict(cfg),
+                                                    "the worker process running this trial died (killed by the OS "
+                                                    "or a crash in native code)", 0.0), [])
+                    elif restarts > MAX_POOL_RESTARTS:
+                        raise SweepBroken(f"worker processes died {restarts} times; the {out.ran} trials that ended "
+                                          f"are stored (`--resume` continues, `--workers 1` finds the trial)") from None
+                    else:
+                        queue.extendleft(reversed(lost))
+                    pool = new_pool()
+                    break
     except KeyboardInterrupt:
         out.interrupted = True
         procs = list((getattr(pool, "_processes", None) or {}).values())    # shutdown() forgets them
