@@ -31,7 +31,8 @@ def build_parser() -> Parser:
     t = sub.add_parser("trial", formatter_class=_fmt, help="run one trial and store it",
                        description="Run one pick & place trial (Sec. 1.2, 3) and store it in the results store.")
     t.add_argument("--task", default="pickplace", help="task: pickplace")
-    t.add_argument("--strategy", default="roundrobin", help="gaze strategy: unc, ru, rug (Sec. 3.5), random, roundrobin (Sec. 4)")
+    t.add_argument("--strategy", default="roundrobin", help="gaze strategy: unc, ru, rug (Sec. 3.5), random, roundrobin (Sec. 4); oracle: the "
+                        "upper bound (not in the paper), memory holds the true positions")
     t.add_argument("--threshold", type=float, default=1.0, help="reach/grasp threshold, cm (Sec. 4.1)")
     t.add_argument("--noise", type=float, default=1.0, help="observation-noise factor (Sec. 4.2)")
     t.add_argument("--fov", default="60x40", help="field of view HxV, degrees (Sec. 4.3)")

@@ -253,3 +253,36 @@ def test_a_failing_trial_is_stored_with_its_error_and_the_sweep_goes_on(tmp_path
     assert out.ran == 2 and out.failed == 1 and not out.interrupted
     rows = dict(sqlite3.connect(db).execute("SELECT status, error FROM trials").fetchall())
     assert set(rows) == {"completed", "failed"} and "no-such-robot" in rows["failed"]
+
+
+def test_a_worker_that_dies_fails_its_trial_and_the_sweep_goes_on(tmp_path):
+    f = tmp_path / "small.toml"
+    f.write_text(SMALL.replace("trials = 8", "trials = 3").replace("duration_s = 15", "duration_s = 100"))
+    db = tmp_path / "r.db"
+    p = _start(f, db)
+    _wait_for(db, 1, p)
+    workers = [w for w in _children(p.pid) if "spawn_main" in open(f"/proc/{w}/cmdline").read()]
+    assert len(workers) == 1
+    os.kill(workers[0], signal.SIGKILL)
+    out, err = p.communicate(timeout=120)
+    assert p.returncode == 0, err
+    rows = sqlite3.connect(db).execute("SELECT status, error FROM trials").fetchall()
+    assert len(rows) == 6
+    failed = [e for s, e in rows if s == "failed"]
+    assert len(failed) == 1 and "worker process" in failed[0] and "died" in failed[0]
+    assert "(1 failed" in out
+
+
+@pytest.mark.slow
+def test_a_zenoh_sweep_gives_the_trials_of_a_local_one(tmp_path):
+    f = tmp_path / "z.toml"
+    f.write_text('name = "z"\nstrategies = ["rug", "oracle"]\ntrials = 1\nduration_s = 60\n')
+    got = {}
+    for transport in ("local", "zenoh"):
+        db = tmp_path / f"{transport}.db"
+        p = gazelab("sweep", str(f), "--workers", "1", "--transport", transport, "--db", str(db), "--quiet")
+        assert p.returncode == 0, p.stderr
+        got[transport] = sqlite3.connect(db).execute(
+            "SELECT strategy, status, objects_placed, fixations, transport FROM trials ORDER BY strategy").fetchall()
+    assert [r[:4] for r in got["local"]] == [r[:4] for r in got["zenoh"]]
+    assert {r[1] for r in got["zenoh"]} == {"completed"} and {r[4] for r in got["zenoh"]} == {"zenoh"}
