@@ -54,15 +54,15 @@ def build_parser() -> Parser:
                                    "per strategy at the default condition); every strategy plus the oracle bound, "
                                    "15 trials of 300 s. Or a sweep file NAME.toml (README: sweep files).")
     s.add_argument("name", nargs="?", default="quick", help="sensitivity | noise | fov | paper | quick | FILE.toml")
-    s.add_argument("--trials", type=int, default=None, help="trials per strategy and value (default 15; quick 3)")
-    s.add_argument("--duration", type=float, default=None, help="simulated seconds per trial (default 300, Sec. 1.2)")
-    s.add_argument("--workers", type=int, default=None, help="trials run at once (default: one per core)")
+    s.add_argument("--trials", type=int, default=argparse.SUPPRESS, help="trials per strategy and value (default 15; quick 3)")
+    s.add_argument("--duration", type=float, default=argparse.SUPPRESS, help="simulated seconds per trial (default 300, Sec. 1.2)")
+    s.add_argument("--workers", type=int, default=argparse.SUPPRESS, help="trials run at once (default: one per core)")
     s.add_argument("--transport", choices=("local", "zenoh"), default="local",
                    help="local: each trial's services in its worker process; zenoh: each trial on its own cluster")
     s.add_argument("--db", default="results.db", help="SQLite results store")
     s.add_argument("--resume", action="store_true",
                    help="finish a sweep already in the store: run only its trials not stored yet")
-    s.add_argument("--seed-base", type=int, default=None, help="trial i of every cell has seed SEED_BASE + i (default 1)")
+    s.add_argument("--seed-base", type=int, default=argparse.SUPPRESS, help="trial i of every cell has seed SEED_BASE + i (default 1)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
 
     sv = sub.add_parser("serve", formatter_class=_fmt, help="run one long-lived worker joined to a router",

@@ -47,13 +47,16 @@ def cmd_sweep(args) -> int:
     from orchestrator.store import check_writable, open_readonly
     from orchestrator.sweep import resolve
 
-    sweep = resolve(args.name, trials=args.trials, duration_s=args.duration, seed_base=args.seed_base)
-    if args.workers is not None and args.workers < 1:
-        raise ConfigError(f"--workers must be >= 1, got {args.workers}")
+    # unset options are absent (argparse.SUPPRESS): the sweep's own defaults apply
+    sweep = resolve(args.name, trials=getattr(args, "trials", None), duration_s=getattr(args, "duration", None),
+                    seed_base=getattr(args, "seed_base", None))
+    workers = getattr(args, "workers", None)
+    if workers is not None and workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
     check_writable(args.db)
     n = len(sweep.configs())
     try:
-        out = run_sweep(sweep, args.db, args.workers, args.transport, args.resume, progress=not args.quiet)
+        out = run_sweep(sweep, args.db, workers, args.transport, args.resume, progress=not args.quiet)
     except SweepBroken as e:
         print(f"gazelab sweep: stopped: {e}", file=sys.stderr)
         return 1
