@@ -1,7 +1,6 @@
 """The oracle bound (not in the paper): memory holds the true positions, and only in its trials."""
 import numpy as np
 
-from protocol import keys
 from protocol.codec import decode
 from protocol.config import TrialConfig
 from orchestrator.trial import run_local
