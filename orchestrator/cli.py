@@ -82,6 +82,23 @@ def build_parser() -> Parser:
     rs.add_argument("action", choices=("list", "show", "query"), help="list | show ID | query SQL")
     rs.add_argument("arg", nargs="?", default=None, help="trial id (show) or SQL (query)")
     rs.add_argument("--db", default="results.db", help="SQLite results store")
+
+    rp = sub.add_parser("report", formatter_class=_fmt, help="the paper's figures, statistics and claims for stored trials",
+                        description="Write report.html (self-contained) and report.md with PNG figures: per experiment "
+                                    "the Fig. 4b/5b/6b panels, means and 95%% CIs, the two-way ANOVA, RUG's t-tests, "
+                                    "the mechanism figures and the verdicts on the paper's claims (Sec. 4).")
+    rp.add_argument("--db", default="results.db", help="SQLite results store (opened read-only)")
+    rp.add_argument("--sweep", default=None, help="the sweep to report (default: every stored trial)")
+    rp.add_argument("--out", required=True, help="folder for report.html, report.md and the figures")
+
+    an = sub.add_parser("analyze", formatter_class=_fmt, help="mechanism figures of stored trials, per strategy",
+                        description="For stored trials grouped by strategy: fresh looks at reach/grasp targets, "
+                                    "P(success), real success rates, idle arm time, fixations on containers and repeated, "
+                                    "gaze allocation between arms.")
+    an.add_argument("--db", default="results.db", help="SQLite results store (opened read-only)")
+    an.add_argument("--sweep", default=None, help="only this sweep's trials")
+    an.add_argument("--where", default=None, help="an SQL condition on table trials, e.g. \"threshold_cm = 1.0\"")
+    an.add_argument("--json", action="store_true", help="print the figures as JSON")
     return p
 
 
@@ -135,6 +152,9 @@ def _run(args) -> int:
         if args.verb == "learn":
             from orchestrator.commands import cmd_learn
             return cmd_learn(args)
+        if args.verb in ("report", "analyze"):
+            from orchestrator.report_cmd import cmd_analyze, cmd_report
+            return (cmd_report if args.verb == "report" else cmd_analyze)(args)
         if args.verb == "results":
             from orchestrator.commands import cmd_results
             return cmd_results(args)

@@ -1,0 +1,141 @@
+"""The verbs `gazelab report` and `gazelab analyze`: read a results store (read-only), select
+trials, hand them to orchestrator.report / orchestrator.analyze, print or write the result.
+
+The store is opened with SQLite's URI mode=ro, so neither verb can change it, and both work
+while a sweep is writing (WAL). Bad input (missing store, unknown sweep, bad --where SQL, an
+empty selection) raises UsageError: one line, exit 2.
+"""
+from __future__ import annotations
+
+import json
+import sqlite3
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+
+from orchestrator.cli import UsageError
+
+TRIAL_COLUMNS = ("trial_id", "sweep", "experiment", "strategy", "threshold_cm", "noise", "fov_h", "fov_v", "seed",
+                 "duration_s", "status", "objects_placed", "error", "config", "created")
+
+
+def connect_ro(path: str) -> sqlite3.Connection:
+    p = Path(path)
+    if not p.exists():
+        raise UsageError(f"--db {path} does not exist; run a sweep first (gazelab sweep quick --db {path})")
+    if p.is_dir():
+        raise UsageError(f"--db {path} is a directory; give the results store's file")
+    try:
+        con = sqlite3.connect(p.resolve().as_uri() + "?mode=ro", uri=True, timeout=30)
+        con.execute("SELECT count(*) FROM trials").fetchone()
+    except sqlite3.Error as e:
+        raise UsageError(f"--db {path} is not a readable gazelab results store ({e})") from None
+    return con
+
+
+def select_trials(con: sqlite3.Connection, sweep: str | None = None, where: str | None = None) -> pd.DataFrame:
+    """The stored trials (any status) of `sweep` matching the SQL condition `where` on table trials."""
+    have = {r[1] for r in con.execute("PRAGMA table_info(trials)")}
+    cols = ", ".join(c if c in have else f"'' AS {c}" for c in TRIAL_COLUMNS)
+    sql, args = f"SELECT {cols} FROM trials WHERE 1", []
+    if sweep is not None:
+        sweeps = [r[0] for r in con.execute("SELECT DISTINCT sweep FROM trials ORDER BY sweep")]
+        if sweep not in sweeps:
+            raise UsageError(f"no sweep {sweep!r} in the store; stored sweeps: "
+                             f"{', '.join(repr(s) for s in sweeps) or 'none'}")
+        sql += " AND sweep = ?"
+        args.append(sweep)
+    if where:
+        sql += f" AND ({where})"
+    try:
+        rows = con.execute(sql + " ORDER BY created, trial_id", args).fetchall()
+    except sqlite3.Error as e:
+        raise UsageError(f"bad --where {where!r}: {e}") from None
+    if not rows:
+        what = [f"sweep {sweep!r}"] if sweep is not None else []
+        what += [f"--where {where!r}"] if where else []
+        raise UsageError(f"no trials match {' and '.join(what) or 'in the store'}")
+    return pd.DataFrame(rows, columns=list(TRIAL_COLUMNS))
+
+
+def load_events(con: sqlite3.Connection, trial_ids) -> dict[str, list[dict]]:
+    """trial id -> its event records in seq order (spawn records left out: no figure uses them)."""
+    out: dict[str, list[dict]] = {t: [] for t in trial_ids}
+    ids = list(out)
+    for i in range(0, len(ids), 500):
+        chunk = ids[i:i + 500]
+        rows = con.execute(f"SELECT trial_id, seq, t, source, kind, data FROM events WHERE trial_id IN "
+                           f"({','.join('?' * len(chunk))}) AND kind != 'spawned' ORDER BY trial_id, seq", chunk)
+        for tid, seq, t, src, kind, data in rows:
+            out[tid].append({"seq": seq, "t": t, "source": src, "kind": kind, "data": json.loads(data)})
+    return out
+
+
+def mechanisms(con, trials: pd.DataFrame) -> dict[str, dict]:
+    """analyze's figures per strategy for the completed trials of `trials`."""
+    from orchestrator import analyze
+    from orchestrator.report import strategy_order
+
+    done = trials[trials.status == "completed"]
+    events = load_events(con, done.trial_id)
+    forget = [json.loads(c).get("forget_after_s") for c in done.config]
+    figs = analyze.by_strategy((s, events[t], f) for s, t, f in zip(done.strategy, done.trial_id, forget))
+    return {s: figs[s] for s in strategy_order(figs)}
+
+
+def cmd_analyze(args) -> int:
+    from orchestrator import analyze
+
+    con = connect_ro(args.db)
+    try:
+        trials = select_trials(con, args.sweep, args.where)
+        n_failed = int((trials.status != "completed").sum())
+        if n_failed == len(trials):
+            raise UsageError(f"all {len(trials)} selected trials failed; nothing to analyse")
+        figs = mechanisms(con, trials)
+    finally:
+        con.close()
+    if args.json:
+        print(json.dumps({"db": args.db, "sweep": args.sweep, "where": args.where,
+                          "trials": len(trials) - n_failed, "failed": n_failed, "strategies": figs},
+                         indent=2, sort_keys=True))
+        return 0
+    print(f"{len(trials) - n_failed} completed trials from {args.db}"
+          + (f", sweep {args.sweep}" if args.sweep else "") + (f", where {args.where}" if args.where else "")
+          + (f" ({n_failed} failed, not used)" if n_failed else ""))
+    rows = analyze.format_table(figs)
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    for r in rows:
+        print(r[0].ljust(widths[0]) + "".join(c.rjust(w + 2) for c, w in zip(r[1:], widths[1:])))
+    return 0
+
+
+def cmd_report(args) -> int:
+    from orchestrator import report
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {args.out} is a file; give a folder for report.html, report.md and the figures")
+    con = connect_ro(args.db)
+    try:
+        trials = select_trials(con, args.sweep)
+        exps = report.experiments(trials)
+        for e in exps:
+            e.mechanisms = mechanisms(con, e.trials)
+    finally:
+        con.close()
+    done = int((trials.status == "completed").sum())
+    created = sorted(trials.created.dropna())
+    header = {"db": args.db, "sweep": args.sweep or "all sweeps (" + ", ".join(sorted({s or "''" for s in trials.sweep})) + ")",
+              "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "trials": len(trials), "completed": done,
+              "failed": len(trials) - done, "stored_from": created[0] if created else "-",
+              "stored_to": created[-1] if created else "-"}
+    try:
+        written = report.write(report.build(exps, header), out)
+    except OSError as e:
+        raise UsageError(f"--out {args.out}: cannot write the report ({e.strerror})") from None
+    print(f"report of {len(trials)} trials ({done} completed) in {len(exps)} experiment(s): "
+          f"{written[0]} (self-contained), {written[1]} with {len(written) - 2} PNG figure(s)", file=sys.stdout)
+    return 0
