@@ -5,7 +5,7 @@ returns them); no I/O. `trial_counts` reduces one trial to counts (numerators an
 denominators), `pool` adds trials up, `figures` turns pooled counts into shares, so a figure over
 many trials weighs every decision (or fixation, or arm-second) alike, whichever trial it is in.
 
-The figures (issue 7 item 5; docs/choices.md "Analysis"):
+The figures (issue 7 item 5; docs/choices.md "The report and gazelab analyze"):
 
 * fresh look: a reach (moveToObject) or grasp (graspObject) decision whose target landmark was
   in the `seen` list of a fixation that ended at most `forget_after_s` before it (the memory's

@@ -22,7 +22,7 @@ import pandas as pd
 from orchestrator import analyze, claims, stats
 from orchestrator.claims import NAMES, PAPER_STRATEGIES, fmt_p
 
-# the varied variable of a named experiment (docs/choices.md "Sweeps"; otherwise inferred)
+# the varied variable of a named experiment (otherwise inferred; docs/choices.md "The report and gazelab analyze")
 VARIABLE = {"sensitivity": "threshold_cm", "noise": "noise", "fov": "fov"}
 AXIS = {"threshold_cm": "reach/grasp threshold (cm)", "noise": "observation-noise factor",
         "fov": "field of view (degrees, H x V)"}
@@ -83,6 +83,7 @@ def experiments(trials: pd.DataFrame) -> list[Experiment]:
     experiment's own (sensitivity -> threshold, noise -> noise, fov -> FoV), else the one of
     threshold, noise, FoV with more than one value among its trials (several: all of them)."""
     t = trials.copy()
+    t["sweep"] = t.sweep.fillna("")
     t["experiment"] = [e or s or "trials" for e, s in zip(t.experiment.fillna(""), t.sweep.fillna(""))]
     t["placed"] = t.objects_placed.astype(float)
     out = []
@@ -244,6 +245,8 @@ def claims_rows(pairs) -> list[list[str]]:
 def mechanism_block(exp: Experiment) -> list:
     if not exp.mechanisms:
         return []
+    if not any(f.get("n", {}).get("fixations") for f in exp.mechanisms.values()):
+        return [("p", "Mechanism figures: no event records for these trials.")]
     return [("p", "Mechanism figures (gazelab analyze) over the experiment's completed trials, pooled over "
                   "values: decisions, fixations and arm time are counted across trials."),
             ("table", analyze.format_table({NAMES.get(s, s): f for s, f in exp.mechanisms.items()}))]

@@ -3,7 +3,7 @@ trials, hand them to orchestrator.report / orchestrator.analyze, print or write 
 
 The store is opened with SQLite's URI mode=ro, so neither verb can change it, and both work
 while a sweep is writing (WAL). Bad input (missing store, unknown sweep, bad --where SQL, an
-empty selection) raises UsageError: one line, exit 2.
+empty selection, an unwritable --out) raises SelectionError: one line, exit 2.
 """
 from __future__ import annotations
 
@@ -15,7 +15,11 @@ from pathlib import Path
 
 import pandas as pd
 
-from orchestrator.cli import UsageError
+from orchestrator.store import StoreError
+
+
+class SelectionError(StoreError):
+    """The store or the selection of trials cannot be read as asked; one line for the user."""
 
 TRIAL_COLUMNS = ("trial_id", "sweep", "experiment", "strategy", "threshold_cm", "noise", "fov_h", "fov_v", "seed",
                  "duration_s", "status", "objects_placed", "error", "config", "created")
@@ -24,14 +28,14 @@ TRIAL_COLUMNS = ("trial_id", "sweep", "experiment", "strategy", "threshold_cm", 
 def connect_ro(path: str) -> sqlite3.Connection:
     p = Path(path)
     if not p.exists():
-        raise UsageError(f"--db {path} does not exist; run a sweep first (gazelab sweep quick --db {path})")
+        raise SelectionError(f"--db {path} does not exist; run a sweep first (gazelab sweep quick --db {path})")
     if p.is_dir():
-        raise UsageError(f"--db {path} is a directory; give the results store's file")
+        raise SelectionError(f"--db {path} is a directory; give the results store's file")
     try:
         con = sqlite3.connect(p.resolve().as_uri() + "?mode=ro", uri=True, timeout=30)
         con.execute("SELECT count(*) FROM trials").fetchone()
     except sqlite3.Error as e:
-        raise UsageError(f"--db {path} is not a readable gazelab results store ({e})") from None
+        raise SelectionError(f"--db {path} is not a readable gazelab results store ({e})") from None
     return con
 
 
@@ -43,7 +47,7 @@ def select_trials(con: sqlite3.Connection, sweep: str | None = None, where: str 
     if sweep is not None:
         sweeps = [r[0] for r in con.execute("SELECT DISTINCT sweep FROM trials ORDER BY sweep")]
         if sweep not in sweeps:
-            raise UsageError(f"no sweep {sweep!r} in the store; stored sweeps: "
+            raise SelectionError(f"no sweep {sweep!r} in the store; stored sweeps: "
                              f"{', '.join(repr(s) for s in sweeps) or 'none'}")
         sql += " AND sweep = ?"
         args.append(sweep)
@@ -52,11 +56,11 @@ def select_trials(con: sqlite3.Connection, sweep: str | None = None, where: str 
     try:
         rows = con.execute(sql + " ORDER BY created, trial_id", args).fetchall()
     except sqlite3.Error as e:
-        raise UsageError(f"bad --where {where!r}: {e}") from None
+        raise SelectionError(f"bad --where {where!r}: {e}") from None
     if not rows:
         what = [f"sweep {sweep!r}"] if sweep is not None else []
         what += [f"--where {where!r}"] if where else []
-        raise UsageError(f"no trials match {' and '.join(what) or 'in the store'}")
+        raise SelectionError(f"no trials match {' and '.join(what) or 'in the store'}")
     return pd.DataFrame(rows, columns=list(TRIAL_COLUMNS))
 
 
@@ -93,7 +97,7 @@ def cmd_analyze(args) -> int:
         trials = select_trials(con, args.sweep, args.where)
         n_failed = int((trials.status != "completed").sum())
         if n_failed == len(trials):
-            raise UsageError(f"all {len(trials)} selected trials failed; nothing to analyse")
+            raise SelectionError(f"all {len(trials)} selected trials failed; nothing to analyse")
         figs = mechanisms(con, trials)
     finally:
         con.close()
@@ -117,7 +121,7 @@ def cmd_report(args) -> int:
 
     out = Path(args.out)
     if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {args.out} is a file; give a folder for report.html, report.md and the figures")
+        raise SelectionError(f"--out {args.out} is a file; give a folder for report.html, report.md and the figures")
     con = connect_ro(args.db)
     try:
         trials = select_trials(con, args.sweep)
@@ -135,7 +139,7 @@ def cmd_report(args) -> int:
     try:
         written = report.write(report.build(exps, header), out)
     except OSError as e:
-        raise UsageError(f"--out {args.out}: cannot write the report ({e.strerror})") from None
+        raise SelectionError(f"--out {args.out}: cannot write the report ({e.strerror})") from None
     print(f"report of {len(trials)} trials ({done} completed) in {len(exps)} experiment(s): "
           f"{written[0]} (self-contained), {written[1]} with {len(written) - 2} PNG figure(s)", file=sys.stdout)
     return 0

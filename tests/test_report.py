@@ -1,0 +1,151 @@
+"""gazelab report and analyze end to end: a constructed store with known verdicts, a small real
+sweep, and bad input (exit 2, one line)."""
+import hashlib
+import json
+import re
+import subprocess
+import sys
+
+import pytest
+
+from orchestrator.cli import main
+from orchestrator.store import open_store, store_trial
+from protocol.config import TrialConfig
+
+OFFSETS = (-1, 0, 0, 0, 1)
+SENS = {"rug": [8, 8, 8, 8, 6, 6], "unc": [2, 3, 3, 4, 9, 9], "ru": [4, 1, 3, 3, 6, 6],
+        "random": [3] * 6, "roundrobin": [3] * 6, "oracle": [12] * 6}
+
+
+def gazelab(*args):
+    return subprocess.run([sys.executable, "-m", "orchestrator.cli", *args], capture_output=True, text=True, timeout=120)
+
+
+def _store(con, cfg: TrialConfig, placed, experiment, status="completed", error=None, strategy=None):
+    """Store one constructed trial; `strategy` overrides the config's (the oracle may not be a
+    TrialConfig strategy yet)."""
+    strategy = strategy or cfg.strategy
+    tid = "t" + hashlib.sha1(repr((strategy, cfg.threshold_cm, cfg.noise, cfg.fov, cfg.seed, experiment)).encode()).hexdigest()[:12]
+    summary = {"trial_id": tid, "status": status, "objects_placed": None if error else placed, "fixations": 0,
+               "sim_time_s": cfg.duration_s, "wall_s": 0.0, "error": error}
+    store_trial(con, cfg.to_dict(), summary, [], "local")
+    con.execute("UPDATE trials SET experiment=?, strategy=? WHERE trial_id=?", (experiment, strategy, tid))
+    con.commit()
+
+
+def constructed_store(path):
+    """Sweep 'paper': a sensitivity experiment (SENS, five trials per cell), a noise experiment
+    at only two of the paper's four factors, one failed trial; no FoV experiment."""
+    con = open_store(path)
+    if "experiment" not in {r[1] for r in con.execute("PRAGMA table_info(trials)")}:
+        con.execute("ALTER TABLE trials ADD COLUMN experiment TEXT NOT NULL DEFAULT ''")
+    for s, means in SENS.items():
+        for thr, m in zip((0.5, 1.0, 1.5, 2.0, 2.5, 3.0), means):
+            for seed, o in enumerate(OFFSETS, 1):
+                _store(con, TrialConfig(strategy="rug", threshold_cm=thr, seed=seed, sweep="paper"), m + o,
+                       "sensitivity", strategy=s)
+    for s in ("rug", "ru", "unc", "random", "roundrobin"):
+        for noise in (1.0, 1.5):
+            for seed in (1, 2, 3):
+                _store(con, TrialConfig(strategy=s, noise=noise, seed=seed, sweep="paper"), 4 + seed, "noise")
+    _store(con, TrialConfig(strategy="ru", noise=1.5, seed=9, sweep="paper"), 0, "noise", status="failed",
+           error="no answer from gaze for event 12 within 20 s")
+    con.close()
+
+
+def _claims(md: str) -> dict:
+    out = {}
+    for line in md.splitlines():
+        cells = [c.strip() for c in line.strip("|").split(" | ")]
+        if len(cells) == 6 and re.fullmatch(r"4\.\d\.1", cells[0]):
+            out[cells[1]] = cells[3]
+    return out
+
+
+def test_report_of_a_constructed_store_gives_the_known_verdicts(tmp_path, capsys):
+    db = tmp_path / "c.db"
+    constructed_store(db)
+    before = hashlib.sha256(db.read_bytes()).hexdigest()
+    assert main(["report", "--db", str(db), "--sweep", "paper", "--out", str(tmp_path / "rep")]) == 0
+    assert hashlib.sha256(db.read_bytes()).hexdigest() == before          # read-only
+    md = (tmp_path / "rep" / "report.md").read_text()
+    v = _claims(md)
+    assert v["RUG outperforms all other schemes, except at 2.5 and 3.0 cm (i.e. at 0.5-2.0 cm)"] == "holds"
+    assert v["At 2.5 and 3.0 cm the Unc strategy performs better than RUG"] == "holds"
+    assert v["RU performs better than Unc at 0.5 and 1.0 cm"] == "does not hold"
+    assert v["At 2.5 and 3.0 cm RUG differs significantly from RU (p < .002)"] == "not significant"
+    assert v["RUG outperforms all other schemes (at every noise factor)"] == "no data"
+    assert v["RUG outperforms all other strategies (at every FoV)"] == "no data"
+    assert "## Failed trials (1)" in md and "no answer from gaze" in md
+    assert "Experiment sensitivity (sweep paper)" in md and "Experiment noise (sweep paper)" in md
+    assert "| strategy x value |" in md and "RUG vs Round Robin" in md
+    assert "Oracle" in md and len(list((tmp_path / "rep").glob("*.png"))) == 2
+    assert "2 experiment(s)" in capsys.readouterr().out
+
+
+def _real_sweep(db):
+    from orchestrator.trial import run_local
+
+    con = open_store(db)
+    for s in ("rug", "roundrobin"):
+        for seed in (1, 2):
+            cfg = TrialConfig(strategy=s, seed=seed, duration_s=60.0, sweep="mini")
+            res = run_local(cfg)
+            store_trial(con, cfg.to_dict(), res.summary, res.events, "local")
+    con.close()
+
+
+def test_report_and_analyze_from_a_small_real_sweep(tmp_path):
+    db = tmp_path / "r.db"
+    _real_sweep(db)
+    out = tmp_path / "out"
+    p = gazelab("report", "--db", str(db), "--sweep", "mini", "--out", str(out))
+    assert p.returncode == 0, p.stderr
+    html = (out / "report.html").read_text()
+    md = (out / "report.md").read_text()
+    srcs = re.findall(r"""src=['"]([^'"]*)""", html)
+    assert srcs and all(s.startswith("data:image/png;base64,") for s in srcs)
+    assert not re.search(r"<link|<script|@import|url\(", html)
+    for name in re.findall(r"\]\((fig-[^)]+\.png)\)", md):
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "RUG vs Round Robin" in md and "reach decisions with a fresh look" in md
+
+    p = gazelab("analyze", "--db", str(db), "--where", "strategy = 'rug'", "--json")
+    assert p.returncode == 0, p.stderr
+    j = json.loads(p.stdout)
+    assert j["trials"] == 2 and list(j["strategies"]) == ["rug"]
+    f = j["strategies"]["rug"]
+    for k in ("reach_fresh", "reach_success", "arm_idle", "fix_container", "fix_repeat"):
+        assert f[k] is None or 0.0 <= f[k] <= 1.0
+    assert f["n"]["fixations"] > 10 and f["n"]["sim_s"] == pytest.approx(120.0)
+
+
+def test_bad_input_exits_2_with_one_line(tmp_path, capsys):
+    db = tmp_path / "c.db"
+    constructed_store(db)
+    (tmp_path / "afile").write_text("x")
+    cases = [("report", "--db", str(tmp_path / "missing.db"), "--out", str(tmp_path / "o")),
+             ("report", "--db", str(db), "--sweep", "nope", "--out", str(tmp_path / "o")),
+             ("report", "--db", str(db), "--out", str(tmp_path / "afile")),
+             ("report", "--db", str(tmp_path / "afile"), "--out", str(tmp_path / "o")),
+             ("report", "--db", str(db)),
+             ("analyze", "--db", str(db), "--where", "no_such_column = 1"),
+             ("analyze", "--db", str(db), "--where", "1; DROP TABLE trials"),
+             ("analyze", "--db", str(db), "--where", "seed = 999"),
+             ("analyze", "--db", str(db), "--sweep", "nope")]
+    for args in cases:
+        capsys.readouterr()
+        assert main(list(args)) == 2, args
+        err = capsys.readouterr().err
+        assert len(err.strip().splitlines()) == 1, (args, err)
+    p = gazelab(*cases[0])               # and as a process: one line, no traceback
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "does not exist" in p.stderr
+    con = open_store(db)
+    assert con.execute("SELECT count(*) FROM trials").fetchone()[0] > 0
+
+
+@pytest.mark.parametrize("verb", ["report", "analyze"])
+def test_report_and_analyze_have_help(verb, capsys):
+    with pytest.raises(SystemExit) as e:
+        main([verb, "--help"])
+    assert e.value.code == 0 and "--db" in capsys.readouterr().out
