@@ -71,16 +71,22 @@ def _p(p):
     return 1.0 if p is None or not np.isfinite(p) else float(p)
 
 
+def _listing(labels, most=4):
+    labels = list(labels)
+    more = f" and {len(labels) - most} more" if len(labels) > most else ""
+    return ", ".join(labels[:most]) + more
+
+
 def _combine(comparisons, alpha, what):
     """comparisons: (label, signed effect in the claimed direction, p). The IUT verdict."""
     against = [(lbl, p) for lbl, eff, p in comparisons if eff < 0 and _p(p) < ALPHA]
     if against:
         p = min(p for _, p in against)
-        return Verdict(FAILS, p, f"significantly the other way: {', '.join(l for l, _ in against)}")
+        return Verdict(FAILS, p, f"significantly the other way: {_listing(l for l, _ in against)}")
     weak = [lbl for lbl, eff, p in comparisons if not (eff > 0 and _p(p) < alpha)]
     p = max(_p(p) for _, _, p in comparisons)
     if weak:
-        return Verdict(NOT_SIGNIFICANT, p, f"not {what}: {', '.join(weak)}")
+        return Verdict(NOT_SIGNIFICANT, p, f"not {what} ({len(weak)} of {len(comparisons)}): {_listing(weak)}")
     return Verdict(HOLDS, p, f"all {len(comparisons)} comparison(s) {what}")
 
 
@@ -120,29 +126,30 @@ def no_difference(a: str, others, values) -> Callable[[pd.DataFrame], Verdict]:
         sig = [t for t in ts if _p(t.p) < ALPHA]
         if sig:
             return Verdict(FAILS, min(t.p for t in sig),
-                           "significant: " + ", ".join(f"{_name(t.b)} at {t.value} (p={fmt_p(t.p)})" for t in sig))
-        return Verdict(HOLDS, min(_p(t.p) for t in ts), f"no difference significant at p<{ALPHA:g}")
+                           "significant: " + _listing(f"{_name(t.b)} at {t.value} (p={fmt_p(t.p)})" for t in sig))
+        return Verdict(HOLDS, min(_p(t.p) for t in ts), f"no difference significant at p<{ALPHA:g} (p = the smallest)")
     return evaluate
 
 
 def no_better(a: str, others, values) -> Callable[[pd.DataFrame], Verdict]:
     """'In general no better': a's strategy effect in the two-way ANOVA of a and one other
-    (strategy x value, all values) is not significantly in a's favour, for each other."""
+    (strategy x value, all values) is not significantly in a's favour, for each other. The
+    p-value is that of the comparison most against the claim (a higher, smallest p)."""
     def evaluate(df):
         miss = _missing(df, [a, *others], values)
         if miss:
             return miss
-        better, ps = [], []
+        higher, lines = [], []
         for o in others:
             d = df[df.strategy.isin([a, o]) & df.value.isin(values)]
             p = _p(stats.anova_two_way(d).loc["strategy", "p"])
             diff = d[d.strategy == a].placed.mean() - d[d.strategy == o].placed.mean()
-            ps.append(p)
-            if diff > 0 and p < ALPHA:
-                better.append((f"{_name(o)} (+{diff:.2f}, p={fmt_p(p)})", p))
-        if better:
-            return Verdict(FAILS, min(p for _, p in better), "significantly better than " + ", ".join(l for l, _ in better))
-        return Verdict(HOLDS, min(ps), f"not significantly better than {', '.join(map(_name, others))}")
+            lines.append(f"{_name(o)} ({diff:+.2f}, p={fmt_p(p)})")
+            if diff > 0:
+                higher.append(p)
+        if higher and min(higher) < ALPHA:
+            return Verdict(FAILS, min(higher), "significantly better than: " + ", ".join(lines))
+        return Verdict(HOLDS, min(higher) if higher else None, f"{_name(a)} minus each: " + ", ".join(lines))
     return evaluate
 
 

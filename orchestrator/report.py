@@ -129,6 +129,21 @@ def conditions(exp: Experiment) -> list[str]:
     return out
 
 
+def fixed_conditions(exp: Experiment) -> str:
+    """The paper's three variables and the trial length where they do not vary."""
+    t, parts = exp.trials, []
+    varied = exp.variable.split("+")
+    if "threshold_cm" not in varied and t.threshold_cm.nunique() == 1:
+        parts.append(f"threshold {t.threshold_cm.iloc[0]:g} cm")
+    if "noise" not in varied and t.noise.nunique() == 1:
+        parts.append(f"noise {t.noise.iloc[0]:g}")
+    if "fov" not in varied and len(t[["fov_h", "fov_v"]].drop_duplicates()) == 1:
+        parts.append(f"FoV {t.fov_h.iloc[0]:g}x{t.fov_v.iloc[0]:g}")
+    d = sorted(t.duration_s.unique())
+    parts.append(f"{d[0]:g} s" if len(d) == 1 else f"{d[0]:g}-{d[-1]:g} s")
+    return ", ".join(parts)
+
+
 # -- figures ------------------------------------------------------------------------------
 def _png(fig) -> bytes:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -262,6 +277,12 @@ def build(exps: list[Experiment], header: dict) -> list:
     doc.append(("p", "Error bars and intervals: t-based 95% confidence intervals of the mean. "
                      "Oracle (acts on the true positions, not in the paper) is an upper bound: shown in the figures "
                      "and tables, left out of the ANOVA, t-tests and claims."))
+    if exps:
+        rows = [["experiment", "varied", "values", "fixed", "strategies", "trials (completed / failed)"]]
+        for e in exps:
+            rows.append([e.title, e.axis, ", ".join(e.values), fixed_conditions(e), ", ".join(NAMES.get(s, s) for s in e.strategies),
+                         f"{len(e.data)} / {len(e.failed)}"])
+        doc += [("h", 2, "Conditions"), ("table", rows)]
     failed = pd.concat([e.failed.assign(exp=e.title) for e in exps]) if exps else pd.DataFrame()
     if len(failed):
         rows = [["trial", "experiment", "strategy", "value", "seed", "status", "error"]]
