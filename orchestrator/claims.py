@@ -171,21 +171,27 @@ def declines(direction: int, values) -> Callable[[pd.DataFrame], Verdict]:
 
 def most_robust(winners, others, values) -> Callable[[pd.DataFrame], Verdict]:
     """Each winner's robustness (mean proportion of its best case over `values`) exceeds each
-    other's; p from the bootstrap of the difference (orchestrator.stats.robustness_difference)."""
+    other's; p from the bootstrap of the difference (orchestrator.stats.robustness_difference).
+    A strategy placing nothing at any value has no best case: no data if it is a winner, else
+    it is left out of the comparisons (and named)."""
     def evaluate(df):
         miss = _missing(df, [*winners, *others], values)
         if miss:
             return miss
         r = {s: stats.robustness(df, s, list(values)) for s in (*winners, *others)}
         flat = [s for s, v in r.items() if not np.isfinite(v)]
-        if flat:
+        if any(w in flat for w in winners) or all(o in flat for o in others):
             return Verdict(NO_DATA, None, f"places nothing at any value, no best case: {', '.join(map(_name, flat))}")
         comps = []
         for w in winners:
             for o in others:
-                diff, p = stats.robustness_difference(df, w, o, list(values))
-                comps.append((f"{_name(w)} {r[w]:.2f} vs {_name(o)} {r[o]:.2f} (p={fmt_p(p)})", diff, p))
-        return _combine(comps, ALPHA, "more robust at p<0.05")
+                if o not in flat:
+                    diff, p = stats.robustness_difference(df, w, o, list(values))
+                    comps.append((f"{_name(w)} {r[w]:.2f} vs {_name(o)} {r[o]:.2f} (p={fmt_p(p)})", diff, p))
+        v = _combine(comps, ALPHA, "more robust at p<0.05")
+        if flat:
+            v = Verdict(v.verdict, v.p, v.detail + f"; left out, placing nothing at any value: {', '.join(map(_name, flat))}")
+        return v
     return evaluate
 
 

@@ -76,6 +76,10 @@ def test_robustness_claims():
     assert v.verdict == FAILS and "Unc" in v.detail
     df3 = frame({"ru": 0, "rug": [10, 9, 8, 7], "unc": 2, "random": 2, "roundrobin": 2}, NOISES)
     assert claims.evaluate(by_text("RU is the most robust"), df3).verdict == NO_DATA       # RU has no best case
+    df4 = df[df.strategy != "unc"]
+    df4 = pd.concat([df4, frame({"unc": 0}, NOISES)])                 # Unc places nothing: left out, named
+    v = claims.evaluate(by_text("RU is the most robust"), df4)
+    assert v.verdict == HOLDS and "left out" in v.detail and "Unc" in v.detail
 
 
 def test_trend_claims():
