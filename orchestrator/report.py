@@ -226,10 +226,13 @@ def anova_block(exp: Experiment) -> list:
     t = stats.anova_two_way(d)
     rows = [["source", "sum of squares", "df", "F", "p"]]
     for name, r in t.iterrows():
-        rows.append([name, f"{r.sum_sq:.2f}", f"{r.df:g}", _num(r.F), fmt_p(r.p)])
+        rows.append([name, _num(r.sum_sq), _num(r.df, "{:g}"), _num(r.F), fmt_p(r.p)])
     kind = "Two-way" if d.strategy.nunique() > 1 and d.value.nunique() > 1 else "One-way"
-    return [("p", f"{kind} ANOVA of objects placed (statsmodels ols + anova_lm, type II sums of squares), "
-                  f"{d.strategy.nunique()} strategies x {d.value.nunique()} values, {len(d)} trials, oracle excluded."),
+    if kind == "Two-way" and "*" not in t.attrs["model"]:
+        kind += " (additive: a cell is empty or none has two trials, so no interaction term)"
+    return [("p", f"{kind} ANOVA of objects placed (statsmodels ols + anova_lm, type II sums of squares; "
+                  f"model {t.attrs['model']}), {d.strategy.nunique()} strategies x {d.value.nunique()} values, "
+                  f"{len(d)} trials, oracle excluded."),
             ("table", rows)]
 
 

@@ -116,25 +116,38 @@ def robustness_difference(df: pd.DataFrame, a: str, b: str, values: list[str], s
 def anova_two_way(df: pd.DataFrame) -> pd.DataFrame:
     """The two-way ANOVA of `placed` with strategy and value as factors and their interaction
     (statsmodels ols + anova_lm, typ=2). Rows strategy, value, strategy x value, residual;
-    columns sum_sq, df, F, p. With one level of a factor it is the one-way ANOVA of the other.
-    Undefined F or p (no residual variance or degrees of freedom) are nan."""
+    columns sum_sq, df, F, p; `.attrs["model"]` is the formula fitted.
+
+    The interaction is in the model only if every (strategy, value) cell has trials and some
+    cell has two (else its degrees of freedom are not what the design says, or none are left
+    for the residual): then the model is additive. With one level of a factor it is the one-way
+    ANOVA of the other. Undefined F or p (no residual variance or degrees of freedom) are nan."""
     import statsmodels.formula.api as smf
     from statsmodels.stats.anova import anova_lm
 
     terms = [t for t, col in (("C(strategy)", "strategy"), ("C(value)", "value")) if df[col].nunique() > 1]
     if not terms:
         raise ValueError("the ANOVA needs at least two strategies or two values")
-    formula = "placed ~ " + " * ".join(terms)
+    n_cells = len(df.groupby(["strategy", "value"]))
+    full = len(terms) == 2 and n_cells == df.strategy.nunique() * df.value.nunique() and len(df) > n_cells
+    formula = "placed ~ " + (" * " if full else " + ").join(terms)
+    names = {"C(strategy)": "strategy", "C(value)": "value", "C(strategy):C(value)": "strategy x value",
+             "Residual": "residual"}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         fit = smf.ols(formula, data=df.assign(placed=df.placed.astype(float))).fit()
-        table = anova_lm(fit, typ=2)
-    names = {"C(strategy)": "strategy", "C(value)": "value", "C(strategy):C(value)": "strategy x value",
-             "Residual": "residual"}
+        if fit.df_resid > 0:
+            table = anova_lm(fit, typ=2)
+        else:                                     # nothing left to estimate the error with
+            table = pd.DataFrame({"sum_sq": np.nan, "df": np.nan, "F": np.nan, "PR(>F)": np.nan},
+                                 index=[*(t for t in terms), "Residual"])
+            table.loc["Residual", ["sum_sq", "df"]] = [float(fit.ssr), 0.0]
     table = table.rename(index=names, columns={"PR(>F)": "p"})
     if table.loc["residual", "df"] <= 0 or not table.loc["residual", "sum_sq"] > 1e-12:
         table.loc[:, ["F", "p"]] = np.nan
-    return table[["sum_sq", "df", "F", "p"]]
+    table = table[["sum_sq", "df", "F", "p"]]
+    table.attrs["model"] = formula
+    return table
 
 
 @dataclass(frozen=True)

@@ -113,3 +113,24 @@ def test_trend_is_spearman_over_trials():
     rho, p = stats.trend(df, "rug")
     assert rho == pytest.approx(sps.spearmanr(df.x, df.placed).statistic) and rho > 0.8 and p < 0.01
     assert np.isnan(stats.trend(frame({("unc", "1"): 0, ("unc", "2"): 0}, offsets=(0.0, 0.0)), "unc")[0])
+
+
+def test_unreplicated_two_way_anova_is_additive_and_equals_the_hand_computation():
+    y = np.array([[4.0, 7, 5], [6, 9, 9], [2, 4, 3]])              # (strategy, value), one trial each
+    df = pd.DataFrame([{"strategy": "abc"[i], "value": "123"[j], "x": float(j), "placed": y[i, j]}
+                       for i in range(3) for j in range(3)])
+    grand = y.mean()
+    ss_a = 3 * np.sum((y.mean(axis=1) - grand) ** 2)
+    ss_b = 3 * np.sum((y.mean(axis=0) - grand) ** 2)
+    ss_e = np.sum((y - grand) ** 2) - ss_a - ss_b
+    t = stats.anova_two_way(df)
+    assert "*" not in t.attrs["model"] and "strategy x value" not in t.index
+    assert t.loc["strategy", "sum_sq"] == pytest.approx(ss_a) and t.loc["value", "sum_sq"] == pytest.approx(ss_b)
+    assert t.loc["residual", "sum_sq"] == pytest.approx(ss_e) and t.loc["residual", "df"] == 4
+    assert t.loc["value", "F"] == pytest.approx((ss_b / 2) / (ss_e / 4))
+
+
+def test_anova_with_an_empty_cell_leaves_out_the_interaction():
+    df, _ = balanced_two_way()
+    t = stats.anova_two_way(df[~((df.strategy == "c") & (df.value == "2"))])
+    assert list(t.index) == ["strategy", "value", "residual"] and t.loc["residual", "df"] == 15 - 4
