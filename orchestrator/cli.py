@@ -85,10 +85,10 @@ def build_parser() -> Parser:
 
     rp = sub.add_parser("report", formatter_class=_fmt, help="the paper's figures, statistics and claims for stored trials",
                         description="Write report.html (self-contained) and report.md with PNG figures: per experiment "
-                                    "the Fig. 4b/5b/6b panels, means and 95%% CIs, the two-way ANOVA, RUG's t-tests, "
+                                    "the Fig. 4b/5b/6b panels, means and 95% CIs, the two-way ANOVA, RUG's t-tests, "
                                     "the mechanism figures and the verdicts on the paper's claims (Sec. 4).")
     rp.add_argument("--db", default="results.db", help="SQLite results store (opened read-only)")
-    rp.add_argument("--sweep", default=None, help="the sweep to report (default: every stored trial)")
+    rp.add_argument("--sweep", default=None, help="only this sweep's trials (None: every stored trial)")
     rp.add_argument("--out", required=True, help="folder for report.html, report.md and the figures")
 
     an = sub.add_parser("analyze", formatter_class=_fmt, help="mechanism figures of stored trials, per strategy",
@@ -96,7 +96,7 @@ def build_parser() -> Parser:
                                     "P(success), real success rates, idle arm time, fixations on containers and repeated, "
                                     "gaze allocation between arms.")
     an.add_argument("--db", default="results.db", help="SQLite results store (opened read-only)")
-    an.add_argument("--sweep", default=None, help="only this sweep's trials")
+    an.add_argument("--sweep", default=None, help="only this sweep's trials (None: every stored trial)")
     an.add_argument("--where", default=None, help="an SQL condition on table trials, e.g. \"threshold_cm = 1.0\"")
     an.add_argument("--json", action="store_true", help="print the figures as JSON")
     return p
