@@ -106,7 +106,8 @@ def experiments(trials: pd.DataFrame) -> list[Experiment]:
             g["x"] = 0.0
         order = g.drop_duplicates("value").sort_values("x", ascending=(variable != "fov"))
         out.append(Experiment(sweep, name, variable, list(order.value), g))
-    return out
+    known = list(VARIABLE)                      # the paper's order: Sec. 4.1, 4.2, 4.3, then the rest
+    return sorted(out, key=lambda e: (e.sweep, known.index(e.name) if e.name in known else len(known), e.name))
 
 
 def conditions(exp: Experiment) -> list[str]:

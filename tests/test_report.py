@@ -39,15 +39,15 @@ def constructed_store(path):
     con = open_store(path)
     if "experiment" not in {r[1] for r in con.execute("PRAGMA table_info(trials)")}:
         con.execute("ALTER TABLE trials ADD COLUMN experiment TEXT NOT NULL DEFAULT ''")
+    for s in ("rug", "ru", "unc", "random", "roundrobin"):
+        for noise in (1.0, 1.5):
+            for seed in (1, 2, 3):
+                _store(con, TrialConfig(strategy=s, noise=noise, seed=seed, sweep="paper"), 4 + seed, "noise")
     for s, means in SENS.items():
         for thr, m in zip((0.5, 1.0, 1.5, 2.0, 2.5, 3.0), means):
             for seed, o in enumerate(OFFSETS, 1):
                 _store(con, TrialConfig(strategy="rug", threshold_cm=thr, seed=seed, sweep="paper"), m + o,
                        "sensitivity", strategy=s)
-    for s in ("rug", "ru", "unc", "random", "roundrobin"):
-        for noise in (1.0, 1.5):
-            for seed in (1, 2, 3):
-                _store(con, TrialConfig(strategy=s, noise=noise, seed=seed, sweep="paper"), 4 + seed, "noise")
     _store(con, TrialConfig(strategy="ru", noise=1.5, seed=9, sweep="paper"), 0, "noise", status="failed",
            error="no answer from gaze for event 12 within 20 s")
     con.close()
@@ -77,7 +77,7 @@ def test_report_of_a_constructed_store_gives_the_known_verdicts(tmp_path, capsys
     assert v["RUG outperforms all other schemes (at every noise factor)"] == "no data"
     assert v["RUG outperforms all other strategies (at every FoV)"] == "no data"
     assert "## Failed trials (1)" in md and "no answer from gaze" in md
-    assert "Experiment sensitivity (sweep paper)" in md and "Experiment noise (sweep paper)" in md
+    assert md.index("Experiment sensitivity (sweep paper)") < md.index("Experiment noise (sweep paper)")   # Sec. 4 order
     assert "| strategy x value |" in md and "RUG vs Round Robin" in md
     assert "Oracle" in md and len(list((tmp_path / "rep").glob("*.png"))) == 2
     assert "2 experiment(s)" in capsys.readouterr().out
