@@ -4,7 +4,8 @@ One decision imagines O observations of each of L landmarks (J particles each), 
 of each cloud per observation (Sec. 3.5.1), and evaluates Eq. (4)-(8) for both arms. The beliefs
 are constructed: L - 2 objects spread over both arms' sides with clouds of 0.3-2 cm, and the two
 containers; the left arm is over an object (a grasp candidate), the right arm on the table.
-Prints the median and 95th percentile per strategy and size.
+Prints the median and 95th percentile of wall time per strategy and size, and the median CPU time
+(steadier on a shared host). Single-threaded BLAS is not needed: nothing here calls BLAS.
 
     .venv/bin/python benchmarks/gaze.py [--repeats 200] [--strategy rug]
 """
@@ -19,7 +20,9 @@ from protocol.config import TrialConfig
 from robots.description import load_robot
 from services.gaze.strategies import GazeInput, make_strategy
 
-SIZES = ((8, 500, 20), (8, 300, 10))    # (landmarks, particles, imagined observations): the issue's, the defaults
+# (landmarks, particles, imagined observations, imagined update): the issue's size, the defaults,
+# and the issue's size with the imagined posteriors kept weighted instead of resampled
+SIZES = ((8, 500, 20, "resampled"), (8, 300, 10, "resampled"), (8, 500, 20, "weighted"))
 
 
 def beliefs(L: int, J: int, rng) -> GazeInput:
@@ -52,19 +55,21 @@ def main() -> None:
     ap.add_argument("--strategy", default="rug", help="unc, ru or rug")
     args = ap.parse_args()
     robot = load_robot()
-    print(f"{'strategy':<9}{'landmarks':>10}{'particles':>10}{'obs':>5}{'median ms':>11}{'p95 ms':>9}")
-    for L, J, O in SIZES:
-        cfg = TrialConfig(strategy=args.strategy, particles=J, imagined_observations=O)
-        strat = make_strategy(args.strategy, np.random.default_rng(1), robot=robot, config=cfg)
+    print(f"{'strategy':<9}{'landmarks':>10}{'particles':>10}{'obs':>5}{'update':>11}{'median ms':>11}{'p95 ms':>9}{'CPU ms':>10}")
+    for L, J, O, update in SIZES:
+        cfg = TrialConfig(strategy=args.strategy, particles=J, imagined_observations=O, imagined_update=update)
+        strat = make_strategy(args.strategy, cfg.rng("gaze"), robot=robot, config=cfg)     # the service's own generator
         inp = beliefs(L, J, np.random.default_rng(2))
         for _ in range(10):                       # warm-up: imports, caches
             strat.choose(inp)
-        times = []
+        times, cpu = [], []
         for _ in range(args.repeats):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             strat.choose(inp)
             times.append((time.perf_counter() - t0) * 1e3)
-        print(f"{args.strategy:<9}{L:>10}{J:>10}{O:>5}{np.median(times):>11.2f}{np.percentile(times, 95):>9.2f}")
+            cpu.append((time.process_time() - c0) * 1e3)
+        print(f"{args.strategy:<9}{L:>10}{J:>10}{O:>5}{update:>11}{np.median(times):>11.2f}{np.percentile(times, 95):>9.2f}"
+              f"{np.median(cpu):>10.2f}")
 
 
 if __name__ == "__main__":

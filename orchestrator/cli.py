@@ -58,7 +58,7 @@ def build_parser() -> Parser:
                                    "(60x40 to 25x20 with visual search, Sec. 4.3), paper (all three), quick (3 trials "
                                    "per strategy at the default condition); every strategy plus the oracle bound, "
                                    "15 trials of 300 s. Or a sweep file NAME.toml (README: sweep files).")
-    s.add_argument("name", nargs="?", default="quick", help="sensitivity | noise | fov | paper | quick | FILE.toml")
+    s.add_argument("name", nargs="?", default="quick", help="sensitivity | noise | fov | paper | quick | ablation | FILE.toml")
     s.add_argument("--trials", type=int, default=argparse.SUPPRESS, help="trials per strategy and value (default 15; quick 3)")
     s.add_argument("--duration", type=float, default=argparse.SUPPRESS, help="simulated seconds per trial (default 300, Sec. 1.2)")
     s.add_argument("--workers", type=int, default=argparse.SUPPRESS, help="trials run at once (default: one per core)")

@@ -12,6 +12,8 @@ The named sweeps follow Sec. 4, every strategy plus the oracle bound, 15 trials 
                with visual search on                                             Sec. 4.3
   paper        the three above
   quick        3 trials of each strategy at the default condition (a few minutes on 2 cores)
+  ablation     the readings kept as switches (docs/choices.md): the defaults and each alternative
+               alone, at threshold 1.0 / 0.5 cm x noise 1.0 / 2.0, 10 trials, the paper's five strategies
 A sweep file (TOML) names its own; `load_toml` reports a wrong key or value with its line.
 """
 from __future__ import annotations
@@ -23,7 +25,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
-from protocol.config import STRATEGIES, ConfigError, TrialConfig, parse_fov
+from protocol.config import STRATEGIES, SWITCHES, ConfigError, TrialConfig, parse_fov
 
 DEFAULT_TRIALS = 15          # Sec. 4: 15 trials of 5 minutes per strategy
 DEFAULT_DURATION_S = 300.0
@@ -81,8 +83,20 @@ EXPERIMENTS = {
                       {"threshold_cm": 1.0, "noise": 1.0, **_visual_search_on()}),
     "quick": Experiment("quick", {}, dict(DEFAULT_CONDITION)),
 }
+# The ablation of the readings kept as switches (docs/choices.md, "Switches"): the defaults, then
+# each switch's alternative alone, at threshold 1.0 and 0.5 cm and noise 1.0 and 2.0 (FoV 60x40),
+# the five strategies of the paper (no oracle: it has no gaze to ablate).
+ABLATION_CONDITIONS = {"threshold_cm": [1.0, 0.5], "noise": [1.0, 2.0]}
+PAPER_STRATEGIES = tuple(s for s in STRATEGIES if s != "oracle")
+EXPERIMENTS["ablation-defaults"] = Experiment("ablation-defaults", dict(ABLATION_CONDITIONS), {"fov": (60.0, 40.0)},
+                                              PAPER_STRATEGIES)
+for _field, (_default, *_alternatives) in SWITCHES.items():
+    for _alt in _alternatives:
+        EXPERIMENTS[f"ablation-{_field}={_alt}"] = Experiment(
+            f"ablation-{_field}={_alt}", dict(ABLATION_CONDITIONS), {"fov": (60.0, 40.0), _field: _alt}, PAPER_STRATEGIES)
 NAMED = {"sensitivity": ("sensitivity",), "noise": ("noise",), "fov": ("fov",), "paper": ("sensitivity", "noise", "fov"),
-         "quick": ("quick",)}
+         "quick": ("quick",), "ablation": tuple(e for e in EXPERIMENTS if e.startswith("ablation-"))}
+ABLATION_TRIALS = 10
 QUICK_TRIALS = 3
 
 
@@ -90,7 +104,7 @@ def named(name: str, trials: int | None = None, duration_s: float | None = None,
           seed_base: int | None = None) -> Sweep:
     if name not in NAMED:
         raise ConfigError(f"unknown sweep {name!r}; choose one of: {', '.join(NAMED)}, or a sweep file NAME.toml")
-    default_trials = QUICK_TRIALS if name == "quick" else DEFAULT_TRIALS
+    default_trials = {"quick": QUICK_TRIALS, "ablation": ABLATION_TRIALS}.get(name, DEFAULT_TRIALS)
     return _checked(Sweep(name, tuple(EXPERIMENTS[e] for e in NAMED[name]),
                           default_trials if trials is None else trials,
                           DEFAULT_DURATION_S if duration_s is None else duration_s,

@@ -131,5 +131,9 @@ class TrialConfig:
             raise ConfigError(str(e)) from None
 
     def rng(self, component: str) -> np.random.Generator:
-        """The component's own generator, derived from the trial seed (STYLE: one per component)."""
-        return np.random.default_rng(np.random.SeedSequence([int(self.seed), zlib.crc32(component.encode())]))
+        """The component's own generator, derived from the trial seed (STYLE: one per component).
+
+        SFC64 bits: its normals cost 25% less than PCG64's on this project's machine, and the gaze's
+        look-ahead draws 160 000 of them per decision (benchmarks/gaze.py)."""
+        seq = np.random.SeedSequence([int(self.seed), zlib.crc32(component.encode())])
+        return np.random.Generator(np.random.SFC64(seq))

@@ -131,39 +131,46 @@ class ArmValue:
 class Imagined:
     """The imagined posteriors of every landmark after each imagined observation (Sec. 3.5.1).
 
-    "resampled": the memory's own update (`particle_filter.update`: weight, resample, jitter) on a
-    copy of each cloud, particles (L, O, J, 2). "weighted": the same Bayes posterior kept as the
-    prior's particles (L, 1, J, 2) with their normalised weights (L, O, J), before resampling: what
-    the resampled cloud estimates, without resampling's Monte-Carlo noise or the jitter.
+    "resampled": the memory's own update (`particle_filter.update_xy`: weight, resample, jitter) on
+    a copy of each cloud, coordinates x, y (L, O, J). "weighted": the same Bayes posterior kept as
+    the prior's particles x, y (L, 1, J) with their normalised weights (L, O, J), before
+    resampling: what the resampled cloud estimates, without resampling's Monte-Carlo noise or the
+    jitter. Coordinates are held apart so that every step runs over contiguous memory.
     """
 
-    def __init__(self, particles: np.ndarray, weights: np.ndarray | None = None):
-        self.particles, self.weights = particles, weights
+    def __init__(self, x: np.ndarray, y: np.ndarray, weights: np.ndarray | None = None):
+        self.x, self.y, self.weights = x, y, weights
 
-    def _avg(self, x: np.ndarray) -> np.ndarray:          # x (L, O, J) -> (L, O)
+    def _avg(self, v: np.ndarray) -> np.ndarray:          # v (L, O, J) -> (L, O)
         if self.weights is None:
-            return x.mean(axis=-1)
-        return np.einsum("loj,loj->lo", self.weights, x)
+            return v.mean(axis=-1)
+        return np.einsum("loj,loj->lo", self.weights, v)
 
     def mean(self) -> np.ndarray:                          # (L, O, 2)
         if self.weights is None:
-            return pf.mean(self.particles)
-        return np.einsum("loj,ljd->lod", self.weights, self.particles[:, 0])
+            return np.stack([self.x.mean(axis=-1), self.y.mean(axis=-1)], axis=-1)
+        return np.stack([np.einsum("loj,lj->lo", self.weights, self.x[:, 0]),
+                         np.einsum("loj,lj->lo", self.weights, self.y[:, 0])], axis=-1)
 
     def _d2(self, target: np.ndarray) -> np.ndarray:       # target (L, O, 2) -> (L, O, J)
-        d = self.particles - target[..., None, :]
-        return d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]
+        dx = self.x - target[..., 0, None]
+        dy = self.y - target[..., 1, None]
+        return dx * dx + dy * dy
 
     def within(self, target: np.ndarray, radius) -> np.ndarray:
         """Posterior probability that the landmark is within radius (m, scalar or (L, 1)) of target
         (L, O, 2): Eq. (2)'s success probability, per landmark and observation (L, O)."""
         r = np.asarray(radius, dtype=float)
-        r2 = (r * r)[..., None] if r.ndim else r * r
-        return self._avg((self._d2(target) <= r2).astype(float))
+        r2 = ((r * r)[..., None] if r.ndim else r * r).astype(self.x.dtype)
+        return self._avg((self._d2(target) <= r2).astype(self.x.dtype))
 
     def spread(self) -> np.ndarray:
         """dist(G_i^{ω_o}) of Eq. (3): mean distance of the posterior to its mean (L, O)."""
         return self._avg(np.sqrt(self._d2(self.mean())))
+
+    def landmark(self, k: int) -> "Imagined":
+        """One landmark's posteriors (1, O)."""
+        return Imagined(self.x[k:k + 1], self.y[k:k + 1], None if self.weights is None else self.weights[k:k + 1])
 
 
 def cached_value(cmd: dict | None) -> float | None:
@@ -226,10 +233,11 @@ class LookAhead(Strategy):
         ob_bins = np.repeat(bins[:, None], O, 1)                                          # (L, O)
         omega = self.om.sample(self.rng, truth, ob_bins, 1, self.noise)[..., 0, :]       # (L, O, 2)
         loglik = self.om.log_likelihood(omega, prior[:, None], ob_bins, self.noise)       # (L, O, J)
+        x, y = np.ascontiguousarray(prior[:, None, :, 0]), np.ascontiguousarray(prior[:, None, :, 1])  # (L, 1, J)
         if self.weighted:
-            return ids, Imagined(prior[:, None], pf.normalised_weights(loglik))
-        _, cov = self.om.density(ob_bins, self.noise)                                      # (L, O, 2, 2)
-        return ids, Imagined(pf.update(self.rng, prior[:, None], loglik, cov * self.jitter_scale))
+            return ids, Imagined(x, y, pf.normalised_weights(loglik))
+        _, cov = self.om.density(bins[:, None], self.noise)                                # (L, 1, 2, 2)
+        return ids, Imagined(*pf.update_xy(self.rng, x, y, loglik, cov * self.jitter_scale))
 
     def views(self, inp: GazeInput) -> list[ArmView]:
         means = {i: pf.mean(p) for i, p in inp.landmarks.items()}
@@ -292,9 +300,8 @@ class RU(LookAhead):
                 continue
             p_grasp_new = None
             if av.grasps and v.grasp_target in ids:
-                g = ids.index(v.grasp_target)
-                hand = np.broadcast_to(v.hand_xy, (len(ids), self.n_obs, 2))
-                p_grasp_new = post.within(hand, self.threshold)[g]                           # (O,)
+                hand = np.broadcast_to(v.hand_xy, (1, self.n_obs, 2))
+                p_grasp_new = post.landmark(ids.index(v.grasp_target)).within(hand, self.threshold)[0]   # (O,)
             predicted = av.predicted([ids[k] for k in ks], p_new[ks], p_grasp_new)           # V_ms^{p_i}, Eq. (4)
             if self.use_gain:                                                                # Eq. (7)
                 now = cached_value(inp.arms.get(v.arm)) if self.cached else None

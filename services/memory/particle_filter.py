@@ -54,22 +54,31 @@ def resample(rng: np.random.Generator, particles: np.ndarray, weights: np.ndarra
     axes may be 1 where the weights' are not (one prior, many imagined observations): they
     broadcast, so the prior is never copied per observation.
     """
+    src = resample_indices(rng, weights, particles.shape[:-2])
+    return particles.reshape(-1, particles.shape[-1])[src].reshape(*weights.shape, particles.shape[-1])
+
+
+def resample_indices(rng: np.random.Generator, weights: np.ndarray, particle_lead: tuple[int, ...]) -> np.ndarray:
+    """`resample`'s draw as flat indices into particles of leading shape `particle_lead` (which
+    broadcasts to the weights' leading shape): (rows, J), rows = the weights' leading size.
+    The weights need only be proportional to the probabilities (>= 0, some > 0 in each row)."""
     lead = weights.shape[:-1]
     j = weights.shape[-1]
     w = weights.reshape(-1, j)
     rows = w.shape[0]
-    cdf = np.cumsum(w, axis=1, dtype=np.float64)
-    cdf[:, -1] = 1.0
-    u = rng.random((rows, 1))
+    cdf = np.cumsum(w, axis=1, dtype=w.dtype)
+    cdf *= j / cdf[:, -1:]                      # J x cdf (the weights need not be normalised); float32 for the gaze
+    cdf += 1 - rng.random((rows, 1)).astype(w.dtype)                        # J cdf - u + 1 > 0
+    cdf[:, -1] = j
     # particle g^j is drawn once for each position (k + u) / J in (cdf_{j-1}, cdf_j]: a count, so the
     # indices come from one repeat instead of a search
-    upto = np.clip(np.floor(j * cdf - u).astype(np.int64) + 1, 0, j)      # positions <= cdf_j
-    counts = np.diff(upto, axis=1, prepend=0)
-    idx = np.repeat(np.tile(np.arange(j), rows), counts.ravel()).reshape(rows, j)
+    upto = np.minimum(cdf.astype(np.int32), j)                             # positions <= cdf_j: floor(J cdf - u) + 1
+    counts = upto.copy()
+    counts[:, 1:] -= upto[:, :-1]
     # each row's particles: its own block of the (possibly broadcast) particle array
-    blocks = np.broadcast_to(np.arange(int(np.prod(particles.shape[:-2]))).reshape(particles.shape[:-2]), lead)
-    out = particles.reshape(-1, particles.shape[-1])[blocks.reshape(rows)[:, None] * j + idx]
-    return out.reshape(*lead, j, particles.shape[-1])
+    blocks = np.broadcast_to(np.arange(int(np.prod(particle_lead)), dtype=np.int32).reshape(particle_lead), lead)
+    base = np.arange(j, dtype=np.int32)[None, :] + (blocks.reshape(rows) * j)[:, None]      # (rows, J) flat
+    return np.repeat(base.ravel(), counts.ravel()).reshape(rows, j)
 
 
 def jitter(rng: np.random.Generator, particles: np.ndarray, cov: np.ndarray) -> np.ndarray:
@@ -88,8 +97,25 @@ def update(rng: np.random.Generator, particles: np.ndarray, log_likelihood: np.n
     """One observation update (Sec. 3.4.1): weight by p(ω|g^j), resample, jitter by the OM.
 
     particles (..., J, 2); log_likelihood (..., J) = log p(ω | g^j); jitter_cov (..., 2, 2).
+    The particles' leading axes may be 1 where the likelihood's are not (they broadcast).
     """
-    return jitter(rng, resample(rng, particles, normalised_weights(log_likelihood)), jitter_cov)
+    x, y = update_xy(rng, particles[..., 0], particles[..., 1], log_likelihood, jitter_cov)
+    return np.stack([x, y], axis=-1)
+
+
+def update_xy(rng: np.random.Generator, x: np.ndarray, y: np.ndarray, log_likelihood: np.ndarray,
+              jitter_cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`update` on the particles' coordinates held apart, x and y (..., J): the layout the gaze's
+    look-ahead keeps its (landmarks, observations, J) batch in, where every step then runs over
+    contiguous memory. Returns the posterior's (x, y), of the likelihood's shape."""
+    w = np.exp(log_likelihood - np.max(log_likelihood, axis=-1, keepdims=True))    # ∝ p(ω|g^j), not normalised
+    src = resample_indices(rng, w, x.shape[:-1])
+    shape = w.shape
+    xr, yr = x.reshape(-1)[src].reshape(shape), y.reshape(-1)[src].reshape(shape)
+    chol = np.linalg.cholesky(jitter_cov + 1e-12 * np.eye(2)).astype(xr.dtype)    # (..., 2, 2) lower
+    z = rng.standard_normal((2, *shape), dtype=xr.dtype)                          # float32 for the gaze
+    l00, l10, l11 = (chol[..., i, j][..., None] for i, j in ((0, 0), (1, 0), (1, 1)))
+    return xr + l00 * z[0], yr + l10 * z[0] + l11 * z[1]
 
 
 def diffuse(rng: np.random.Generator, particles: np.ndarray, sd: float) -> np.ndarray:
