@@ -93,6 +93,8 @@ def build_parser() -> Parser:
     le.add_argument("--seed", type=int, default=0, help="seed")
     le.add_argument("--episodes", type=int, default=None, help="Q-learning episodes (qtable)")
     le.add_argument("--trials", type=int, default=None, help="simulated trials per FoV (search; default 4)")
+    le.add_argument("--rule", choices=("sequential-clear", "uniform-start"), default="sequential-clear",
+                    help="qtable: the learning episodes (docs/choices.md); uniform-start is the ablation's alternative")
     le.add_argument("--range-mode", choices=("support_plane", "belief"), default="support_plane",
                     help="perception's range estimate the OM is learnt through (om)")
 

@@ -139,8 +139,10 @@ def cmd_learn(args) -> int:
         kw = {} if args.episodes is None else {"episodes": args.episodes}
         if args.episodes is not None and args.episodes < 1:
             raise ConfigError("--episodes must be >= 1")
-        q = learn_qtable(robot, seed=args.seed, progress=progress, **kw)
-        out = Path(args.out or f"qtable-{args.task}-v1.json")
+        rule = getattr(args, "rule", "sequential-clear")
+        q = learn_qtable(robot, seed=args.seed, progress=progress, rule=rule, **kw)
+        out = Path(args.out or (f"qtable-{args.task}-v1.json" if rule == "sequential-clear"
+                                else f"qtable-{args.task}-{rule}-v1.json"))
         q.save(out)
         what = f"Q-table: {q.q.shape[0]} states x {q.q.shape[1]} actions"
     if bar is not None:

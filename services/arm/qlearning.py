@@ -242,6 +242,8 @@ def learn_qtable(robot: Robot, episodes: int = EPISODES, seed: int = 0,
 
 
 @functools.cache
-def default_qtable(task: str = "pickplace") -> QTable:
-    """The shipped Q-table for a task (services/arm/data/qtable-<task>-v1.json), cached."""
-    return QTable.load(DATA_DIR / f"qtable-{task}-v{FORMAT_VERSION}.json")
+def default_qtable(task: str = "pickplace", rule: str = RULE) -> QTable:
+    """The shipped Q-table for a task (services/arm/data/qtable-<task>-v1.json), cached; learnt with
+    another episode rule (docs/choices.md, "Switches"): qtable-<task>-<rule>-v1.json."""
+    name = f"qtable-{task}-v{FORMAT_VERSION}.json" if rule == RULE else f"qtable-{task}-{rule}-v{FORMAT_VERSION}.json"
+    return QTable.load(DATA_DIR / name)

@@ -23,7 +23,7 @@ class ArmService(Service):
         self.name = f"arm-{side}"
         super().__init__(trial_id, config, bus, robot)
         self.arm = self.robot.arms[side]
-        self.qtable = qtable or default_qtable("pickplace")
+        self.qtable = qtable or default_qtable("pickplace", config.learning_rule)
         self.arm_position, self.hand_status = "outsideTable", "empty"
         self.hand_xy: np.ndarray | None = None      # where the hand was last sent (its own command)
         self.at_object: str | None = None           # the object the hand went to

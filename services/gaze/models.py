@@ -194,8 +194,8 @@ class LookAhead(Strategy):
         self.container_radius = robot.reach_radius("container", config.threshold_m, config.container_reach)
         self.noise = config.noise
         self.om = om or default_model(config.range_mode)
-        self.qtable = qtable or default_qtable("pickplace")
-        self.jitter_scale = pf.kernel_scale(config.particles)
+        self.qtable = qtable or default_qtable("pickplace", config.learning_rule)
+        self.jitter_scale = pf.jitter_scale(config.jitter, config.particles)
         self.n_obs = config.imagined_observations
         self.cached = config.current_value == "cached"
         self.forgetting = config.lookahead_forgetting == "on"

@@ -213,7 +213,7 @@ class VisualSearch(Strategy):
         self.config = config
         self.fov = tuple(config.fov)
         self.model = model or default_search_model()
-        self.qtable = qtable or default_qtable("pickplace")
+        self.qtable = qtable or default_qtable("pickplace", config.learning_rule)
         self.regions = search_regions(robot)
         self.containers = {side: np.array([*getattr(robot.containers, side), robot.landmark_height("container")])
                            for side in ARMS}
@@ -249,7 +249,7 @@ class VisualSearch(Strategy):
             omega = om.sample(rng, np.broadcast_to(truth, (32, 2)), b, 1, self.config.noise)[:, 0]
             _, cov = om.density(b, self.config.noise)
             post = pf.update(rng, cloud, om.log_likelihood(omega, cloud, b, self.config.noise),
-                             cov * pf.kernel_scale(self.config.particles))
+                             cov * pf.jitter_scale(self.config.jitter, self.config.particles))
             self._spread_drop = float(pf.spread(cloud).mean() - pf.spread(post).mean())
         return self._spread_drop
 

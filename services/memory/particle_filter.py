@@ -27,6 +27,12 @@ def kernel_scale(n_particles: int, dim: int = 2) -> float:
     return h * h
 
 
+def jitter_scale(rule: str, n_particles: int) -> float:
+    """The factor on the OM covariance of the resampling jitter: "h2", the regularised filter's
+    h^2 (`kernel_scale`, the default); "full", the whole OM covariance (Sec. 3.4.1 read literally)."""
+    return kernel_scale(n_particles) if rule == "h2" else 1.0
+
+
 def uniform(rng: np.random.Generator, x: tuple[float, float], y: tuple[float, float], n: int) -> np.ndarray:
     """A new landmark: particles spread uniformly over the table (Sec. 3.4.1). -> (n, 2)"""
     return np.column_stack([rng.uniform(x[0], x[1], n), rng.uniform(y[0], y[1], n)])

@@ -32,7 +32,8 @@ class MemoryService(Service):
         super().__init__(*a, **kw)
         r, c = self.robot, self.config
         self.vm = VisualMemory(r.table.x, r.table.y, c.particles, om or default_model(c.range_mode), c.noise,
-                               c.forget_after_s, c.forget_sd_m, self.rng, c.forgetting)
+                               c.forget_after_s, c.forget_sd_m, self.rng, c.forgetting,
+                               c.jitter)
         self.events = SeqBuffer(keep=64)
         self.obs = SeqBuffer(keep=64)
         self.last: dict | None = None      # the latest beliefs message (answers queries)

@@ -36,7 +36,8 @@ class Landmark:
 
 class VisualMemory:
     def __init__(self, table_x, table_y, n_particles: int, om, noise_factor: float,
-                 forget_after_s: float, forget_sd_m: float, rng: np.random.Generator, forgetting: str = "repeated"):
+                 forget_after_s: float, forget_sd_m: float, rng: np.random.Generator, forgetting: str = "repeated",
+                 jitter: str = "h2"):
         self.table_x, self.table_y = tuple(table_x), tuple(table_y)
         self.n = n_particles
         self.om = om
@@ -46,7 +47,7 @@ class VisualMemory:
         self.forgetting = forgetting
         self.rng = rng
         self.landmarks: dict[str, Landmark] = {}
-        self.jitter_scale = pf.kernel_scale(n_particles)     # jitter = h^2 * OM covariance
+        self.jitter_scale = pf.jitter_scale(jitter, n_particles)     # jitter = h^2 (or 1) * OM covariance
 
     def advance(self, t: float):
         """Forgetting up to time t: each full 1.5 s unseen adds N(0, 1 cm) (Sec. 3.4.1)."""
