@@ -98,6 +98,12 @@ def trial_counts(events: list[dict], forget_after_s: float | None = None) -> Cou
         elif src in ARMS and kind == "action":
             actions[src].append(d)
             a, lm = d.get("action"), d.get("landmark")
+            st = d.get("state") or {}
+            if st.get("armPosition") == "onObject" and st.get("handStatus") == "empty":
+                c["on_object_decisions"] += 1               # the hand is over an object: grasp or not
+                c["on_object_grasp"] += int(a == GRASP)
+            if a in (REACH, GRASP) and lm is not None and lm == prev_fix:
+                c[f"{'reach' if a == REACH else 'grasp'}_fixated"] += 1
             c["arm_busy_s"] += max(0.0, min(t + float(d.get("duration") or 0.0), t_end) - t)
             if a in (REACH, GRASP) and lm is not None:
                 name = "reach" if a == REACH else "grasp"
@@ -164,6 +170,9 @@ FIGURES = {
     "grasp_fresh": ("grasp decisions with a fresh look", "share"),
     "p_success_fresh": ("mean P(success), fresh reach/grasp", "prob"),
     "p_success_stale": ("mean P(success), stale reach/grasp", "prob"),
+    "reach_fixated": ("reach decisions whose target was just fixated", "share"),
+    "grasp_fixated": ("grasp decisions whose target was just fixated", "share"),
+    "on_object_grasp": ("decisions over an object that grasp", "share"),
     "reach_success": ("reach success rate", "share"),
     "grasp_success": ("grasp success rate", "share"),
     "place_success": ("place success rate", "share"),
@@ -184,6 +193,9 @@ def figures(c: Counter) -> dict:
         "trials": int(c["trials"]),
         "reach_fresh": _share(c["reach_fresh"], c["reach_decisions"]),
         "grasp_fresh": _share(c["grasp_fresh"], c["grasp_decisions"]),
+        "reach_fixated": _share(c["reach_fixated"], c["reach_decisions"]),
+        "grasp_fixated": _share(c["grasp_fixated"], c["grasp_decisions"]),
+        "on_object_grasp": _share(c["on_object_grasp"], c["on_object_decisions"]),
         "reach_success": _share(c["reach_ok"], c["reach_n"]),
         "grasp_success": _share(c["grasp_ok"], c["grasp_n"]),
         "place_success": _share(c["place_ok"], c["place_n"]),

@@ -105,3 +105,19 @@ def test_trials_pool_by_counts_per_strategy():
     assert figs["rug"]["fix_container"] == pytest.approx(1 / 9)        # 1 of 5 + 4 fixations
     assert figs["rug"]["reach_fresh"] == pytest.approx(6 / 8)
     assert figures(pool([trial_counts(a)] * 3))["arm_idle"] == pytest.approx(0.2)
+
+
+def test_decisions_over_an_object_and_targets_just_fixated():
+    ev = [
+        _ev(0, 0.0, "trial", "start", config={"forget_after_s": 1.5}),
+        _ev(1, 0.0, "gaze", "fixation", landmark="obj-1", target=[0, 0, 0], seen=["obj-1"]),
+        _act(2, 0.0, "left", "moveToObject", "obj-1", 2.0),                          # target just fixated
+        _ev(3, 2.65, "gaze", "fixation", landmark="obj-2", target=[0, 0, 0], seen=["obj-1", "obj-2"]),
+        _act(4, 2.65, "left", "moveToContainer", "container-left", 3.0, position="onObject"),   # over it, no grasp
+        _ev(5, 5.3, "gaze", "fixation", landmark="obj-1", target=[0, 0, 0], seen=["obj-1"]),
+        _act(6, 5.65, "left", "graspObject", "obj-1", 1.0, position="onObject"),     # over it, grasps, just fixated
+        _act(7, 6.0, "right", "moveToObject", "obj-3", 2.0),                         # not the fixated one
+    ]
+    f = figures(trial_counts(ev))
+    assert f["on_object_grasp"] == pytest.approx(1 / 2)
+    assert f["reach_fixated"] == pytest.approx(1 / 2) and f["grasp_fixated"] == pytest.approx(1.0)
