@@ -287,6 +287,14 @@ def build(exps: list[Experiment], header: dict) -> list:
             rows.append([e.title, e.axis, ", ".join(e.values), fixed_conditions(e), ", ".join(NAMES.get(s, s) for s in e.strategies),
                          f"{len(e.data)} / {len(e.failed)}"])
         doc += [("h", 2, "Conditions"), ("table", rows)]
+    abl = ablation_rows(exps)
+    if abl:
+        doc += [("h", 2, "Ablation: each switch alone against the defaults"),
+                ("p", "Objects placed per trial, mean [95% CI] (n trials). Rows: the defaults, then each reading of "
+                      "the paper kept as a switch set to its alternative alone (docs/choices.md, 'Switches'); "
+                      "a * marks a cell whose CI does not overlap the defaults' CI of the same strategy and condition.")]
+        for cond, rows in abl:
+            doc += [("h", 3, cond), ("table", rows)]
     failed = pd.concat([e.failed.assign(exp=e.title) for e in exps]) if exps else pd.DataFrame()
     if len(failed):
         rows = [["trial", "experiment", "strategy", "value", "seed", "status", "error"]]
@@ -328,6 +336,37 @@ def build(exps: list[Experiment], header: dict) -> list:
                      "mean over its best mean; its differences are tested by a bootstrap (2000 resamples of the "
                      "trials in every cell)."))
     return doc
+
+
+def ablation_rows(exps: list[Experiment]) -> list[tuple[str, list[list[str]]]]:
+    """The ablation's compact tables, one per condition: rows the experiments named 'ablation-*'
+    (defaults first), columns the strategies, cells mean [CI] (n), starred when the CI does not
+    overlap the defaults' of the same strategy. [] when the selection holds no ablation."""
+    abl = [e for e in exps if e.name.startswith("ablation-")]
+    if not abl:
+        return []
+    abl.sort(key=lambda e: (e.name != "ablation-defaults", e.name))
+    base = abl[0] if abl[0].name == "ablation-defaults" else None
+    strategies = strategy_order({s for e in abl for s in e.strategies})
+    values = list(dict.fromkeys(v for e in abl for v in e.values))
+    out = []
+    for value in values:
+        rows = [["reading", *[NAMES.get(s, s) for s in strategies]]]
+        ref = {} if base is None else stats.cells(base.data[base.data.value == value])
+        for e in abl:
+            c = stats.cells(e.data[e.data.value == value])
+            row = [e.name.removeprefix("ablation-")]
+            for s in strategies:
+                x = c.get((s, value))
+                text = _mean_ci(x) if x is not None else "-"
+                r = ref.get((s, value))
+                if (e is not base and x is not None and r is not None and x.n > 1 and r.n > 1
+                        and (x.ci_low > r.ci_high or x.ci_high < r.ci_low)):
+                    text += " *"
+                row.append(text)
+            rows.append(row)
+        out.append((str(value), rows))
+    return out
 
 
 # -- rendering ----------------------------------------------------------------------------

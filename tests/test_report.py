@@ -149,3 +149,25 @@ def test_report_and_analyze_have_help(verb, capsys):
     with pytest.raises(SystemExit) as e:
         main([verb, "--help"])
     assert e.value.code == 0 and "--db" in capsys.readouterr().out
+
+
+def test_the_ablation_table_stars_a_switch_whose_ci_leaves_the_defaults(tmp_path, capsys):
+    """Rows: the defaults and each switch; a * where the alternative's CI misses the defaults'."""
+    db = str(tmp_path / "abl.db")
+    con = open_store(db)
+    for seed, o in enumerate(OFFSETS, 1):
+        for s in ("rug", "random"):
+            _store(con, TrialConfig(strategy=s, seed=seed, sweep="ablation"), 10 + o, "ablation-defaults")
+            # the switch halves RUG's score, leaves Random's as it is
+            _store(con, TrialConfig(strategy=s, seed=seed, sweep="ablation", forgetting="once"),
+                   (5 if s == "rug" else 10) + o, "ablation-forgetting=once")
+    con.close()
+    assert main(["report", "--db", db, "--sweep", "ablation", "--out", str(tmp_path / "r")]) == 0
+    md = (tmp_path / "r" / "report.md").read_text()
+    table = md.split("## Ablation")[1].split("\n## ")[0]
+    rows = {r.split("|")[1].strip(): [c.strip() for c in r.split("|")[2:-1]] for r in table.splitlines()
+            if r.startswith("| ") and not r.startswith("| reading")}
+    assert list(rows) == ["defaults", "forgetting=once"]
+    rug, rnd = rows["forgetting=once"]
+    assert rug.startswith("5.00") and rug.endswith("*") and rnd.startswith("10.00") and not rnd.endswith("*")
+    assert not any(c.endswith("*") for c in rows["defaults"])
