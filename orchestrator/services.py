@@ -1,7 +1,7 @@
 """Which services make one trial, and how to build each from its role name."""
 from __future__ import annotations
 
-from robots.description import DEFAULT_ROBOT, load_robot
+from robots.description import robot_named
 
 ROLES = ("sim", "perception", "memory", "arm-left", "arm-right", "gaze")
 KIND_OF_ROLE = {"sim": "sim", "perception": "perception", "memory": "memory",
@@ -11,7 +11,7 @@ KINDS = ("sim", "perception", "memory", "arm", "gaze")
 
 def build(role: str, trial_id: str, config, bus, robot=None):
     """The service object for a role of a trial (imports are local: a worker loads only its own)."""
-    robot = robot or load_robot(config.robot or DEFAULT_ROBOT)
+    robot = robot or robot_named(config.robot)
     if role == "sim":
         from robots.sapien_sim.driver import SimService
         return SimService(trial_id, config, bus, robot)

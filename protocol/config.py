@@ -5,6 +5,7 @@ line saying what is wrong and what is allowed.
 """
 from __future__ import annotations
 
+import math
 import zlib
 from dataclasses import asdict, dataclass
 
@@ -17,6 +18,25 @@ FOV_CHOICES_HINT = "e.g. 60x40, 50x35, 40x30, 35x25, 25x20"
 
 class ConfigError(ValueError):
     """A trial configuration that cannot run; the message is one line for the user."""
+
+
+SEED_END = 2 ** 63                 # seeds in [0, 2^63): SQLite's INTEGER and numpy's SeedSequence
+MAX_THRESHOLD_CM = 100.0           # a threshold wider than the table (55 x 90 cm) means nothing
+MAX_NOISE = 100.0                  # observation noise factor (Sec. 4.2 uses 1-4)
+MIN_DURATION_S = 1.0
+SPAWN_CAPACITY = 18                # objects the spawn region surely holds (docs/choices.md)
+
+
+def _in(name: str, x, lo: float, hi: float, integer: bool = False, lo_open: bool = False,
+        hi_open: bool = False, unit: str = ""):
+    """Raise ConfigError unless x is a finite number (an integer if `integer`) in [lo, hi]."""
+    ok_type = isinstance(x, int) if integer else isinstance(x, (int, float))
+    ok = (ok_type and not isinstance(x, bool) and (integer or math.isfinite(x))
+          and (x > lo if lo_open else x >= lo) and (x < hi if hi_open else x <= hi))
+    if not ok:
+        f = str if integer else (lambda v: f"{v:g}")
+        rng = f"{'(' if lo_open else '['}{f(lo)}, {f(hi)}{')' if hi_open else ']'}"
+        raise ConfigError(f"{name} must be {'an integer' if integer else 'a finite number'} in {rng}{unit}, got {x!r}")
 
 
 def parse_fov(text: str) -> tuple[float, float]:
@@ -47,26 +67,43 @@ class TrialConfig:
     forget_sd_m: float = 0.01          # ... adds N(0, 1.0 cm)
     range_mode: str = "support_plane"  # perception's range estimate (docs/choices.md)
     response_timeout_s: float = 20.0   # wall seconds the sim waits for any answer before failing the trial
-    robot: str = ""                    # robot description path; "" = robots/gazebot.toml
+    robot: str = ""                    # a shipped robot description's name; "" = gazebot (robots/gazebot.toml)
 
     def __post_init__(self):
         if self.task not in TASKS:
             raise ConfigError(f"unknown task {self.task!r}; choose one of: {', '.join(TASKS)}")
         if self.strategy not in STRATEGIES:
             raise ConfigError(f"unknown strategy {self.strategy!r}; choose one of: {', '.join(STRATEGIES)}")
-        if not self.threshold_cm > 0:
-            raise ConfigError(f"--threshold must be > 0 cm, got {self.threshold_cm}")
-        if not self.noise > 0:
-            raise ConfigError(f"--noise must be > 0, got {self.noise}")
-        if not self.duration_s > 0:
-            raise ConfigError(f"--duration must be > 0 s, got {self.duration_s}")
-        h, v = self.fov
-        if not (0 < h < 180 and 0 < v < 180):
-            raise ConfigError(f"--fov angles must be in (0, 180) degrees, got {h}x{v}")
-        if self.particles < 10:
-            raise ConfigError(f"particles must be >= 10, got {self.particles}")
         if self.range_mode not in ("support_plane", "belief"):
             raise ConfigError(f"range_mode must be support_plane or belief, got {self.range_mode!r}")
+        # -- ranges: every number finite and within what the trial can serve (README "Using it") --
+        _in("--seed", self.seed, 0, SEED_END, integer=True, hi_open=True)
+        _in("--threshold", self.threshold_cm, 0, MAX_THRESHOLD_CM, lo_open=True, unit=" cm")
+        _in("--noise", self.noise, 0, MAX_NOISE, lo_open=True)
+        _in("particles", self.particles, 10, 100_000, integer=True)
+        _in("initial_objects", self.initial_objects, 0, SPAWN_CAPACITY, integer=True)
+        _in("spawn_interval_s", self.spawn_interval_s, 1.0, 3600.0)
+        _in("forget_after_s", self.forget_after_s, 0, 3600.0, lo_open=True)
+        _in("forget_sd_m", self.forget_sd_m, 0, 1.0)
+        _in("response_timeout_s", self.response_timeout_s, 0, 3600.0, lo_open=True)
+        # the spawner: nothing placed, one object more per spawn interval, into a region that holds
+        # SPAWN_CAPACITY objects (docs/choices.md); a longer trial would fail with "no free spot"
+        longest = (SPAWN_CAPACITY - self.initial_objects) * self.spawn_interval_s
+        _in("--duration", self.duration_s, MIN_DURATION_S, longest, unit=" s")
+        if not isinstance(self.sweep, str) or len(self.sweep) > 200:
+            raise ConfigError("sweep must be a name of at most 200 characters")
+        from robots.description import DescriptionError, robot_named, shipped_robots
+        if not isinstance(self.robot, str) or (self.robot and self.robot not in shipped_robots()):
+            raise ConfigError(f"robot must name a shipped robot description ({', '.join(shipped_robots())}), "
+                              f"got {self.robot!r}")
+        try:
+            (h0, v0), (h1, v1) = robot_named(self.robot).camera.fov_range()
+        except DescriptionError as e:
+            raise ConfigError(str(e)) from None
+        if not (isinstance(self.fov, (tuple, list)) and len(self.fov) == 2):
+            raise ConfigError(f"--fov must be two angles HxV, got {self.fov!r}")
+        _in("--fov horizontal angle", self.fov[0], h0, h1, unit=" degrees (the camera's range)")
+        _in("--fov vertical angle", self.fov[1], v0, v1, unit=" degrees (the camera's range)")
 
     @property
     def threshold_m(self) -> float:

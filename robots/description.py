@@ -6,11 +6,13 @@ z = 0 on the table top).
 """
 from __future__ import annotations
 
+import functools
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 DEFAULT_ROBOT = Path(__file__).with_name("gazebot.toml")
+ROBOTS_DIR = DEFAULT_ROBOT.parent
 
 ACTIONS = ("moveToObject", "moveToTable", "moveToContainer", "graspObject", "releaseObject", "noAction")
 
@@ -56,7 +58,12 @@ class Head:
 class Camera:
     width: int
     height: int
-    fov: tuple[float, float]
+    fov: tuple[float, float]           # the widest field of view (the lens zoomed out), degrees
+    max_zoom: float = 10.0             # the narrowest is fov / max_zoom
+
+    def fov_range(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """(narrowest, widest) field of view the camera can take, (h, v) degrees each."""
+        return (self.fov[0] / self.max_zoom, self.fov[1] / self.max_zoom), self.fov
 
 
 @dataclass(frozen=True)
@@ -124,6 +131,25 @@ def _num(d: dict, key: str, where: str, positive: bool = True) -> float:
     return float(v)
 
 
+def shipped_robots() -> tuple[str, ...]:
+    """The names of the robot descriptions shipped in robots/ (a trial names one, never a path)."""
+    return tuple(sorted(p.stem for p in ROBOTS_DIR.glob("*.toml")))
+
+
+def shipped_robot(name: str = "") -> Path:
+    """The file of a shipped robot description by name ("" = the default, gazebot)."""
+    name = name or DEFAULT_ROBOT.stem
+    if name not in shipped_robots():
+        raise DescriptionError(f"unknown robot {name!r}; shipped robot descriptions: {', '.join(shipped_robots())}")
+    return ROBOTS_DIR / f"{name}.toml"
+
+
+@functools.lru_cache(maxsize=8)
+def robot_named(name: str = "") -> Robot:
+    """A shipped robot description by name, loaded once per process."""
+    return load_robot(shipped_robot(name))
+
+
 def load_robot(path: str | Path = DEFAULT_ROBOT) -> Robot:
     """Load and validate a robot description TOML file."""
     path = Path(path)
@@ -178,7 +204,8 @@ def parse_robot(raw: dict, where: str = "robot") -> Robot:
                               _pair(c, "left", "containers"), _pair(c, "right", "containers")),
         head=Head(tuple(float(v) for v in pos), _pair(h, "pan_limits", "head"), _pair(h, "tilt_limits", "head"),
                   _pair(h, "home_fixation", "head")),
-        camera=Camera(int(_num(cam, "width", "camera")), int(_num(cam, "height", "camera")), fov),
+        camera=Camera(int(_num(cam, "width", "camera")), int(_num(cam, "height", "camera")), fov,
+                      _num(cam, "max_zoom", "camera") if "max_zoom" in cam else 10.0),
         arms=arms,
         hand=Hand(_num(hand, "radius", "hand"), _num(hand, "hover_height", "hand"),
                   _num(hand, "grasp_clearance", "hand", positive=False), _num(hand, "controller_sd", "hand", positive=False),

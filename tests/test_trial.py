@@ -185,7 +185,7 @@ def test_killed_service_fails_the_trial_with_a_clear_error_within_seconds():
 
             def run():
                 out["res"] = run_on_workers(session, bus, cluster.workers,
-                                            TrialConfig(seed=1, duration_s=3000, response_timeout_s=30),
+                                            TrialConfig(seed=1, duration_s=900, response_timeout_s=30),
                                             trial_id="tkill")
             th = threading.Thread(target=run)
             th.start()

@@ -38,11 +38,17 @@ class GazeService(Service):
 
     def on_beliefs(self, msg):
         if msg["frame"]:
-            self.beliefs.put(msg)
+            why = self.beliefs.put(msg)
+            if why:
+                self.reject(f"beliefs {why}")
+                return
             self.expect(msg["seq"])
 
     def on_arm(self, msg):
-        self.commands[msg["arm"]].put(msg)
+        why = self.commands[msg["arm"]].put(msg)
+        if why:
+            self.reject(f"arm_command of the {msg['arm']} arm: {why}")
+            return
         self.catch_up()
 
     def arm_seqs(self, bel) -> dict[str, int]:
@@ -58,10 +64,12 @@ class GazeService(Service):
 
     def run(self, seq):
         bel = self.beliefs.pop(seq)
+        self.beliefs.advance(seq + 1)
         if self.strategy.reads_arms:
             for a, s in self.arm_seqs(bel).items():
                 if s >= 0:
                     self.arm_state[a] = self.commands[a].get(s)
+                    self.commands[a].advance(s)       # later frames read this command or a newer one
         self.decide(bel)
 
     def decide(self, bel):

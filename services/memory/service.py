@@ -31,8 +31,10 @@ class MemoryService(Service):
         r, c = self.robot, self.config
         self.vm = VisualMemory(r.table.x, r.table.y, c.particles, om or default_model(c.range_mode), c.noise,
                                c.forget_after_s, c.forget_sd_m, self.rng)
-        self.events = SeqBuffer(keep=64)
-        self.obs = SeqBuffer(keep=64)
+        # the sim publishes event n+1 only once n is answered, which needs memory's beliefs n
+        # (PROTOCOL.md, time rule 6): the one event memory can expect is the next one
+        self.events = SeqBuffer(keep=1)
+        self.obs = SeqBuffer(keep=1)
         self.last: dict | None = None      # the latest beliefs message (answers queries)
         self.applied = -1                  # events are applied strictly in seq order
 
@@ -59,22 +61,27 @@ class MemoryService(Service):
     def on_event(self, msg):
         if msg["frame"]:
             self.reject(f"event {msg['seq']} under an arm tag is a frame event")
-        elif self._fresh(msg["seq"]):
-            self.events.put(msg)
+        elif self._take(msg):
             self.expect(msg["seq"])      # events come in seq order: the sim sends n+1 after n is answered
 
     def on_observations(self, msg):
         if msg["event"]["seq"] != msg["seq"]:
             self.reject(f"observations {msg['seq']} carry event {msg['event']['seq']}")
-        elif self._fresh(msg["seq"]):
-            self.obs.put(msg)
-            self.events.put(msg["event"])
+        elif self._take(msg["event"], msg):
             self.expect(msg["seq"])
 
-    def _fresh(self, seq: int) -> bool:
-        """An event memory has not had yet; a repeat is reported and dropped."""
-        if seq <= self.applied or self.events.get(seq) is not None:
+    def _take(self, event: dict, obs: dict | None = None) -> bool:
+        """Buffer the event (and the observations carrying it) if it is the one memory expects; an
+        event already applied, or any other seq, is reported and dropped."""
+        seq = event["seq"]
+        if seq <= self.applied:
             self.reject(f"event {seq} came twice (memory is at seq {self.applied})")
+            return False
+        why = self.events.put(event)
+        if why is None and obs is not None:
+            why = self.obs.put(obs)          # its slot is free: it only fills with its event
+        if why is not None:
+            self.reject(f"event {why} (memory is at seq {self.applied})")
             return False
         return True
 
@@ -83,7 +90,10 @@ class MemoryService(Service):
 
     def run(self, seq):
         self.applied = seq
-        self.apply(self.events.pop(seq), self.obs.pop(seq))
+        ev, ob = self.events.pop(seq), self.obs.pop(seq)
+        self.events.advance(seq + 1)
+        self.obs.advance(seq + 1)
+        self.apply(ev, ob)
 
     def apply(self, ev: dict, ob: dict | None):
         t = ev["t"]

@@ -26,7 +26,7 @@ class PerceptionService(Service):
         self.params = PerceptionParams(noise_factor=self.config.noise, range_mode=self.config.range_mode)
         self.reads_beliefs = self.params.range_mode == "belief"
         self.frames = SeqBuffer(keep=64)
-        self.beliefs = SeqBuffer(keep=8)
+        self.beliefs = SeqBuffer(keep=64)
         self.seen: set[str] = set()             # landmarks observed before: the others are `new`
 
     def inputs(self):
@@ -37,13 +37,19 @@ class PerceptionService(Service):
 
     def on_frame(self, msg):
         if msg["frame"] and msg.get("camera") is not None:
-            self.frames.put(msg)
+            why = self.frames.put(msg)
+            if why:
+                self.reject(f"event {why}")
+                return
             self.expect(msg["seq"])
         else:
             self.reject(f"event {msg['seq']} under a frame tag carries no camera frame")
 
     def on_beliefs(self, msg):
-        self.beliefs.put(msg)
+        why = self.beliefs.put(msg)
+        if why:
+            self.reject(f"beliefs {why}")
+            return
         self.catch_up()
 
     def prior(self, seq: int):
@@ -56,6 +62,8 @@ class PerceptionService(Service):
 
     def run(self, seq):
         ev, prior = self.frames.pop(seq), self.prior(seq)
+        self.frames.advance(seq + 1)
+        self.beliefs.advance(seq)            # the next frame (> seq) reads beliefs >= seq
         frame = ev["camera"]
         means = {b["id"]: pf.mean(b["particles"]) for b in prior["landmarks"]}
         dets = [(d["landmark"], d["kind"], d["u"], d["v"]) for d in frame["detections"]]

@@ -15,7 +15,7 @@ from protocol import keys
 from protocol.codec import DecodeError, decode, encode
 from protocol.config import TrialConfig
 from protocol.messages import InvalidMessage, make, validate
-from robots.description import DEFAULT_ROBOT, Robot, load_robot
+from robots.description import Robot, robot_named
 
 Handler = Callable[[dict], None]
 
@@ -27,7 +27,7 @@ class Service:
         self.trial = trial_id
         self.config = config
         self.bus = bus
-        self.robot = robot or load_robot(config.robot or DEFAULT_ROBOT)
+        self.robot = robot or robot_named(config.robot)
         self.rng = config.rng(self.name)
         self.rejected = 0
         self.failed: str | None = None
@@ -104,16 +104,36 @@ class Service:
 
 
 class SeqBuffer:
-    """Messages keyed by sequence number, for 'at least seq N' reads (DESIGN 2.2)."""
+    """Messages keyed by sequence number, for 'at least seq N' reads (DESIGN 2.2), within a window.
 
-    def __init__(self, keep: int = 4):
+    The receiver expects seqs in [floor, floor + keep): `put` refuses any other seq, and a second
+    message for a seq it holds, and says why (the caller rejects it); nothing put is ever pushed
+    out by a later message, so a flood of valid-looking seqs cannot displace the real one.
+    `advance(floor)` forgets what the receiver no longer needs."""
+
+    def __init__(self, keep: int = 64):
         self._by_seq: dict[int, dict] = {}
         self.keep = keep
+        self.floor = 0
 
-    def put(self, msg: dict):
-        self._by_seq[msg["seq"]] = msg
-        if len(self._by_seq) > self.keep:
-            for s in sorted(self._by_seq)[: len(self._by_seq) - self.keep]:
+    def put(self, msg: dict) -> str | None:
+        """Buffer msg; None if taken, else why it was refused."""
+        s = msg["seq"]
+        if not self.floor <= s < self.floor + self.keep:
+            return (f"seq {s} is outside the window [{self.floor}, {self.floor + self.keep - 1}] "
+                    f"this receiver can expect")
+        old = self._by_seq.get(s)
+        if old is not None:
+            same = encode(old) == encode(msg)
+            return f"seq {s} came twice{'' if same else ' with different content (the first is kept)'}"
+        self._by_seq[s] = msg
+        return None
+
+    def advance(self, floor: int):
+        """Expect only seqs >= floor from now on."""
+        if floor > self.floor:
+            self.floor = floor
+            for s in [s for s in self._by_seq if s < floor]:
                 del self._by_seq[s]
 
     def get(self, seq: int) -> dict | None:
@@ -121,3 +141,6 @@ class SeqBuffer:
 
     def pop(self, seq: int) -> dict | None:
         return self._by_seq.pop(seq, None)
+
+    def __len__(self):
+        return len(self._by_seq)
