@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
+import signal
 import sys
 import warnings
 
@@ -11,6 +13,45 @@ warnings.filterwarnings("ignore", message=".*libvulkan.*")
 
 class UsageError(Exception):
     """Bad input from the user: printed as one line, exit status 2."""
+
+
+class Terminated(Exception):
+    """SIGTERM or SIGHUP: unwinds like Ctrl-C, so a trial's processes are ended on the way out."""
+
+
+MIN_LEASE_MS, MAX_LEASE_MS = 500, 600_000   # below 500 ms a busy process on a shared core can miss its keep-alives
+ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.-]+):(\d{1,5})$")
+
+
+def endpoint(text: str) -> str:
+    """A Zenoh locator such as tcp/127.0.0.1:7447 (argparse type)."""
+    m = ENDPOINT.match(text)
+    if not m or not 0 < int(m.group(3)) < 65536:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an endpoint like tcp/127.0.0.1:7447 (protocol/host:port)")
+    return text
+
+
+def ranged(kind, lo, hi, what=""):
+    """An argparse type: a finite number of `kind` in [lo, hi]."""
+    def parse(text):
+        try:
+            x = kind(text)
+        except (TypeError, ValueError):
+            raise argparse.ArgumentTypeError(f"invalid {kind.__name__} value: {text!r}") from None
+        if not (lo <= x <= hi):        # also false for nan
+            raise argparse.ArgumentTypeError(f"{text} is outside [{lo}, {hi}]{what}")
+        return x
+    parse.__name__ = kind.__name__
+    return parse
+
+
+def worker_id(text: str) -> str:
+    if not re.fullmatch(r"[A-Za-z0-9_.-]{1,200}", text):
+        raise argparse.ArgumentTypeError(f"{text!r} may only hold letters, digits, '_', '.', '-'")
+    return text
+
+
+SEED = ranged(int, 0, 2 ** 63 - 1, " (seeds are in [0, 2^63))")
 
 
 class Parser(argparse.ArgumentParser):
@@ -32,11 +73,12 @@ def build_parser() -> Parser:
                        description="Run one pick & place trial (Sec. 1.2, 3) and store it in the results store.")
     t.add_argument("--task", default="pickplace", help="task: pickplace")
     t.add_argument("--strategy", default="roundrobin", help="gaze strategy: unc, ru, rug (Sec. 3.5), random, roundrobin (Sec. 4)")
-    t.add_argument("--threshold", type=float, default=1.0, help="reach/grasp threshold, cm (Sec. 4.1)")
-    t.add_argument("--noise", type=float, default=1.0, help="observation-noise factor (Sec. 4.2)")
-    t.add_argument("--fov", default="60x40", help="field of view HxV, degrees (Sec. 4.3)")
-    t.add_argument("--seed", type=int, default=1, help="trial seed: the same seed gives the same trial")
-    t.add_argument("--duration", type=float, default=300.0, help="simulated seconds")
+    t.add_argument("--threshold", type=float, default=1.0, help="reach/grasp threshold, cm, in (0, 100] (Sec. 4.1)")
+    t.add_argument("--noise", type=float, default=1.0, help="observation-noise factor, in (0, 100] (Sec. 4.2)")
+    t.add_argument("--fov", default="60x40", help="field of view HxV, degrees (Sec. 4.3), within the camera's range: 6x4 to 60x40")
+    t.add_argument("--seed", type=SEED, default=1, help="trial seed in [0, 2^63): the same seed gives the same trial")
+    t.add_argument("--duration", type=float, default=300.0,
+                   help="simulated seconds, in [1, 900]: the most the spawner surely serves (docs/choices.md)")
     t.add_argument("--range-mode", choices=("support_plane", "belief"), default="support_plane",
                    help="perception's range to a landmark: where the viewing ray meets its believed height, or "
                         "the distance to its belief mean (Sec. 3.4.1's wording; see docs/choices.md)")
@@ -48,23 +90,26 @@ def build_parser() -> Parser:
     s = sub.add_parser("sweep", formatter_class=_fmt, help="run a named sweep of trials and print its table",
                        description="Run a sweep of trials in parallel and print mean objects placed per strategy.")
     s.add_argument("name", nargs="?", default="quick", help="sweep: quick")
-    s.add_argument("--trials", type=int, default=3, help="trials per strategy")
+    s.add_argument("--trials", type=ranged(int, 1, 10_000), default=3, help="trials per strategy, in [1, 10000]")
     s.add_argument("--duration", type=float, default=300.0, help="simulated seconds per trial (Sec. 1.2: 5 min)")
-    s.add_argument("--workers", type=int, default=2, help="trials run at once")
+    s.add_argument("--workers", type=ranged(int, 1, 256), default=2, help="trials run at once, in [1, 256]")
     s.add_argument("--db", default="results.db", help="SQLite results store")
 
     sv = sub.add_parser("serve", formatter_class=_fmt, help="run one long-lived worker joined to a router",
                         description="A worker process: declares its liveliness and serves trials as assigned.")
     sv.add_argument("kind", choices=("sim", "perception", "memory", "arm", "gaze"), help="service kind")
-    sv.add_argument("--connect", default="tcp/127.0.0.1:7447", help="router endpoint")
-    sv.add_argument("--id", default=None, help="worker id (default: kind-host-pid)")
-    sv.add_argument("--lease-ms", type=int, default=3000, help="Zenoh lease: how soon a frozen worker is seen gone")
+    sv.add_argument("--connect", type=endpoint, default="tcp/127.0.0.1:7447", help="router endpoint")
+    sv.add_argument("--id", type=worker_id, default=None, help="worker id: letters, digits, _ . - (default: kind-host-pid)")
+    sv.add_argument("--lease-ms", type=ranged(int, MIN_LEASE_MS, MAX_LEASE_MS), default=3000,
+                    help=f"Zenoh lease, in [{MIN_LEASE_MS}, {MAX_LEASE_MS}] ms: how soon a frozen worker is seen gone")
     sv.add_argument("--cpu", type=int, default=None, help="run on this CPU only, as a batch task (the local cluster puts a trial's processes on one core)")
+    sv.add_argument("--parent", type=int, default=None, help="exit once process PARENT is no longer this one's parent (the local cluster sets it)")
 
     r = sub.add_parser("router", formatter_class=_fmt, help="run a Zenoh router",
                        description="A Zenoh router (the same Zenoh runtime in router mode).")
-    r.add_argument("--listen", default="tcp/127.0.0.1:7447", help="endpoint to listen on")
+    r.add_argument("--listen", type=endpoint, default="tcp/127.0.0.1:7447", help="endpoint to listen on")
     r.add_argument("--cpu", type=int, default=None, help="run on this CPU only")
+    r.add_argument("--parent", type=int, default=None, help="exit once process PARENT is no longer this one's parent")
 
     le = sub.add_parser("learn", formatter_class=_fmt, help="the offline learning phase",
                         description="Learn the artefacts of the offline phase: the arms' Q-table (Sec. 3.3) or the "
@@ -72,8 +117,8 @@ def build_parser() -> Parser:
     le.add_argument("what", choices=("qtable", "om"), help="what to learn")
     le.add_argument("--task", default="pickplace", help="task (qtable)")
     le.add_argument("--out", default=None, help="output file (default: the shipped artefact's name in the cwd)")
-    le.add_argument("--seed", type=int, default=0, help="seed")
-    le.add_argument("--episodes", type=int, default=None, help="Q-learning episodes (qtable)")
+    le.add_argument("--seed", type=SEED, default=0, help="seed, in [0, 2^63)")
+    le.add_argument("--episodes", type=int, default=None, help="Q-learning episodes (qtable), in [1, 10^7]")
     le.add_argument("--range-mode", choices=("support_plane", "belief"), default="support_plane",
                     help="perception's range estimate the OM is learnt through (om)")
 
@@ -85,16 +130,32 @@ def build_parser() -> Parser:
     return p
 
 
+def _on_terminate(signum, frame):
+    for sig in (signal.SIGTERM, signal.SIGHUP, signal.SIGINT):     # once: the unwinding is not interrupted
+        signal.signal(sig, signal.SIG_IGN)
+    raise Terminated(signal.Signals(signum).name)
+
+
 def main(argv=None) -> int:
     try:
         args = build_parser().parse_args(argv)
-        return _run(args)
+        rc = _run(args)
+        sys.stdout.flush()           # a closed pipe shows here, inside the handlers below
+        return rc
     except UsageError as e:
         print(str(e), file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("gazelab: interrupted", file=sys.stderr)
         return 130
+    except Terminated as e:
+        print(f"gazelab: terminated by {e}", file=sys.stderr)
+        return 143
+    except BrokenPipeError:
+        # the reader went away (`gazelab results show ID | head`): end quietly
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 0
 
 
 def pin_cpu(cpu: int):
@@ -117,6 +178,11 @@ def _run(args) -> int:
     from protocol.config import ConfigError
     from orchestrator.store import StoreError
 
+    if args.verb in ("trial", "sweep"):
+        # SIGTERM and SIGHUP unwind like SIGINT: a trial's router and workers are ended on the way
+        # out (serve and router set their own handlers: they stop their loop, close the session)
+        for sig in (signal.SIGTERM, signal.SIGHUP):
+            signal.signal(sig, _on_terminate)
     try:
         if args.verb == "trial":
             from orchestrator.commands import cmd_trial
@@ -128,10 +194,10 @@ def _run(args) -> int:
             pin_cpu(args.cpu)
         if args.verb == "serve":
             from orchestrator.worker import serve
-            return serve(args.kind, args.connect, args.id, args.lease_ms)
+            return serve(args.kind, args.connect, args.id, args.lease_ms, parent=args.parent)
         if args.verb == "router":
             from orchestrator.worker import run_router
-            return run_router(args.listen)
+            return run_router(args.listen, parent=args.parent)
         if args.verb == "learn":
             from orchestrator.commands import cmd_learn
             return cmd_learn(args)
@@ -140,6 +206,13 @@ def _run(args) -> int:
             return cmd_results(args)
     except (ConfigError, StoreError, UsageError) as e:
         print(f"gazelab {args.verb}: {e}", file=sys.stderr)
+        return 2
+    except Exception as e:     # noqa: BLE001 - only Zenoh's own errors (a bad or busy endpoint) are the user's
+        if type(e).__name__ != "ZError":
+            raise
+        where = f"--listen {args.listen}" if args.verb == "router" else f"--connect {getattr(args, 'connect', '')}"
+        msg = str(e).split(" at /")[0].replace("\n", " ")
+        print(f"gazelab {args.verb}: Zenoh cannot open {where}: {msg}", file=sys.stderr)
         return 2
     return 0
 

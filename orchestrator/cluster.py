@@ -38,6 +38,13 @@ class LocalCluster:
     workers: dict[str, tuple[str, str]] = field(default_factory=dict)
 
     def __enter__(self):
+        try:
+            return self._start()
+        except BaseException:         # a signal or a failed start: end what was started
+            self.__exit__()
+            raise
+
+    def _start(self):
         port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{port}"
         # one compute thread per worker: idle BLAS/OpenMP threads of seven processes on two cores
@@ -47,6 +54,8 @@ class LocalCluster:
         if self.cpu == "auto":
             self.cpu = max(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
         pin = () if self.cpu is None else ("--cpu", str(int(self.cpu)))   # each child pins itself at start
+        # every child exits when this process is no longer its parent (this one was SIGKILLed)
+        pin = (*pin, "--parent", str(os.getpid()))
         self.procs["router"] = subprocess.Popen(_cmd("router", "--listen", self.endpoint, *pin), env=env,
                                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         tag = f"{os.getpid()}-{port}"

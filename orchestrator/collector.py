@@ -13,7 +13,8 @@ class Collector:
         self.summary: dict | None = None
         self.errors: list[dict] = []
         self.fatal: str | None = None
-        self.malformed = 0
+        self.malformed = 0              # messages the orchestrator itself rejected
+        self._logged: set[int] = set()
         self.handles = [bus.subscribe(keys.sim_log(trial_id), self._on("log", self._log)),
                         bus.subscribe(keys.sim_summary(trial_id), self._on("summary", self._summary)),
                         bus.subscribe(keys.errors(trial_id), self._on("error", self._error))]
@@ -27,7 +28,12 @@ class Collector:
         return cb
 
     def _log(self, m):
-        self.events.extend(m["records"])
+        for r in m["records"]:
+            if r["seq"] in self._logged:          # a record number comes once: a repeat is dropped
+                self.malformed += 1
+                continue
+            self._logged.add(r["seq"])
+            self.events.append(r)
 
     def _summary(self, m):
         self.summary = m["summary"]
@@ -42,9 +48,10 @@ class Collector:
         return self.summary is not None or self.fatal is not None
 
     def rejected(self) -> dict[str, int]:
-        """Malformed or unexpected messages counted by each service."""
+        """Malformed or unexpected messages counted by each service (and by the orchestrator)."""
         out: dict[str, int] = {}
         for e in self.errors:
-            if not e["fatal"]:
-                out[e["service"]] = max(out.get(e["service"], 0), e["count"])
-        return out
+            out[e["service"]] = max(out.get(e["service"], 0), e["count"])
+        if self.malformed:
+            out["orchestrator"] = self.malformed
+        return {k: v for k, v in sorted(out.items()) if v}

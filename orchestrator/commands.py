@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -15,19 +16,31 @@ def _config(args, **over) -> TrialConfig:
                        range_mode=getattr(args, "range_mode", "support_plane"), **over)
 
 
+NOT_STORED = 3      # exit status: the trial ran to its end but its row could not be written
+
+
 def cmd_trial(args) -> int:
-    from orchestrator.store import check_writable, open_store, store_trial
+    from orchestrator.store import StoreError, check_writable, open_store, store_trial
     from orchestrator.trial import run_trial
 
     config = _config(args)                     # ConfigError -> exit 2, nothing stored
     check_writable(args.db)                    # StoreError -> exit 2 before any work
     res = run_trial(config, args.transport)
-    con = open_store(args.db)
-    store_trial(con, config.to_dict(), res.summary, res.events, res.transport)
-    con.close()
     s = res.summary
+    try:
+        con = open_store(args.db)
+        try:
+            store_trial(con, config.to_dict(), res.summary, res.events, res.transport)
+        finally:
+            con.close()
+    except StoreError as e:
+        # the trial is not lost: its summary goes to stdout, the error names it
+        print(json.dumps(s, sort_keys=True, allow_nan=False))
+        print(f"gazelab trial: trial {s['trial_id']} ran ({s['status']}) but is NOT stored in {args.db}: {e}",
+              file=sys.stderr)
+        return NOT_STORED
     if args.json:
-        print(json.dumps(s, sort_keys=True))
+        print(json.dumps(s, sort_keys=True, allow_nan=False))
     else:
         print(f"trial {s['trial_id']}  {s['task']}  strategy={s['strategy']}  seed={s['seed']}  "
               f"threshold={s['threshold_cm']} cm  noise={s['noise']}  fov={s['fov']}  [{res.transport}]")
@@ -38,6 +51,8 @@ def cmd_trial(args) -> int:
                   f"({s['wall_s']:.2f} s wall), fixations {s['fixations']}")
             for arm in ("left", "right"):
                 print(f"  {arm} arm: {s['actions'][arm]} actions, {s['failures'][arm]} failed")
+        if s.get("rejected"):
+            print("  rejected messages: " + ", ".join(f"{k} {v}" for k, v in s["rejected"].items()))
         print(f"  stored in {args.db}")
     return 0 if s["status"] == "completed" else 1
 
@@ -88,6 +103,18 @@ def cmd_learn(args) -> int:
 
     from robots.description import load_robot
 
+    if args.episodes is not None and not 1 <= args.episodes <= 10 ** 7:
+        raise ConfigError(f"--episodes must be in [1, 10^7], got {args.episodes}")
+    if args.what == "qtable" and args.task != "pickplace":
+        raise ConfigError(f"unknown task {args.task!r}; choose one of: pickplace")
+    if args.out is not None:                  # checked before the learning runs, not after
+        out = Path(args.out)
+        if out.is_dir():
+            raise ConfigError(f"--out {out} is a directory; give a file name")
+        if not out.parent.is_dir():
+            raise ConfigError(f"--out {out}: folder {out.parent} does not exist")
+        if not os.access(out.parent, os.W_OK):
+            raise ConfigError(f"--out {out}: folder {out.parent} is not writable")
     robot = load_robot()
     bar = None
 
@@ -127,11 +154,9 @@ def cmd_learn(args) -> int:
 def cmd_results(args) -> int:
     import sqlite3
 
-    from orchestrator.store import StoreError
+    from orchestrator.store import open_store
 
-    if not Path(args.db).exists():
-        raise StoreError(f"--db {args.db} does not exist; run a trial or a sweep first")
-    con = sqlite3.connect(args.db)
+    con = open_store(args.db, write=False)     # a missing, foreign or non-SQLite file: StoreError, exit 2
     try:
         if args.action == "list":
             rows = con.execute("SELECT trial_id, sweep, strategy, threshold_cm, noise, fov_h, fov_v, seed, status,"

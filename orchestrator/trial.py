@@ -53,7 +53,7 @@ def run_local(config: TrialConfig, trial_id: str | None = None) -> TrialResult:
                                   f"{', '.join(sorted(sim.awaiting)) or 'nothing'}", time.perf_counter() - t0)
     for s in services:
         s.detach()
-    return TrialResult(summary, col.events, col.errors, "local")
+    return TrialResult({**summary, "rejected": col.rejected()}, col.events, col.errors, "local")
 
 
 def run_on_workers(session, bus, workers: dict[str, tuple[str, str]], config: TrialConfig,
@@ -80,6 +80,8 @@ def run_on_workers(session, bus, workers: dict[str, tuple[str, str]], config: Tr
 
     h_ready = bus.subscribe(keys.ready_all(trial_id), on_ready)
     live = session.liveliness().declare_subscriber(f"{keys.ROOT}/@workers/**", on_alive)
+    # the workers hold the trial only while this token lives: if this process dies, they drop it
+    me = session.liveliness().declare_token(keys.orchestrator_token(trial_id))
     t0 = time.perf_counter()
     try:
         for role, (kind, wid) in workers.items():
@@ -108,7 +110,7 @@ def run_on_workers(session, bus, workers: dict[str, tuple[str, str]], config: Tr
                          "went away (process killed, frozen past the Zenoh lease, or cut off); the trial is not scored", t0)
         if col.fatal:
             return _fail(trial_id, config, col, col.fatal, t0)
-        return TrialResult(col.summary, col.events, col.errors, "zenoh")
+        return TrialResult({**col.summary, "rejected": col.rejected()}, col.events, col.errors, "zenoh")
     finally:
         for role, (kind, wid) in workers.items():
             bus.publish(keys.worker_assign(kind, wid), encode(make("release", trial=trial_id)))
@@ -116,12 +118,13 @@ def run_on_workers(session, bus, workers: dict[str, tuple[str, str]], config: Tr
         for h in col.handles:
             bus.unsubscribe(h)
         live.undeclare()
+        me.undeclare()
         bus.forget_publishers(keys.trial(trial_id))
 
 
 def _fail(trial_id, config, col, error, t0) -> TrialResult:
-    return TrialResult(_failed_summary(trial_id, config, error, time.perf_counter() - t0), col.events, col.errors,
-                       "zenoh")
+    return TrialResult({**_failed_summary(trial_id, config, error, time.perf_counter() - t0),
+                        "rejected": col.rejected()}, col.events, col.errors, "zenoh")
 
 
 def wait_for_workers(session, workers: dict[str, tuple[str, str]], timeout_s: float, cluster=None):

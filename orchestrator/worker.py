@@ -4,7 +4,12 @@ token gazelab/@workers/<kind>/<id>, and runs one trial service at a time as assi
 The orchestrator assigns it (role + trial config) on .../assign and releases it when the trial
 ends. The service's messages are handled on the Zenoh thread that received them, under the
 bus's lock, so a service never sees two messages at once; assignments go through the queue
-that the main loop pumps. SIGTERM closes the session cleanly.
+that the main loop pumps. SIGTERM, SIGINT and SIGHUP close the session cleanly.
+
+An assignment is validated like every other message; a bad one is refused with its reason
+(printed, and reported on the trial's @errors) and the worker stays up and idle. It lasts only
+while the trial's orchestrator holds its liveliness token: when the token goes (the orchestrator
+crashed, or was cut off), the worker drops the trial and is free for the next.
 """
 from __future__ import annotations
 
@@ -32,7 +37,33 @@ def runtime_default():
     os.environ.setdefault("ZENOH_RUNTIME", WORKER_RUNTIME)
 
 
-def serve(kind: str, connect: str, worker_id: str | None = None, lease_ms: int = 3000):
+class AssignmentError(ValueError):
+    """An assignment this worker refuses; str() is the reason it reports."""
+
+
+def check_assignment(msg: dict, kind: str) -> tuple[str, str, TrialConfig]:
+    """(trial, role, config) of a decoded assign message for a worker of `kind`, validated like
+    every other message: the trial id must make keys, the role must be one of this kind's, and the
+    config must be a valid TrialConfig (ranges, a shipped robot's name, never a path)."""
+    try:
+        msg = validate(msg, "assign")
+        keys.trial(msg["trial"])
+    except (InvalidMessage, ValueError) as e:
+        raise AssignmentError(f"malformed assignment: {e}") from None
+    role = msg["role"]
+    if KIND_OF_ROLE.get(role) != kind:
+        raise AssignmentError(f"a {kind} worker cannot take role {role!r}")
+    try:
+        config = TrialConfig.from_dict(msg["config"])
+    except ConfigError as e:
+        raise AssignmentError(f"bad trial config: {e}") from None
+    return msg["trial"], role, config
+
+
+def serve(kind: str, connect: str, worker_id: str | None = None, lease_ms: int = 3000,
+          parent: int | None = None, auth=None):
+    """Serve trials until SIGTERM/SIGINT/SIGHUP, or (`parent`) until process `parent` is no longer
+    this one's parent: a worker of a local cluster does not outlive its orchestrator."""
     import zenoh
 
     wid = worker_id or default_worker_id(kind)
@@ -43,66 +74,119 @@ def serve(kind: str, connect: str, worker_id: str | None = None, lease_ms: int =
     gc.freeze()
     gc.set_threshold(50_000, 20, 20)
     runtime_default()
-    stop = {"flag": False}
-    signal.signal(signal.SIGTERM, lambda *_: stop.__setitem__("flag", True))
-    signal.signal(signal.SIGINT, lambda *_: stop.__setitem__("flag", True))
-    with zenoh.open(zenoh_config(connect=connect, lease_ms=lease_ms)) as session:
+    stop = _stop_on_signals()
+    with zenoh.open(zenoh_config(connect=connect, lease_ms=lease_ms, auth=auth)) as session:
         bus = ZenohBus(session, direct=True)     # services' messages handled on Zenoh's threads
         current: dict = {}
 
+        def say(line: str):
+            print(f"gazelab serve {kind} {wid}: {line}", flush=True)
+
+        def refuse(trial: str | None, role: str, why: str):
+            """A refused assignment: reported to its trial (so its orchestrator fails at once, not on
+            a join timeout) and printed; the worker stays up and idle."""
+            say(f"refused an assignment{f' to trial {trial}' if trial else ''}: {why}")
+            if trial is not None:
+                bus.publish(keys.errors(trial), encode(make("error", service=role or kind, error=f"worker {wid}: {why}",
+                                                            fatal=True, count=0)))
+
+        def drop(why: str):
+            svc, watch = current.get("service"), current.get("watch")
+            if svc is not None:
+                svc.detach()
+            if watch is not None:
+                watch.undeclare()
+            bus.forget_publishers(keys.trial(current["trial"]))
+            say(f"left trial {current['trial']}: {why}")
+            current.clear()
+
+        def on_orchestrator(sample, trial):
+            if sample.kind == zenoh.SampleKind.DELETE:
+                bus.inbox.put((lambda *_: current.get("trial") == trial and drop(
+                    "its orchestrator's liveliness token went away"), "", b""))
+
         def on_assign(key, payload):
             try:
-                msg = validate(decode(payload), ("assign", "release"))
+                msg = decode(payload)
+                typ = msg.get("type")
+                if typ == "release":
+                    msg = validate(msg, "release")
+                    if current.get("trial") == msg["trial"]:
+                        drop("released")
+                    return
             except (DecodeError, InvalidMessage) as e:
-                print(f"gazelab serve {kind}: ignored a malformed assignment: {e}", flush=True)
+                refuse(None, kind, f"malformed assignment: {e}")
                 return
-            if msg["type"] == "release":
-                if current.get("trial") == msg["trial"]:
-                    current["service"].detach()
-                    bus.forget_publishers(keys.trial(msg["trial"]))
-                    current.clear()
+            trial = msg.get("trial") if isinstance(msg.get("trial"), str) and keys._ID.match(msg["trial"]) else None
+            role = msg.get("role") if isinstance(msg.get("role"), str) else kind
+            try:
+                trial, role, config = check_assignment(msg, kind)
+            except AssignmentError as e:
+                refuse(trial, role, str(e))
                 return
             if current:
-                return      # busy: the orchestrator only assigns idle workers
-            role = msg["role"]
-            if KIND_OF_ROLE.get(role) != kind:
-                print(f"gazelab serve {kind}: cannot take role {role}", flush=True)
+                if current["trial"] != trial:
+                    refuse(trial, role, f"busy with trial {current['trial']}")
+                return
+            # the assignment lasts as long as its orchestrator's liveliness token (watched before it
+            # is looked up, so its end cannot fall between the two)
+            token = keys.orchestrator_token(trial)
+            watch = session.liveliness().declare_subscriber(
+                token, lambda sample, t=trial: on_orchestrator(sample, t))
+            if not any(r.ok for r in session.liveliness().get(token, timeout=2.0)):
+                watch.undeclare()
+                refuse(trial, role, "no orchestrator holds the trial's liveliness token")
                 return
             try:
-                config = TrialConfig.from_dict(msg["config"])
-            except ConfigError as e:
-                bus.publish(keys.errors(msg["trial"]), encode(make(
-                    "error", service=role, error=f"bad trial config: {e}", fatal=True, count=0)))
+                svc = build(role, trial, config, bus)
+                svc.attach()
+            except Exception as e:  # noqa: BLE001 - a trial this worker cannot run: reported, worker stays idle
+                watch.undeclare()
+                bus.forget_publishers(keys.trial(trial))
+                refuse(trial, role, f"cannot start the {role} service: {type(e).__name__}: {e}")
                 return
-            svc = build(role, msg["trial"], config, bus)
-            svc.attach()
-            current.update(trial=msg["trial"], service=svc)
-            bus.publish(keys.ready(msg["trial"], role), encode(make("ready", service=role, worker=wid)))
+            current.update(trial=trial, service=svc, watch=watch)
+            bus.publish(keys.ready(trial, role), encode(make("ready", service=role, worker=wid)))
 
         bus.subscribe(keys.worker_assign(kind, wid), on_assign, direct=False)
         token = session.liveliness().declare_token(keys.worker_token(kind, wid))
         try:
             while not stop["flag"]:
                 bus.pump(0.5)        # idle wake-ups are rare: messages are handled on Zenoh threads
+                if parent is not None and os.getppid() != parent:
+                    say(f"its parent process {parent} is gone; exiting")
+                    break
                 svc = current.get("service")
                 if svc is not None and hasattr(svc, "check_timeout"):
                     with bus.lock:
                         svc.check_timeout()
         finally:
+            if current:
+                with bus.lock:
+                    drop("the worker is stopping")
             token.undeclare()
     return 0
 
 
-def run_router(listen: str, seconds: float | None = None):
-    """A Zenoh router on `listen`, until SIGTERM (or `seconds`)."""
+def _stop_on_signals() -> dict:
+    """A flag that SIGTERM, SIGINT and SIGHUP set (the main loop then closes the session)."""
+    stop = {"flag": False}
+    for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+        signal.signal(sig, lambda *_: stop.__setitem__("flag", True))
+    return stop
+
+
+def run_router(listen: str, seconds: float | None = None, parent: int | None = None, auth=None):
+    """A Zenoh router on `listen`, until SIGTERM/SIGINT/SIGHUP (or `seconds`, or until process
+    `parent` is no longer this one's parent)."""
     import zenoh
 
-    stop = {"flag": False}
-    signal.signal(signal.SIGTERM, lambda *_: stop.__setitem__("flag", True))
-    signal.signal(signal.SIGINT, lambda *_: stop.__setitem__("flag", True))
+    stop = _stop_on_signals()
     runtime_default()
-    with zenoh.open(zenoh_config(listen=listen, mode="router")):
+    with zenoh.open(zenoh_config(listen=listen, mode="router", auth=auth)):
         t0 = time.monotonic()
         while not stop["flag"] and (seconds is None or time.monotonic() - t0 < seconds):
-            time.sleep(0.5)
+            if parent is not None and os.getppid() != parent:
+                break
+            time.sleep(0.2)
     return 0

@@ -92,6 +92,10 @@ def ready_all(t: str) -> str:
     return f"{trial(t)}/@ready/*"
 
 
+def orchestrator_token(t: str) -> str:   # liveliness token of the orchestrator running the trial
+    return f"{trial(t)}/@orchestrator"
+
+
 def errors(t: str) -> str:          # any service -> orchestrator: a rejected message or a failure
     return f"{trial(t)}/@errors"
 

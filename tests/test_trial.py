@@ -15,7 +15,7 @@ from protocol.config import TrialConfig
 from protocol.messages import SCHEMA_VERSION
 from orchestrator.trial import run_local, run_zenoh
 
-STRIP = ("trial_id", "wall_s")
+STRIP = ("trial_id", "wall_s", "rejected")   # rejected: counted, not part of the trial
 
 
 def comparable(res):

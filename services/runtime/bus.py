@@ -91,7 +91,7 @@ class LocalBus:
 
 
 def zenoh_config(connect: str | None = None, listen: str | None = None, mode: str = "peer",
-                 lease_ms: int | None = None):
+                 lease_ms: int | None = None, auth=None):
     """A Zenoh config. Services are peers that join through a router (`connect`) and wait for it
     forever (connect.timeout_ms = -1); the router's gossip then links peers directly, which
     halves a message's latency (measured here: 550 -> 275 us round trip). A peer listens on an
