@@ -1,0 +1,260 @@
+"""Trust and bad input (issue 9): valid-looking seqs, bad assignments, a store that fails, rejected
+counts. Each test first reproduces the input as it was found, then checks the fixed behaviour."""
+import json
+import sqlite3
+
+import pytest
+
+from orchestrator.collector import Collector
+from orchestrator.store import StoreError, open_store, store_trial
+from orchestrator.trial import run_local
+from orchestrator.worker import AssignmentError, check_assignment
+from protocol import keys
+from protocol.codec import decode, encode
+from protocol.config import TrialConfig
+from protocol.messages import make
+from services.runtime import bus as busmod
+from services.runtime.bus import LocalBus
+from services.runtime.service import SeqBuffer
+
+STRIP = ("trial_id", "wall_s", "rejected")
+
+
+def comparable(res):
+    s = {k: v for k, v in res.summary.items() if k not in STRIP}
+    ev = [dict(e) for e in res.events]
+    for e in ev:
+        if e["kind"] == "end":
+            e["data"] = {k: v for k, v in e["data"].items() if k not in STRIP}
+    return s, ev
+
+
+CFG = TrialConfig(strategy="roundrobin", seed=2, duration_s=60)
+
+
+@pytest.fixture(scope="module")
+def clean():
+    return run_local(CFG)
+
+
+def inject(monkeypatch, part: str, forge, after_seq: int = 5):
+    """After the first message on a key containing `part` with seq >= after_seq, publish forge(msg)'s
+    payloads as well (as a local process that joined the trial would)."""
+    original = busmod.LocalBus.publish
+    done = {"n": 0}
+
+    def publish(self, key, payload):
+        original(self, key, payload)
+        if part in key and not done["n"]:
+            msg = decode(payload)
+            if msg.get("seq", -1) >= after_seq:
+                done["n"] = 1
+                for m in forge(msg):
+                    original(self, key, encode(m))
+    monkeypatch.setattr(busmod.LocalBus, "publish", publish)
+
+
+def memory_errors(res):
+    return [e["error"] for e in res.errors if e["service"] == "memory"]
+
+
+def test_an_event_at_seq_plus_3_is_rejected_and_the_real_one_applied(monkeypatch, clean):
+    # found: memory buffered the forged seq+3 event, then dropped the real one as "came twice"
+    # and the trial failed on a 20 s timeout
+    inject(monkeypatch, "/sim/event/arm", lambda m: [{**m, "seq": m["seq"] + 3}])
+    res = run_local(CFG)
+    assert res.summary["status"] == "completed", res.summary
+    assert comparable(res) == comparable(clean)
+    errs = memory_errors(res)
+    assert len(errs) == 1 and "outside the window" in errs[0], errs
+    assert res.summary["rejected"] == {"memory": 1}
+
+
+def test_seventy_far_future_events_displace_nothing(monkeypatch, clean):
+    # found: 70 events with far-future seqs pushed the real one out of memory's 64-entry buffer,
+    # and memory crashed with a TypeError
+    inject(monkeypatch, "/sim/event/arm", lambda m: [{**m, "seq": m["seq"] + 1000 + i} for i in range(70)])
+    res = run_local(CFG)
+    assert res.summary["status"] == "completed", res.summary
+    assert comparable(res) == comparable(clean)
+    assert len(memory_errors(res)) == 70 and res.summary["rejected"]["memory"] == 70
+
+
+def test_seventy_far_future_beliefs_leave_the_gaze_as_it_was(monkeypatch, clean):
+    inject(monkeypatch, "/memory/beliefs/frame", lambda m: [{**m, "seq": m["seq"] + 500 + i} for i in range(70)])
+    res = run_local(CFG)
+    assert res.summary["status"] == "completed", res.summary
+    assert comparable(res) == comparable(clean)
+    assert res.summary["rejected"]["gaze"] == 70
+
+
+def test_a_repeat_is_a_repeat_of_what_was_received():
+    buf = SeqBuffer(keep=4)
+    a = {"seq": 2, "x": 1}
+    assert buf.put(a) is None
+    assert buf.put(dict(a)) == "seq 2 came twice"
+    assert "different content" in buf.put({"seq": 2, "x": 2})
+    assert buf.get(2) == a                       # the first is kept
+    assert "outside the window" in buf.put({"seq": 4})
+    for s in (0, 1, 3):
+        assert buf.put({"seq": s}) is None
+    assert len(buf) == 4                           # full: nothing is evicted, nothing more is taken
+    buf.advance(3)
+    assert buf.get(2) is None and buf.get(3) is not None
+    assert "outside the window" in buf.put({"seq": 2})
+    assert buf.put({"seq": 6}) is None
+
+
+def assign(**over):
+    cfg = TrialConfig(seed=1).to_dict()
+    cfg.update(over.pop("config", {}))
+    return make("assign", **{"trial": "t1", "role": "sim", "config": cfg, **over})
+
+
+@pytest.mark.parametrize("msg, kind, why", [
+    (assign(config={"seed": -1}), "sim", "seed"),                    # found: crashed the arm worker
+    (assign(config={"robot": "/etc/passwd"}), "gaze", "robot"),     # found: read as a robot description
+    (assign(config={"robot": "../robots/gazebot"}), "sim", "robot"),
+    (assign(config={"seed": 2 ** 64}), "sim", "seed"),
+    (assign(config={"noise": float("inf")}), "sim", "noise"),
+    (assign(config={"duration_s": 1e9}), "sim", "duration"),
+    (assign(config={"fov": [1e-300, 40]}), "sim", "fov"),
+    (assign(config={"particles": 10 ** 9}), "memory", "particles"),
+    (assign(config={"colour": "red"}), "sim", "unknown"),
+    (assign(role="arm-left"), "sim", "cannot take role"),
+    (assign(role="root"), "sim", "cannot take role"),
+    (assign(trial="a/b"), "sim", "malformed"),
+    (assign(trial="**"), "sim", "malformed"),
+    ({**assign(), "config": "x"}, "sim", "malformed"),
+])
+def test_bad_assignments_are_refused_with_a_reason(msg, kind, why):
+    if kind != "sim" and msg["role"] == "sim":
+        msg = {**msg, "role": {"gaze": "gaze", "memory": "memory"}[kind]}
+    with pytest.raises(AssignmentError, match=why):
+        check_assignment(msg, kind)
+
+
+def test_a_good_assignment_passes():
+    trial, role, cfg = check_assignment(assign(role="arm-right", config={"seed": 2 ** 63 - 1}), "arm")
+    assert (trial, role, cfg.seed) == ("t1", "arm-right", 2 ** 63 - 1)
+    assert check_assignment(assign(config={"robot": "gazebot"}), "sim")[2].robot == "gazebot"
+
+
+# -- the store ------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def short():
+    cfg = TrialConfig(strategy="random", seed=3, duration_s=20)
+    return cfg, run_local(cfg)
+
+
+def test_a_locked_store_is_waited_for(tmp_path, short):
+    cfg, res = short
+    db = tmp_path / "r.db"
+    open_store(db).close()
+    holder = sqlite3.connect(db, isolation_level=None, check_same_thread=False)
+    holder.execute("BEGIN IMMEDIATE")
+    con = open_store(db, timeout=0.2)
+    import threading
+    threading.Timer(0.5, holder.rollback).start()          # the other writer finishes during a retry
+    store_trial(con, cfg.to_dict(), res.summary, res.events, res.transport, retries=3, pause_s=0.3)
+    assert con.execute("SELECT count(*) FROM trials").fetchone()[0] == 1
+    holder.close()
+
+
+def test_a_store_that_stays_locked_names_the_trial(tmp_path, short):
+    cfg, res = short
+    db = tmp_path / "r.db"
+    open_store(db).close()
+    holder = sqlite3.connect(db, isolation_level=None)
+    holder.execute("BEGIN IMMEDIATE")
+    con = open_store(db, timeout=0.1)
+    with pytest.raises(StoreError, match=res.summary["trial_id"]):
+        store_trial(con, cfg.to_dict(), res.summary, res.events, res.transport, retries=1, pause_s=0.05)
+    holder.close()
+
+
+def test_a_trial_whose_row_cannot_be_written_is_printed_and_exits_3(tmp_path, monkeypatch, capsys):
+    # found: the trial ran to its end, then a traceback, no JSON and no row
+    from orchestrator import cli, store, trial
+
+    db = tmp_path / "r.db"
+    real = trial.run_trial
+
+    def run_then_lock(*a, **kw):
+        res = real(*a, **kw)
+        holder = sqlite3.connect(db, isolation_level=None)
+        holder.execute("BEGIN IMMEDIATE")                   # another writer takes the store meanwhile
+        run_then_lock.holder = holder
+        return res
+    monkeypatch.setattr(trial, "run_trial", run_then_lock)
+    monkeypatch.setattr(store, "BUSY_TIMEOUT_S", 0.1)
+    monkeypatch.setattr(store, "RETRIES", 1)
+    rc = cli.main(["trial", "--duration", "10", "--seed", "4", "--db", str(db)])
+    out, err = capsys.readouterr()
+    s = json.loads(out)
+    assert rc == 3
+    assert s["status"] == "completed" and s["seed"] == 4
+    assert len(err.strip().splitlines()) == 1 and s["trial_id"] in err and "NOT stored" in err
+    run_then_lock.holder.close()
+
+
+def test_a_duplicated_log_record_is_dropped_and_counted():
+    # found: one duplicated log record from outside broke the events' primary key at store time
+    bus = LocalBus()
+    col = Collector(bus, "tl")
+    rec = {"seq": 0, "t": 0.0, "source": "trial", "kind": "start", "data": {}}
+    bus.publish(keys.sim_log("tl"), encode(make("log", records=[rec])))
+    bus.publish(keys.sim_log("tl"), encode(make("log", records=[dict(rec, data={"forged": True}), dict(rec, seq=1)])))
+    bus.drain()
+    assert [e["seq"] for e in col.events] == [0, 1] and col.events[0]["data"] == {}
+    assert col.rejected() == {"orchestrator": 1}
+
+
+def test_rejected_counts_reach_the_trials_table(tmp_path, monkeypatch):
+    inject(monkeypatch, "/sim/event/arm", lambda m: [{**m, "seq": m["seq"] + 3}])
+    cfg = TrialConfig(strategy="roundrobin", seed=2, duration_s=30)
+    res = run_local(cfg)
+    con = open_store(tmp_path / "r.db")
+    store_trial(con, cfg.to_dict(), res.summary, res.events, res.transport)
+    row = con.execute("SELECT rejected, summary FROM trials").fetchone()
+    assert json.loads(row[0]) == {"memory": 1} == json.loads(row[1])["rejected"]
+
+
+OLD_SCHEMA = """
+CREATE TABLE trials (trial_id TEXT PRIMARY KEY, sweep TEXT NOT NULL DEFAULT '', task TEXT NOT NULL,
+    strategy TEXT NOT NULL, threshold_cm REAL NOT NULL, noise REAL NOT NULL, fov_h REAL NOT NULL,
+    fov_v REAL NOT NULL, seed INTEGER NOT NULL, duration_s REAL NOT NULL, status TEXT NOT NULL,
+    objects_placed INTEGER, fixations INTEGER, sim_time_s REAL, wall_s REAL, error TEXT, config TEXT NOT NULL,
+    summary TEXT, transport TEXT, created TEXT NOT NULL DEFAULT (datetime('now')));
+CREATE TABLE events (trial_id TEXT NOT NULL REFERENCES trials(trial_id), seq INTEGER NOT NULL, t REAL NOT NULL,
+    source TEXT NOT NULL, kind TEXT NOT NULL, data TEXT NOT NULL, PRIMARY KEY (trial_id, seq));
+INSERT INTO trials (trial_id, task, strategy, threshold_cm, noise, fov_h, fov_v, seed, duration_s, status, config,
+    summary) VALUES ('old1', 'pickplace', 'random', 1, 1, 60, 40, 1, 300, 'completed', '{}', '{"trial_id": "old1"}');
+"""
+
+
+def test_a_store_of_the_previous_schema_is_read_and_extended(tmp_path, short):
+    from orchestrator import cli
+
+    db = tmp_path / "old.db"
+    sqlite3.connect(db).executescript(OLD_SCHEMA)
+    assert cli.main(["results", "show", "old1", "--db", str(db)]) == 0     # readable as it is
+    cfg, res = short
+    con = open_store(db)
+    store_trial(con, cfg.to_dict(), res.summary, res.events, res.transport)
+    rows = con.execute("SELECT trial_id, rejected FROM trials ORDER BY created, trial_id").fetchall()
+    assert ("old1", None) in rows and len(rows) == 2
+
+
+def test_a_foreign_sqlite_file_is_refused_and_left_as_it_was(tmp_path):
+    db = tmp_path / "foreign.db"
+    sqlite3.connect(db).executescript("CREATE TABLE accounts (id INTEGER, owner TEXT);")
+    before = db.read_bytes()
+    for write in (True, False):
+        with pytest.raises(StoreError, match="without the gazelab schema"):
+            open_store(db, write=write)
+    assert db.read_bytes() == before
+    (tmp_path / "notes.txt").write_text("not a database\n")
+    with pytest.raises(StoreError, match="not an SQLite database"):
+        open_store(tmp_path / "notes.txt", write=False)
