@@ -33,6 +33,7 @@ class LocalCluster:
     """Start with `with LocalCluster() as c:`; c.endpoint, c.workers (role -> (kind, id)), c.procs."""
     lease_ms: int = 3000
     cpu: int | None | str = "auto"
+    tied: bool = True                   # the children exit when this process dies
     endpoint: str = ""
     procs: dict[str, subprocess.Popen] = field(default_factory=dict)
     workers: dict[str, tuple[str, str]] = field(default_factory=dict)
@@ -55,9 +56,10 @@ class LocalCluster:
             self.cpu = max(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
         pin = () if self.cpu is None else ("--cpu", str(int(self.cpu)))   # each child pins itself at start
         # every child exits when this process is no longer its parent (this one was SIGKILLed)
-        pin = (*pin, "--parent", str(os.getpid()))
+        if self.tied:
+            pin = (*pin, "--parent", str(os.getpid()))
         self.procs["router"] = subprocess.Popen(_cmd("router", "--listen", self.endpoint, *pin), env=env,
-                                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+                                                stdout=None if os.environ.get("GAZELAB_CLUSTER_OUT") else subprocess.DEVNULL, stderr=subprocess.PIPE)
         tag = f"{os.getpid()}-{port}"
         for role in ROLES:
             kind = KIND_OF_ROLE[role]
@@ -65,7 +67,7 @@ class LocalCluster:
             self.workers[role] = (kind, wid)
             self.procs[role] = subprocess.Popen(
                 _cmd("serve", kind, "--connect", self.endpoint, "--id", wid, "--lease-ms", str(self.lease_ms), *pin),
-                env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+                env=env, stdout=None if os.environ.get("GAZELAB_CLUSTER_OUT") else subprocess.DEVNULL, stderr=subprocess.PIPE)
         return self
 
     def dead(self) -> list[str]:

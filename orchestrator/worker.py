@@ -27,6 +27,9 @@ from services.runtime.bus import WORKER_RUNTIME, ZenohBus, zenoh_config
 from orchestrator.services import KIND_OF_ROLE, build
 
 
+BUSY_GRACE_S = 3.0      # how long an assignment that finds the worker busy waits for it to free up
+
+
 def default_worker_id(kind: str) -> str:
     return f"{kind}-{socket.gethostname()}-{os.getpid()}".replace("/", "-")
 
@@ -78,6 +81,7 @@ def serve(kind: str, connect: str, worker_id: str | None = None, lease_ms: int =
     with zenoh.open(zenoh_config(connect=connect, lease_ms=lease_ms, auth=auth)) as session:
         bus = ZenohBus(session, direct=True)     # services' messages handled on Zenoh's threads
         current: dict = {}
+        deferred: dict[bytes, float] = {}        # assignments that came while busy -> when first seen
 
         def say(line: str):
             print(f"gazelab serve {kind} {wid}: {line}", flush=True)
@@ -126,14 +130,22 @@ def serve(kind: str, connect: str, worker_id: str | None = None, lease_ms: int =
                 return
             if current:
                 if current["trial"] != trial:
-                    refuse(trial, role, f"busy with trial {current['trial']}")
+                    # the end of the current trial's orchestrator token may still be on its way,
+                    # queued behind that trial's traffic: look again for a while before refusing
+                    first = deferred.get(payload, time.monotonic())
+                    if time.monotonic() - first < BUSY_GRACE_S:
+                        deferred[payload] = first
+                    else:
+                        deferred.pop(payload, None)
+                        refuse(trial, role, f"busy with trial {current['trial']}")
                 return
+            deferred.pop(payload, None)
             # the assignment lasts as long as its orchestrator's liveliness token (watched before it
             # is looked up, so its end cannot fall between the two)
             token = keys.orchestrator_token(trial)
             watch = session.liveliness().declare_subscriber(
                 token, lambda sample, t=trial: on_orchestrator(sample, t))
-            if not any(r.ok for r in session.liveliness().get(token, timeout=2.0)):
+            if not _token_seen(session, token):
                 watch.undeclare()
                 refuse(trial, role, "no orchestrator holds the trial's liveliness token")
                 return
@@ -152,7 +164,10 @@ def serve(kind: str, connect: str, worker_id: str | None = None, lease_ms: int =
         token = session.liveliness().declare_token(keys.worker_token(kind, wid))
         try:
             while not stop["flag"]:
-                bus.pump(0.5)        # idle wake-ups are rare: messages are handled on Zenoh threads
+                bus.pump(0.1 if deferred else 0.5)   # idle wake-ups are rare: messages run on Zenoh threads
+                for payload in list(deferred):
+                    with bus.lock:
+                        on_assign("", payload)
                 if parent is not None and os.getppid() != parent:
                     say(f"its parent process {parent} is gone; exiting")
                     break
@@ -166,6 +181,18 @@ def serve(kind: str, connect: str, worker_id: str | None = None, lease_ms: int =
                     drop("the worker is stopping")
             token.undeclare()
     return 0
+
+
+def _token_seen(session, token: str, within_s: float = 2.0) -> bool:
+    """Whether a liveliness token is declared; a token declared a moment ago may take ~0.1 s to
+    reach this worker, so it is asked for a few times."""
+    deadline = time.monotonic() + within_s
+    while True:
+        if any(r.ok is not None for r in session.liveliness().get(token, timeout=1.0)):
+            return True
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.1)
 
 
 def _stop_on_signals() -> dict:

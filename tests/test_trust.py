@@ -63,7 +63,7 @@ def test_an_event_at_seq_plus_3_is_rejected_and_the_real_one_applied(monkeypatch
     # and the trial failed on a 20 s timeout
     inject(monkeypatch, "/sim/event/arm", lambda m: [{**m, "seq": m["seq"] + 3}])
     res = run_local(CFG)
-    assert res.summary["status"] == "completed", res.summary
+    assert res.summary["status"] == "completed", res.summary["error"]
     assert comparable(res) == comparable(clean)
     errs = memory_errors(res)
     assert len(errs) == 1 and "outside the window" in errs[0], errs
@@ -75,7 +75,7 @@ def test_seventy_far_future_events_displace_nothing(monkeypatch, clean):
     # and memory crashed with a TypeError
     inject(monkeypatch, "/sim/event/arm", lambda m: [{**m, "seq": m["seq"] + 1000 + i} for i in range(70)])
     res = run_local(CFG)
-    assert res.summary["status"] == "completed", res.summary
+    assert res.summary["status"] == "completed", res.summary["error"]
     assert comparable(res) == comparable(clean)
     assert len(memory_errors(res)) == 70 and res.summary["rejected"]["memory"] == 70
 
@@ -83,7 +83,7 @@ def test_seventy_far_future_events_displace_nothing(monkeypatch, clean):
 def test_seventy_far_future_beliefs_leave_the_gaze_as_it_was(monkeypatch, clean):
     inject(monkeypatch, "/memory/beliefs/frame", lambda m: [{**m, "seq": m["seq"] + 500 + i} for i in range(70)])
     res = run_local(CFG)
-    assert res.summary["status"] == "completed", res.summary
+    assert res.summary["status"] == "completed", res.summary["error"]
     assert comparable(res) == comparable(clean)
     assert res.summary["rejected"]["gaze"] == 70
 
@@ -258,3 +258,149 @@ def test_a_foreign_sqlite_file_is_refused_and_left_as_it_was(tmp_path):
     (tmp_path / "notes.txt").write_text("not a database\n")
     with pytest.raises(StoreError, match="not an SQLite database"):
         open_store(tmp_path / "notes.txt", write=False)
+
+
+# -- across processes (slow) -----------------------------------------------------------------
+
+def _children(pid: int) -> list[int]:
+    import os
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    if int(f.read().rsplit(")", 1)[1].split()[1]) == pid:
+                        out.append(int(d))
+            except (OSError, IndexError, ValueError):
+                pass
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def _wait_gone(pids, timeout_s: float) -> list[int]:
+    import time
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and any(_alive(p) for p in pids):
+        time.sleep(0.1)
+    return [p for p in pids if _alive(p)]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGHUP", "SIGINT", "SIGKILL"])
+def test_no_orphans_when_the_orchestrator_is_ended(sig, tmp_path):
+    # found: after SIGKILL or SIGTERM of the orchestrator, the router and six workers ran on
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    p = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "trial", "--transport", "zenoh", "--duration",
+                          "900", "--db", str(tmp_path / "r.db")], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 60
+    while len(_children(p.pid)) < 7 and time.monotonic() < deadline:
+        time.sleep(0.2)
+    kids = _children(p.pid)
+    assert len(kids) == 7, kids                        # the router and six workers
+    time.sleep(3.0)                                    # the trial is under way
+    p.send_signal(getattr(signal, sig))
+    p.wait(timeout=30)
+    left = _wait_gone(kids, 10.0)
+    for k in left:
+        import os
+        os.kill(k, signal.SIGKILL)
+    assert not left, f"{len(left)} processes outlived the orchestrator ({sig})"
+    if sig != "SIGKILL":
+        assert p.returncode != 0 and len(p.stderr.read().decode().strip().splitlines()) == 1
+
+
+ORCHESTRATOR = """
+import json, sys
+import zenoh
+from orchestrator.trial import run_on_workers
+from protocol.config import TrialConfig
+from services.runtime.bus import ZenohBus, zenoh_config
+endpoint, workers = sys.argv[1], json.loads(sys.argv[2])
+with zenoh.open(zenoh_config(connect=endpoint, lease_ms=1000)) as session:
+    print("running", flush=True)
+    run_on_workers(session, ZenohBus(session), {r: tuple(w) for r, w in workers.items()},
+                   TrialConfig(seed=1, duration_s=900), trial_id="tdead")
+"""
+
+
+@pytest.fixture(scope="module")
+def pool():
+    """A router and six long-lived workers, as `gazelab router` and `gazelab serve` would run them."""
+    import zenoh
+
+    from orchestrator.cluster import LocalCluster
+    from orchestrator.trial import wait_for_workers
+    from services.runtime.bus import ZenohBus, zenoh_config
+
+    with LocalCluster(lease_ms=1000, tied=False) as cluster:
+        with zenoh.open(zenoh_config(connect=cluster.endpoint, lease_ms=1000)) as session:
+            wait_for_workers(session, cluster.workers, 60, cluster)
+            yield cluster, session, ZenohBus(session)
+
+
+@pytest.mark.slow
+def test_workers_of_a_killed_orchestrator_return_to_the_pool(pool, tmp_path):
+    # found: after an orchestrator crash, long-lived workers stayed assigned to the dead trial and
+    # every later trial failed with "workers did not join"
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from orchestrator.trial import run_on_workers
+
+    cluster, session, bus = pool
+    p = subprocess.Popen([sys.executable, "-c", ORCHESTRATOR, cluster.endpoint, json.dumps(cluster.workers)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    assert p.stdout.readline().strip() == b"running"
+    time.sleep(3.0)                                     # assigned and running
+    p.send_signal(signal.SIGKILL)
+    p.wait(timeout=10)
+    res = run_on_workers(session, bus, cluster.workers, TrialConfig(seed=5, duration_s=30), join_timeout_s=15)
+    assert res.summary["status"] == "completed", res.summary["error"]
+    assert not cluster.dead()
+
+
+def _errors_of(bus, trial):
+    got = []
+    h = bus.subscribe(keys.errors(trial), lambda k, p: got.append(decode(p)))
+    return got, h
+
+
+@pytest.mark.slow
+def test_bad_assignments_leave_the_worker_up_and_idle(pool):
+    # found: seed -1 crashed the arm worker; a robot naming /etc/passwd made the gaze read it, then
+    # crash; a valid fake assignment kept a worker busy forever
+    import time
+
+    from orchestrator.trial import run_on_workers
+
+    cluster, session, bus = pool
+    bad = {"arm-left": assign(trial="tbad1", role="arm-left", config={"seed": -1}),
+           "gaze": assign(trial="tbad2", role="gaze", config={"robot": "/etc/passwd"}),
+           "sim": assign(trial="tbad3", role="sim")}          # valid, but no orchestrator holds tbad3
+    watched = {r: _errors_of(bus, m["trial"]) for r, m in bad.items()}
+    for role, msg in bad.items():
+        bus.publish(keys.worker_assign(*cluster.workers[role]), encode(msg))
+    deadline = time.monotonic() + 15
+    while not all(g for g, _ in watched.values()) and time.monotonic() < deadline:
+        bus.pump(0.05)
+    why = {r: [e["error"] for e in g] for r, (g, _) in watched.items()}
+    assert "seed" in why["arm-left"][0] and "robot" in why["gaze"][0], why
+    assert "no orchestrator" in why["sim"][0], why
+    assert not cluster.dead()
+    for _, h in watched.values():
+        bus.unsubscribe(h)
+    res = run_on_workers(session, bus, cluster.workers, TrialConfig(seed=6, duration_s=30), join_timeout_s=15)
+    assert res.summary["status"] == "completed", res.summary["error"]
