@@ -77,7 +77,7 @@ def ring(n: int, rounds: int, size: int, work: bool, shm: bool, cpu: int) -> flo
     from orchestrator.cluster import free_port
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     router = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "router", "--listen", endpoint,
-                               "--cpu", str(cpu)], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                               "--cpu", str(cpu), "--insecure"], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     args = [str(rounds), str(size), str(int(work)), str(int(shm)), endpoint, str(cpu), str(n)]
     others = [subprocess.Popen([sys.executable, __file__, "--node", str(i), *args], stdin=subprocess.PIPE)
               for i in range(1, n)]

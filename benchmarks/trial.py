@@ -54,7 +54,7 @@ def main():
     run_local(TrialConfig(strategy=a.strategy, seed=99, duration_s=10))      # imports, caches
     t_up = time.perf_counter()
     with LocalCluster() as cluster:
-        with zenoh.open(zenoh_config(connect=cluster.endpoint)) as session:
+        with zenoh.open(cluster.session_config()) as session:
             bus = ZenohBus(session)
             wait_for_workers(session, cluster.workers, 60, cluster)
             startup = time.perf_counter() - t_up

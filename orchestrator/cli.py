@@ -52,6 +52,7 @@ def worker_id(text: str) -> str:
 
 
 SEED = ranged(int, 0, 2 ** 63 - 1, " (seeds are in [0, 2^63))")
+DEFAULT_SECRETS = os.environ.get("GAZELAB_SECRETS", os.path.join("~", ".gazelab", "secrets"))
 
 
 class Parser(argparse.ArgumentParser):
@@ -104,12 +105,16 @@ def build_parser() -> Parser:
                     help=f"Zenoh lease, in [{MIN_LEASE_MS}, {MAX_LEASE_MS}] ms: how soon a frozen worker is seen gone")
     sv.add_argument("--cpu", type=int, default=None, help="run on this CPU only, as a batch task (the local cluster puts a trial's processes on one core)")
     sv.add_argument("--parent", type=int, default=None, help="exit once process PARENT is no longer this one's parent (the local cluster sets it)")
+    sv.add_argument("--secrets", default=DEFAULT_SECRETS, help="folder of the router's secrets (0700): this worker logs in with its kind's KIND.cred (docs/security.md)")
+    sv.add_argument("--insecure", action="store_true", help="join a router that asks no credentials (benchmarks; never on a shared host)")
 
     r = sub.add_parser("router", formatter_class=_fmt, help="run a Zenoh router",
                        description="A Zenoh router (the same Zenoh runtime in router mode).")
     r.add_argument("--listen", type=endpoint, default="tcp/127.0.0.1:7447", help="endpoint to listen on")
     r.add_argument("--cpu", type=int, default=None, help="run on this CPU only")
     r.add_argument("--parent", type=int, default=None, help="exit once process PARENT is no longer this one's parent")
+    r.add_argument("--secrets", default=DEFAULT_SECRETS, help="folder (0700) of the users' secrets and the router's dictionary; made if missing (docs/security.md)")
+    r.add_argument("--insecure", action="store_true", help="ask no credentials and check no access rules (benchmarks; never on a shared host)")
 
     le = sub.add_parser("learn", formatter_class=_fmt, help="the offline learning phase",
                         description="Learn the artefacts of the offline phase: the arms' Q-table (Sec. 3.3) or the "
@@ -176,6 +181,7 @@ def pin_cpu(cpu: int):
 
 def _run(args) -> int:
     from protocol.config import ConfigError
+    from orchestrator.security import SecurityError
     from orchestrator.store import StoreError
 
     if args.verb in ("trial", "sweep"):
@@ -193,18 +199,22 @@ def _run(args) -> int:
         if args.verb in ("serve", "router") and args.cpu is not None:
             pin_cpu(args.cpu)
         if args.verb == "serve":
+            from orchestrator.security import client_auth
             from orchestrator.worker import serve
-            return serve(args.kind, args.connect, args.id, args.lease_ms, parent=args.parent)
+            auth = None if args.insecure else client_auth(os.path.expanduser(args.secrets), args.kind)
+            return serve(args.kind, args.connect, args.id, args.lease_ms, parent=args.parent, auth=auth)
         if args.verb == "router":
+            from orchestrator.security import make_secrets, router_auth
             from orchestrator.worker import run_router
-            return run_router(args.listen, parent=args.parent)
+            auth = None if args.insecure else router_auth(make_secrets(os.path.expanduser(args.secrets)))
+            return run_router(args.listen, parent=args.parent, auth=auth)
         if args.verb == "learn":
             from orchestrator.commands import cmd_learn
             return cmd_learn(args)
         if args.verb == "results":
             from orchestrator.commands import cmd_results
             return cmd_results(args)
-    except (ConfigError, StoreError, UsageError) as e:
+    except (ConfigError, StoreError, UsageError, SecurityError) as e:
         print(f"gazelab {args.verb}: {e}", file=sys.stderr)
         return 2
     except Exception as e:     # noqa: BLE001 - only Zenoh's own errors (a bad or busy endpoint) are the user's

@@ -9,12 +9,15 @@ leaves placement to the kernel."""
 from __future__ import annotations
 
 import os
+import shutil
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass, field
 
+from orchestrator.security import client_auth, make_secrets
 from orchestrator.services import KIND_OF_ROLE, ROLES
 
 
@@ -34,6 +37,8 @@ class LocalCluster:
     lease_ms: int = 3000
     cpu: int | None | str = "auto"
     tied: bool = True                   # the children exit when this process dies
+    secure: bool = True                 # per-run secrets; the router checks every login and message
+    secrets: str = ""
     endpoint: str = ""
     procs: dict[str, subprocess.Popen] = field(default_factory=dict)
     workers: dict[str, tuple[str, str]] = field(default_factory=dict)
@@ -44,6 +49,14 @@ class LocalCluster:
         except BaseException:         # a signal or a failed start: end what was started
             self.__exit__()
             raise
+
+    def session_config(self, lease_ms: int | None = None):
+        """The Zenoh config of this cluster's orchestrator: a client logged in as `orchestrator`."""
+        from services.runtime.bus import zenoh_config
+        if not self.secure:
+            return zenoh_config(connect=self.endpoint, lease_ms=lease_ms)
+        return zenoh_config(connect=self.endpoint, lease_ms=lease_ms, mode="client",
+                            auth=client_auth(self.secrets, "orchestrator"))
 
     def _start(self):
         port = free_port()
@@ -58,6 +71,11 @@ class LocalCluster:
         # every child exits when this process is no longer its parent (this one was SIGKILLed)
         if self.tied:
             pin = (*pin, "--parent", str(os.getpid()))
+        if self.secure:
+            self.secrets = str(make_secrets(tempfile.mkdtemp(prefix="gazelab-secrets-")))   # 0700, this run only
+            pin = (*pin, "--secrets", self.secrets)
+        else:
+            pin = (*pin, "--insecure")
         self.procs["router"] = subprocess.Popen(_cmd("router", "--listen", self.endpoint, *pin), env=env,
                                                 stdout=None if os.environ.get("GAZELAB_CLUSTER_OUT") else subprocess.DEVNULL, stderr=subprocess.PIPE)
         tag = f"{os.getpid()}-{port}"
@@ -102,4 +120,6 @@ class LocalCluster:
         for p in self.procs.values():
             if p.stderr:
                 p.stderr.close()
+        if self.secrets:
+            shutil.rmtree(self.secrets, ignore_errors=True)
         return False

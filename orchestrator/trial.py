@@ -147,10 +147,10 @@ def run_zenoh(config: TrialConfig, trial_id: str | None = None, lease_ms: int = 
     import zenoh
 
     from orchestrator.cluster import LocalCluster
-    from services.runtime.bus import ZenohBus, zenoh_config
+    from services.runtime.bus import ZenohBus
 
     with LocalCluster(lease_ms=lease_ms) as cluster:
-        with zenoh.open(zenoh_config(connect=cluster.endpoint, lease_ms=lease_ms)) as session:
+        with zenoh.open(cluster.session_config(lease_ms)) as session:
             bus = ZenohBus(session)
             wait_for_workers(session, cluster.workers, 60.0, cluster)
             return run_on_workers(session, bus, cluster.workers, config, trial_id)

@@ -78,7 +78,8 @@ def serve(kind: str, connect: str, worker_id: str | None = None, lease_ms: int =
     gc.set_threshold(50_000, 20, 20)
     runtime_default()
     stop = _stop_on_signals()
-    with zenoh.open(zenoh_config(connect=connect, lease_ms=lease_ms, auth=auth)) as session:
+    conf = zenoh_config(connect=connect, lease_ms=lease_ms, auth=auth, mode="client" if auth else "peer")
+    with zenoh.open(conf) as session:
         bus = ZenohBus(session, direct=True)     # services' messages handled on Zenoh's threads
         current: dict = {}
         deferred: dict[bytes, float] = {}        # assignments that came while busy -> when first seen

@@ -166,13 +166,14 @@ def test_the_table_holds_every_case_the_issue_names():
     assert sum(c[2] == FOUND for c in CASES) >= 27 and len(CASES) >= 67
 
 
-def test_a_busy_endpoint_exits_2_with_one_line():
+def test_a_busy_endpoint_exits_2_with_one_line(tmp_path):
     import socket
     with socket.socket() as s:                       # a port already taken on loopback
         s.bind(("127.0.0.1", 0))
         s.listen()
         port = s.getsockname()[1]
-        p = subprocess.run([sys.executable, "-m", "orchestrator.cli", "router", "--listen", f"tcp/127.0.0.1:{port}"],
+        p = subprocess.run([sys.executable, "-m", "orchestrator.cli", "router", "--listen", f"tcp/127.0.0.1:{port}",
+                            "--secrets", str(tmp_path / "s")],
                            capture_output=True, text=True, timeout=60)
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
     assert "Address already in use" in p.stderr

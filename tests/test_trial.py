@@ -174,7 +174,7 @@ def test_killed_service_fails_the_trial_with_a_clear_error_within_seconds():
     from services.runtime.bus import ZenohBus, zenoh_config
 
     with LocalCluster(lease_ms=1000) as cluster:
-        with zenoh.open(zenoh_config(connect=cluster.endpoint, lease_ms=1000)) as session:
+        with zenoh.open(cluster.session_config(1000)) as session:
             bus = ZenohBus(session)
             wait_for_workers(session, cluster.workers, 60, cluster)
             if hasattr(os, "sched_getaffinity"):      # a trial's processes share one core, as batch tasks

@@ -325,9 +325,11 @@ import json, sys
 import zenoh
 from orchestrator.trial import run_on_workers
 from protocol.config import TrialConfig
+from orchestrator.security import client_auth
 from services.runtime.bus import ZenohBus, zenoh_config
-endpoint, workers = sys.argv[1], json.loads(sys.argv[2])
-with zenoh.open(zenoh_config(connect=endpoint, lease_ms=1000)) as session:
+endpoint, workers, secrets = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3]
+conf = zenoh_config(connect=endpoint, lease_ms=1000, mode="client", auth=client_auth(secrets, "orchestrator"))
+with zenoh.open(conf) as session:
     print("running", flush=True)
     run_on_workers(session, ZenohBus(session), {r: tuple(w) for r, w in workers.items()},
                    TrialConfig(seed=1, duration_s=900), trial_id="tdead")
@@ -344,7 +346,7 @@ def pool():
     from services.runtime.bus import ZenohBus, zenoh_config
 
     with LocalCluster(lease_ms=1000, tied=False) as cluster:
-        with zenoh.open(zenoh_config(connect=cluster.endpoint, lease_ms=1000)) as session:
+        with zenoh.open(cluster.session_config(1000)) as session:
             wait_for_workers(session, cluster.workers, 60, cluster)
             yield cluster, session, ZenohBus(session)
 
@@ -361,7 +363,7 @@ def test_workers_of_a_killed_orchestrator_return_to_the_pool(pool, tmp_path):
     from orchestrator.trial import run_on_workers
 
     cluster, session, bus = pool
-    p = subprocess.Popen([sys.executable, "-c", ORCHESTRATOR, cluster.endpoint, json.dumps(cluster.workers)],
+    p = subprocess.Popen([sys.executable, "-c", ORCHESTRATOR, cluster.endpoint, json.dumps(cluster.workers), cluster.secrets],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     assert p.stdout.readline().strip() == b"running"
     time.sleep(3.0)                                     # assigned and running

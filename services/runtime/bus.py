@@ -95,7 +95,9 @@ def zenoh_config(connect: str | None = None, listen: str | None = None, mode: st
     """A Zenoh config. Services are peers that join through a router (`connect`) and wait for it
     forever (connect.timeout_ms = -1); the router's gossip then links peers directly, which
     halves a message's latency (measured here: 550 -> 275 us round trip). A peer listens on an
-    ephemeral loopback port unless `listen` says otherwise."""
+    ephemeral loopback port unless `listen` says otherwise. `auth`: config entries to add
+    (orchestrator/security.py: a client's credentials, or a router's dictionary and access
+    control); an authenticated process is a client, so all its traffic passes the router's checks."""
     import json
 
     import zenoh
@@ -118,6 +120,8 @@ def zenoh_config(connect: str | None = None, listen: str | None = None, mode: st
     if lease_ms is not None:
         conf.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
         conf.insert_json5("transport/link/tx/keep_alive", "4")
+    for key, value in (auth or {}).items():     # credentials, or a router's dictionary and rules
+        conf.insert_json5(key, json.dumps(value))
     return conf
 
 

@@ -1,0 +1,147 @@
+"""Who may join a trial's router and what each may publish (docs/security.md).
+
+Every router requires Zenoh's user/password authentication. The secrets are made per run (the
+local cluster) or per deployment (`gazelab router --secrets DIR`) into a folder only its owner
+may enter (0700): `users.txt`, the router's dictionary (one `user:password` per line), and one
+`<user>.cred` per user (the same line), each 0600. A worker reads only its kind's file.
+
+The router's access control denies by default and allows each user exactly the keys of
+PROTOCOL.md it publishes or reads: a worker kind publishes only its own keys, only the
+orchestrator publishes @control and assignments, holds a trial's orchestrator token and reads
+logs, summaries and errors. Authenticated processes are clients of the router (they never link
+to each other directly), so every message passes the router's checks.
+"""
+from __future__ import annotations
+
+import os
+import secrets
+import stat
+from pathlib import Path
+
+USERS = ("orchestrator", "sim", "perception", "memory", "arm", "gaze")
+DICTIONARY = "users.txt"
+T = "gazelab/*"                    # any trial
+ASSIGN = "gazelab/@workers/{kind}/*/assign"
+TOKEN = "gazelab/@workers/{kind}/*"
+
+
+class SecurityError(RuntimeError):
+    """Secrets that cannot be made or trusted; the message says which file and why."""
+
+
+def _private(path: Path, mode: int):
+    st = path.stat()
+    if st.st_uid != os.getuid():
+        raise SecurityError(f"{path} belongs to another user; the secrets must be this user's own")
+    if stat.S_IMODE(st.st_mode) & 0o077:
+        raise SecurityError(f"{path} may be read by other users (mode {stat.S_IMODE(st.st_mode):o}); "
+                            f"chmod {mode:o} {path}, or make new secrets")
+
+
+def make_secrets(folder: str | Path) -> Path:
+    """Make a folder of fresh secrets (one password per user), or check the one that is there."""
+    folder = Path(folder)
+    if (folder / DICTIONARY).exists():
+        check_secrets(folder)
+        return folder
+    try:
+        folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+        os.chmod(folder, 0o700)
+        _private(folder, 0o700)
+        lines = {u: f"{u}:{secrets.token_urlsafe(24)}\n" for u in USERS}
+        for name, text in [(DICTIONARY, "".join(lines.values()))] + [(f"{u}.cred", ln) for u, ln in lines.items()]:
+            fd = os.open(folder / name, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+            with os.fdopen(fd, "w") as f:
+                f.write(text)
+    except OSError as e:
+        raise SecurityError(f"cannot make secrets in {folder}: {e.strerror or e}") from None
+    return folder
+
+
+def check_secrets(folder: str | Path):
+    folder = Path(folder)
+    if not (folder / DICTIONARY).is_file():
+        raise SecurityError(f"no secrets in {folder}: `gazelab router --secrets {folder}` makes them")
+    _private(folder, 0o700)
+    _private(folder / DICTIONARY, 0o600)
+
+
+def client_auth(folder: str | Path, user: str) -> dict:
+    """Zenoh config entries that log in as `user` with its secret from `folder`."""
+    folder = Path(folder)
+    path = folder / f"{user}.cred"
+    if not path.is_file():
+        raise SecurityError(f"no credentials for {user!r} in {folder} (expected {path})")
+    _private(folder, 0o700)
+    _private(path, 0o600)
+    name, _, password = path.read_text().strip().partition(":")
+    if name != user or not password:
+        raise SecurityError(f"{path} must hold one line {user}:<password>")
+    return {"transport/auth/usrpwd/user": user, "transport/auth/usrpwd/password": password}
+
+
+def router_auth(folder: str | Path) -> dict:
+    """Zenoh config entries for a router: the users' dictionary and the access-control rules."""
+    folder = Path(folder)
+    check_secrets(folder)
+    return {"transport/auth/usrpwd/dictionary_file": str(folder / DICTIONARY), "access_control": acl()}
+
+
+# -- the rules -------------------------------------------------------------------------------
+# per user: what it publishes (put, ingress), what it reads (declares subscribers, gets the puts)
+PUBLISHES = {
+    "orchestrator": [f"{T}/@control", ASSIGN.format(kind="*")],
+    "sim": [f"{T}/sim/**", f"{T}/@ready/sim"],
+    "perception": [f"{T}/perception/**", f"{T}/@ready/perception"],
+    "memory": [f"{T}/memory/**", f"{T}/@ready/memory"],
+    "arm": [f"{T}/arm/*/command", f"{T}/@ready/arm-left", f"{T}/@ready/arm-right"],
+    "gaze": [f"{T}/gaze/**", f"{T}/@ready/gaze"],
+}
+READS = {
+    "orchestrator": [f"{T}/sim/log", f"{T}/sim/summary", f"{T}/@errors", f"{T}/@ready/*"],
+    "sim": [f"{T}/@control", f"{T}/arm/*/command", f"{T}/gaze/command"],
+    "perception": [f"{T}/sim/event/**", f"{T}/memory/beliefs/**"],
+    "memory": [f"{T}/sim/event/**", f"{T}/perception/observations"],
+    "arm": [f"{T}/memory/beliefs/**"],
+    "gaze": [f"{T}/memory/beliefs/**", f"{T}/arm/*/command"],
+}
+WORKERS = ("sim", "perception", "memory", "arm", "gaze")
+
+
+def acl() -> dict:
+    rules, policies = [], []
+
+    def rule(rid, messages, flows, key_exprs):
+        rules.append({"id": rid, "messages": messages, "flows": flows, "permission": "allow", "key_exprs": key_exprs})
+        return rid
+
+    # declarations travel out to everyone: a publisher learns who listens (none carries data);
+    # `**` matches no chunk that starts with '@', so those keys are named
+    everyone = [rule("declarations-out", ["declare_subscriber", "declare_queryable", "declare_liveliness_subscriber"],
+                     ["egress"], ["gazelab/**", f"{T}/@control", f"{T}/@errors", f"{T}/@ready/*",
+                                  f"{T}/@orchestrator", "gazelab/@workers/**"])]
+    for u in USERS:
+        mine = [rule(f"{u}-publishes", ["put"], ["ingress"], PUBLISHES[u]),
+                rule(f"{u}-reads", ["declare_subscriber"], ["ingress"], READS[u]),
+                rule(f"{u}-receives", ["put"], ["egress"], READS[u])]
+        if u == "orchestrator":
+            mine += [rule("orchestrator-token", ["liveliness_token"], ["ingress"], [f"{T}/@orchestrator"]),
+                     rule("orchestrator-watches", ["declare_liveliness_subscriber", "liveliness_query"], ["ingress"],
+                          ["gazelab/@workers/**"]),
+                     rule("orchestrator-sees", ["liveliness_token", "reply"], ["egress"], ["gazelab/@workers/**"]),
+                     rule("orchestrator-asks-memory", ["query"], ["ingress"], [f"{T}/memory/query"]),
+                     rule("orchestrator-hears-memory", ["reply"], ["egress"], [f"{T}/memory/query"])]
+        else:
+            mine += [rule(f"{u}-errors", ["put"], ["ingress"], [f"{T}/@errors"]),
+                     rule(f"{u}-assigned", ["declare_subscriber"], ["ingress"], [ASSIGN.format(kind=u)]),
+                     rule(f"{u}-assignments", ["put"], ["egress"], [ASSIGN.format(kind=u)]),
+                     rule(f"{u}-token", ["liveliness_token"], ["ingress"], [TOKEN.format(kind=u)]),
+                     rule(f"{u}-watches", ["declare_liveliness_subscriber", "liveliness_query"], ["ingress"],
+                          [f"{T}/@orchestrator"]),
+                     rule(f"{u}-sees", ["liveliness_token", "reply"], ["egress"], [f"{T}/@orchestrator"])]
+        if u == "memory":
+            mine += [rule("memory-answers", ["declare_queryable", "reply"], ["ingress"], [f"{T}/memory/query"]),
+                     rule("memory-asked", ["query"], ["egress"], [f"{T}/memory/query"])]
+        policies.append({"id": f"{u}-policy", "rules": mine + everyone, "subjects": [u]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules,
+            "subjects": [{"id": u, "usernames": [u]} for u in USERS], "policies": policies}
