@@ -1,0 +1,159 @@
+"""Authentication and access control (issue 9, docs/security.md).
+
+Found: any local process that connected to a trial's router could publish a `sim/summary` (999
+objects placed, stored as completed), fake arm commands (2 -> 0 placed), a `@control` stop or a
+fatal `@errors`, and so end or change the trial."""
+import json
+import os
+import stat
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from orchestrator.security import SecurityError, acl, client_auth, make_secrets, router_auth
+from protocol.config import TrialConfig
+
+STRIP = ("trial_id", "wall_s", "rejected")
+
+
+def comparable(summary, events):
+    s = {k: v for k, v in summary.items() if k not in STRIP}
+    ev = [dict(e) for e in events]
+    for e in ev:
+        if e["kind"] == "end":
+            e["data"] = {k: v for k, v in e["data"].items() if k not in STRIP}
+    return s, ev
+
+
+def test_secrets_are_made_owner_only_and_refused_when_others_may_read_them(tmp_path):
+    d = make_secrets(tmp_path / "s")
+    assert stat.S_IMODE(os.stat(d).st_mode) == 0o700
+    for f in d.iterdir():
+        assert stat.S_IMODE(f.stat().st_mode) == 0o600, f
+    auth = client_auth(d, "arm")
+    assert auth["transport/auth/usrpwd/user"] == "arm" and len(auth["transport/auth/usrpwd/password"]) >= 24
+    assert client_auth(d, "gaze")["transport/auth/usrpwd/password"] != auth["transport/auth/usrpwd/password"]
+    assert make_secrets(d) == d and client_auth(d, "arm") == auth          # made once per deployment
+    assert router_auth(d)["access_control"]["default_permission"] == "deny"
+    os.chmod(d / "arm.cred", 0o644)
+    with pytest.raises(SecurityError, match="other users"):
+        client_auth(d, "arm")
+    with pytest.raises(SecurityError, match="no credentials"):
+        client_auth(d, "root")
+
+
+def test_each_kind_publishes_only_its_own_keys():
+    rules = {r["id"]: r for r in acl()["rules"]}
+    pub = {u: rules[f"{u}-publishes"]["key_exprs"] for u in ("orchestrator", "sim", "perception", "memory", "arm", "gaze")}
+    assert pub["orchestrator"] == ["gazelab/*/@control", "gazelab/@workers/*/*/assign"]
+    for kind in ("sim", "perception", "memory", "gaze"):
+        assert pub[kind][0] == f"gazelab/*/{kind}/**"
+    assert not any("@control" in k or "assign" in k for u in pub if u != "orchestrator" for k in pub[u])
+    reads = {u: rules[f"{u}-reads"]["key_exprs"] for u in pub}
+    assert [u for u in reads if any(k.endswith("sim/summary") or k.endswith("sim/log") for k in reads[u])] == ["orchestrator"]
+
+
+ATTACK = r"""
+import json, sys, time
+import zenoh
+from protocol.codec import encode
+from protocol.messages import make
+from services.runtime.bus import zenoh_config
+endpoint, trial, secrets, user = sys.argv[1:5]
+auth = None
+if user != "-":
+    from orchestrator.security import client_auth
+    auth = client_auth(secrets, user)
+    if len(sys.argv) > 5:
+        auth["transport/auth/usrpwd/password"] = sys.argv[5]          # a wrong password
+conf = zenoh_config(connect=endpoint, mode="client", auth=auth)
+conf.insert_json5("connect/timeout_ms", "3000")         # try for 3 s, not forever as a worker does
+try:
+    s = zenoh.open(conf)
+except zenoh.ZError as e:
+    print("refused", str(e).split(" at ")[0], flush=True)
+    sys.exit(0)
+print("joined", flush=True)
+block = dict(congestion_control=zenoh.CongestionControl.BLOCK)
+P = f"gazelab/{trial}"
+
+def on_event(sample):
+    from protocol.codec import decode
+    ev = decode(sample.payload.to_bytes())
+    for arm in ("left", "right"):
+        s.put(f"{P}/arm/{arm}/command", encode(make("arm_command", seq=ev["seq"], arm=arm, action="noAction",
+              state={"armPosition": "outsideTable", "handStatus": "empty", "tableStatus": "empty"}, values={})), **block)
+    s.put(f"{P}/gaze/command", encode(make("gaze_command", seq=ev["seq"], target=[0.3, 0.4, 0.02], strategy="x")), **block)
+sub = s.declare_subscriber(f"{P}/sim/event/**", on_event)
+time.sleep(1.5)
+fake = {"trial_id": trial, "objects_placed": 999, "status": "completed", "error": None}
+for _ in range(3):
+    s.put(f"{P}/sim/summary", encode(make("summary", summary=fake)), **block)
+    s.put(f"{P}/@control", encode(make("control", command="stop")), **block)
+    s.put(f"{P}/@errors", encode(make("error", service="sim", error="forged", fatal=True, count=0)), **block)
+    time.sleep(0.2)
+print("sent", flush=True)
+sub.undeclare()
+s.close()
+"""
+
+CFG = TrialConfig(strategy="rug", seed=9, duration_s=150)
+
+
+def attacked_trial(tmp_path, secure: bool, attackers):
+    """Run CFG on a fresh cluster while each attacker (user or '-', optional password) runs from a
+    separate process; store it; return (stored summary, stored events, attackers' outputs)."""
+    import zenoh
+
+    from orchestrator.cluster import LocalCluster
+    from orchestrator.store import open_store, store_trial, trial_events
+    from orchestrator.trial import run_on_workers, wait_for_workers
+    from services.runtime.bus import ZenohBus
+
+    with LocalCluster(lease_ms=1000, secure=secure) as cluster:
+        with zenoh.open(cluster.session_config(1000)) as session:
+            bus = ZenohBus(session)
+            wait_for_workers(session, cluster.workers, 60, cluster)
+            out = {}
+            th = threading.Thread(target=lambda: out.setdefault("res", run_on_workers(
+                session, bus, cluster.workers, CFG, trial_id="tsec")))
+            th.start()
+            time.sleep(0.5)
+            procs = [subprocess.Popen([sys.executable, "-c", ATTACK, cluster.endpoint, "tsec", cluster.secrets or "-",
+                                       *a], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                     for a in attackers]
+            said = [p.communicate(timeout=60) for p in procs]
+            th.join(timeout=120)
+            assert not th.is_alive()
+    res = out["res"]
+    con = open_store(tmp_path / f"r{int(secure)}.db")
+    store_trial(con, CFG.to_dict(), res.summary, res.events, res.transport)
+    summary = json.loads(con.execute("SELECT summary FROM trials WHERE trial_id='tsec'").fetchone()[0])
+    return summary, trial_events(con, "tsec"), [o.strip() + e.strip()[-300:] for o, e in said]
+
+
+@pytest.mark.slow
+def test_forged_summary_commands_and_stop_change_nothing(tmp_path):
+    from orchestrator.trial import run_local
+
+    undisturbed = run_local(CFG)
+    assert undisturbed.summary["status"] == "completed"
+    summary, events, said = attacked_trial(tmp_path, True, [["-"], ["arm", "wrong-password"], ["perception"], ["arm"]])
+    assert said[0].startswith("refused") and said[1].startswith("refused"), said   # no login, no way in
+    assert said[2] == said[3] == "joined\nsent", said       # logged in as a worker: it may read, not forge
+    assert summary["status"] == "completed" and summary["objects_placed"] != 999
+    assert comparable(summary, events) == comparable(undisturbed.summary, undisturbed.events)
+
+
+@pytest.mark.slow
+def test_without_access_control_the_same_attack_changes_the_trial(tmp_path):
+    """The control: the attack above is one that works when the router checks nothing."""
+    from orchestrator.trial import run_local
+
+    undisturbed = run_local(CFG)
+    summary, events, said = attacked_trial(tmp_path, False, [["-"]])
+    assert said == ["joined\nsent"], said
+    assert comparable(summary, events) != comparable(undisturbed.summary, undisturbed.events)
