@@ -8,6 +8,7 @@ either way every service handles one message at a time.
 """
 from __future__ import annotations
 
+import os
 import queue
 import re
 import threading
@@ -102,7 +103,8 @@ def zenoh_config(connect: str | None = None, listen: str | None = None, mode: st
 
     import zenoh
 
-    conf = zenoh.Config()
+    # a deployer's own settings (TLS between hosts: docs/security.md) come from $ZENOH_CONFIG
+    conf = zenoh.Config.from_env() if os.environ.get("ZENOH_CONFIG") else zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     if connect:
         conf.insert_json5("connect/endpoints", json.dumps([connect]))
