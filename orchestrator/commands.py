@@ -35,7 +35,7 @@ def cmd_trial(args) -> int:
             con.close()
     except StoreError as e:
         # the trial is not lost: its summary goes to stdout, the error names it
-        print(json.dumps(s, sort_keys=True, allow_nan=False))
+        print(json.dumps(s, sort_keys=True, default=str))
         print(f"gazelab trial: trial {s['trial_id']} ran ({s['status']}) but is NOT stored in {args.db}: {e}",
               file=sys.stderr)
         return NOT_STORED

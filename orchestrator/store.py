@@ -60,7 +60,8 @@ TRIAL_COLUMNS = ("trial_id", "sweep", "task", "strategy", "threshold_cm", "noise
                  "summary", "transport", "created")
 EVENT_COLUMNS = ("trial_id", "seq", "t", "source", "kind", "data")
 BUSY_TIMEOUT_S = 30.0
-RETRIES = 3                         # after the busy timeout, this many more tries, a few seconds apart
+RETRIES = 3                         # after the busy timeout, this many more tries ...
+RETRY_PAUSE_S = 2.0                 # ... this far apart
 
 
 def check_schema(con: sqlite3.Connection, path, write: bool = True):
@@ -147,9 +148,12 @@ def trial_row(config: dict, summary: dict, events: list[dict], transport: str) -
 
 
 def store_trial(con: sqlite3.Connection, config: dict, summary: dict, events: list[dict], transport: str,
-                retries: int = RETRIES, pause_s: float = 2.0):
-    """Write one trial in one transaction; a locked database is retried `retries` times after the
-    connection's busy timeout. Raises StoreError naming the trial if it still cannot be written."""
+                retries: int | None = None, pause_s: float | None = None):
+    """Write one trial in one transaction; a locked database is retried `retries` (RETRIES) times,
+    `pause_s` (RETRY_PAUSE_S) apart, after the connection's busy timeout. Raises StoreError naming
+    the trial if it still cannot be written."""
+    retries = RETRIES if retries is None else retries
+    pause_s = RETRY_PAUSE_S if pause_s is None else pause_s
     try:
         row, event_rows = trial_row(config, summary, events, transport)
     except (ValueError, TypeError) as e:

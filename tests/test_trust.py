@@ -190,6 +190,7 @@ def test_a_trial_whose_row_cannot_be_written_is_printed_and_exits_3(tmp_path, mo
     monkeypatch.setattr(trial, "run_trial", run_then_lock)
     monkeypatch.setattr(store, "BUSY_TIMEOUT_S", 0.1)
     monkeypatch.setattr(store, "RETRIES", 1)
+    monkeypatch.setattr(store, "RETRY_PAUSE_S", 0.05)
     rc = cli.main(["trial", "--duration", "10", "--seed", "4", "--db", str(db)])
     out, err = capsys.readouterr()
     s = json.loads(out)
