@@ -5,7 +5,12 @@ A trial is a single chain of messages, one service working at a time; on one cor
 is a switch between runnable processes, while spread over cores it wakes a sleeping core,
 which on this kind of virtual machine costs more than the message (docs/results.md).
 Clusters run side by side should each be given a core of their own (`cpu=`); `cpu=None`
-leaves placement to the kernel."""
+leaves placement to the kernel.
+
+The router asks for logins with secrets made for this cluster alone (a 0700 folder removed at
+the end; docs/security.md); `session_config()` is the orchestrator's login. The children exit
+when this process ends, however it ends: `__exit__` terminates them, and each one also exits
+once this process is no longer its parent (SIGKILL)."""
 from __future__ import annotations
 
 import os
@@ -67,25 +72,25 @@ class LocalCluster:
                    MKL_NUM_THREADS="1")
         if self.cpu == "auto":
             self.cpu = max(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
-        pin = () if self.cpu is None else ("--cpu", str(int(self.cpu)))   # each child pins itself at start
+        common = () if self.cpu is None else ("--cpu", str(int(self.cpu)))   # each child pins itself at start
         # every child exits when this process is no longer its parent (this one was SIGKILLed)
         if self.tied:
-            pin = (*pin, "--parent", str(os.getpid()))
+            common = (*common, "--parent", str(os.getpid()))
         if self.secure:
             self.secrets = str(make_secrets(tempfile.mkdtemp(prefix="gazelab-secrets-")))   # 0700, this run only
-            pin = (*pin, "--secrets", self.secrets)
+            common = (*common, "--secrets", self.secrets)
         else:
-            pin = (*pin, "--insecure")
-        self.procs["router"] = subprocess.Popen(_cmd("router", "--listen", self.endpoint, *pin), env=env,
-                                                stdout=None if os.environ.get("GAZELAB_CLUSTER_OUT") else subprocess.DEVNULL, stderr=subprocess.PIPE)
+            common = (*common, "--insecure")
+        self.procs["router"] = subprocess.Popen(_cmd("router", "--listen", self.endpoint, *common), env=env,
+                                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         tag = f"{os.getpid()}-{port}"
         for role in ROLES:
             kind = KIND_OF_ROLE[role]
             wid = f"{role}-{tag}"
             self.workers[role] = (kind, wid)
             self.procs[role] = subprocess.Popen(
-                _cmd("serve", kind, "--connect", self.endpoint, "--id", wid, "--lease-ms", str(self.lease_ms), *pin),
-                env=env, stdout=None if os.environ.get("GAZELAB_CLUSTER_OUT") else subprocess.DEVNULL, stderr=subprocess.PIPE)
+                _cmd("serve", kind, "--connect", self.endpoint, "--id", wid, "--lease-ms", str(self.lease_ms), *common),
+                env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         return self
 
     def dead(self) -> list[str]:

@@ -95,14 +95,16 @@ def serve(kind: str, connect: str, worker_id: str | None = None, lease_ms: int =
                 bus.publish(keys.errors(trial), encode(make("error", service=role or kind, error=f"worker {wid}: {why}",
                                                             fatal=True, count=0)))
 
-        def drop(why: str):
+        def drop(why: str | None):
+            """Leave the current trial (`why`, printed, unless it was simply released)."""
             svc, watch = current.get("service"), current.get("watch")
             if svc is not None:
                 svc.detach()
             if watch is not None:
                 watch.undeclare()
             bus.forget_publishers(keys.trial(current["trial"]))
-            say(f"left trial {current['trial']}: {why}")
+            if why:
+                say(f"left trial {current['trial']}: {why}")
             current.clear()
 
         def on_orchestrator(sample, trial):
@@ -117,7 +119,7 @@ def serve(kind: str, connect: str, worker_id: str | None = None, lease_ms: int =
                 if typ == "release":
                     msg = validate(msg, "release")
                     if current.get("trial") == msg["trial"]:
-                        drop("released")
+                        drop(None)
                     return
             except (DecodeError, InvalidMessage) as e:
                 refuse(None, kind, f"malformed assignment: {e}")
