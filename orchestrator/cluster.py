@@ -21,6 +21,7 @@ import sys
 import tempfile
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from orchestrator.security import client_auth, make_secrets
 from orchestrator.services import KIND_OF_ROLE, ROLES
@@ -30,6 +31,23 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+SECRETS_PREFIX = "gazelab-secrets-"
+
+
+def _remove_stale_secrets():
+    """Remove the per-run secrets of clusters whose orchestrator died without cleaning up (SIGKILL)."""
+    for d in Path(tempfile.gettempdir()).glob(f"{SECRETS_PREFIX}*-*"):
+        try:
+            pid = int(d.name[len(SECRETS_PREFIX):].split("-")[0])
+            if d.stat().st_uid != os.getuid():
+                continue
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            shutil.rmtree(d, ignore_errors=True)
+        except (ValueError, OSError):
+            continue
 
 
 def _cmd(*args) -> list[str]:
@@ -77,7 +95,8 @@ class LocalCluster:
         if self.tied:
             common = (*common, "--parent", str(os.getpid()))
         if self.secure:
-            self.secrets = str(make_secrets(tempfile.mkdtemp(prefix="gazelab-secrets-")))   # 0700, this run only
+            _remove_stale_secrets()
+            self.secrets = str(make_secrets(tempfile.mkdtemp(prefix=f"{SECRETS_PREFIX}{os.getpid()}-")))   # 0700, this run only
             common = (*common, "--secrets", self.secrets)
         else:
             common = (*common, "--insecure")
