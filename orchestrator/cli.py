@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
+import signal
 import sys
 import warnings
 
@@ -11,6 +13,46 @@ warnings.filterwarnings("ignore", message=".*libvulkan.*")
 
 class UsageError(Exception):
     """Bad input from the user: printed as one line, exit status 2."""
+
+
+class Terminated(Exception):
+    """SIGTERM or SIGHUP: unwinds like Ctrl-C, so a trial's processes are ended on the way out."""
+
+
+MIN_LEASE_MS, MAX_LEASE_MS = 500, 600_000   # below 500 ms a busy process on a shared core can miss its keep-alives
+ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.-]+):(\d{1,5})$")
+
+
+def endpoint(text: str) -> str:
+    """A Zenoh locator such as tcp/127.0.0.1:7447 (argparse type)."""
+    m = ENDPOINT.match(text)
+    if not m or not 0 < int(m.group(3)) < 65536:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an endpoint like tcp/127.0.0.1:7447 (protocol/host:port)")
+    return text
+
+
+def ranged(kind, lo, hi, what=""):
+    """An argparse type: a finite number of `kind` in [lo, hi]."""
+    def parse(text):
+        try:
+            x = kind(text)
+        except (TypeError, ValueError):
+            raise argparse.ArgumentTypeError(f"invalid {kind.__name__} value: {text!r}") from None
+        if not (lo <= x <= hi):        # also false for nan
+            raise argparse.ArgumentTypeError(f"{text} is outside [{lo}, {hi}]{what}")
+        return x
+    parse.__name__ = kind.__name__
+    return parse
+
+
+def worker_id(text: str) -> str:
+    if not re.fullmatch(r"[A-Za-z0-9_.-]{1,200}", text):
+        raise argparse.ArgumentTypeError(f"{text!r} may only hold letters, digits, '_', '.', '-'")
+    return text
+
+
+SEED = ranged(int, 0, 2 ** 63 - 1, " (seeds are in [0, 2^63))")
+DEFAULT_SECRETS = os.environ.get("GAZELAB_SECRETS", os.path.join("~", ".gazelab", "secrets"))
 
 
 class Parser(argparse.ArgumentParser):
@@ -33,11 +75,12 @@ def build_parser() -> Parser:
     t.add_argument("--task", default="pickplace", help="task: pickplace")
     t.add_argument("--strategy", default="roundrobin", help="gaze strategy: unc, ru, rug (Sec. 3.5), random, roundrobin (Sec. 4); oracle: the "
                         "upper bound (not in the paper), memory holds the true positions")
-    t.add_argument("--threshold", type=float, default=1.0, help="reach/grasp threshold, cm (Sec. 4.1)")
-    t.add_argument("--noise", type=float, default=1.0, help="observation-noise factor (Sec. 4.2)")
-    t.add_argument("--fov", default="60x40", help="field of view HxV, degrees (Sec. 4.3)")
-    t.add_argument("--seed", type=int, default=1, help="trial seed: the same seed gives the same trial")
-    t.add_argument("--duration", type=float, default=300.0, help="simulated seconds")
+    t.add_argument("--threshold", type=float, default=1.0, help="reach/grasp threshold, cm, in (0, 100] (Sec. 4.1)")
+    t.add_argument("--noise", type=float, default=1.0, help="observation-noise factor, in (0, 100] (Sec. 4.2)")
+    t.add_argument("--fov", default="60x40", help="field of view HxV, degrees (Sec. 4.3), within the camera's range: 6x4 to 60x40")
+    t.add_argument("--seed", type=SEED, default=1, help="trial seed in [0, 2^63): the same seed gives the same trial")
+    t.add_argument("--duration", type=float, default=300.0,
+                   help="simulated seconds, in [1, 900]: the most the spawner surely serves (docs/choices.md)")
     t.add_argument("--range-mode", choices=("support_plane", "belief"), default="support_plane",
                    help="perception's range to a landmark: where the viewing ray meets its believed height, or "
                         "the distance to its belief mean (Sec. 3.4.1's wording; see docs/choices.md)")
@@ -59,29 +102,36 @@ def build_parser() -> Parser:
                                    "per strategy at the default condition); every strategy plus the oracle bound, "
                                    "15 trials of 300 s. Or a sweep file NAME.toml (README: sweep files).")
     s.add_argument("name", nargs="?", default="quick", help="sensitivity | noise | fov | paper | quick | ablation | FILE.toml")
-    s.add_argument("--trials", type=int, default=argparse.SUPPRESS, help="trials per strategy and value (default 15; quick 3)")
+    s.add_argument("--trials", type=ranged(int, 1, 10_000), default=argparse.SUPPRESS, help="trials per strategy and value (default 15; quick 3)")
     s.add_argument("--duration", type=float, default=argparse.SUPPRESS, help="simulated seconds per trial (default 300, Sec. 1.2)")
-    s.add_argument("--workers", type=int, default=argparse.SUPPRESS, help="trials run at once (default: one per core)")
+    s.add_argument("--workers", type=ranged(int, 1, 256), default=argparse.SUPPRESS, help="trials run at once (default: one per core)")
     s.add_argument("--transport", choices=("local", "zenoh"), default="local",
                    help="local: each trial's services in its worker process; zenoh: each trial on its own cluster")
     s.add_argument("--db", default="results.db", help="SQLite results store")
     s.add_argument("--resume", action="store_true",
                    help="finish a sweep already in the store: run only its trials not stored yet")
-    s.add_argument("--seed-base", type=int, default=argparse.SUPPRESS, help="trial i of every cell has seed SEED_BASE + i (default 1)")
+    s.add_argument("--seed-base", type=SEED, default=argparse.SUPPRESS, help="trial i of every cell has seed SEED_BASE + i (default 1)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
 
     sv = sub.add_parser("serve", formatter_class=_fmt, help="run one long-lived worker joined to a router",
                         description="A worker process: declares its liveliness and serves trials as assigned.")
     sv.add_argument("kind", choices=("sim", "perception", "memory", "arm", "gaze"), help="service kind")
-    sv.add_argument("--connect", default="tcp/127.0.0.1:7447", help="router endpoint")
-    sv.add_argument("--id", default=None, help="worker id (default: kind-host-pid)")
-    sv.add_argument("--lease-ms", type=int, default=3000, help="Zenoh lease: how soon a frozen worker is seen gone")
+    sv.add_argument("--connect", type=endpoint, default="tcp/127.0.0.1:7447", help="router endpoint")
+    sv.add_argument("--id", type=worker_id, default=None, help="worker id: letters, digits, _ . - (default: kind-host-pid)")
+    sv.add_argument("--lease-ms", type=ranged(int, MIN_LEASE_MS, MAX_LEASE_MS), default=3000,
+                    help=f"Zenoh lease, in [{MIN_LEASE_MS}, {MAX_LEASE_MS}] ms: how soon a frozen worker is seen gone")
     sv.add_argument("--cpu", type=int, default=None, help="run on this CPU only, as a batch task (the local cluster puts a trial's processes on one core)")
+    sv.add_argument("--parent", type=int, default=None, help="exit once process PARENT is no longer this one's parent (the local cluster sets it)")
+    sv.add_argument("--secrets", default=DEFAULT_SECRETS, help="folder of the router's secrets (0700): this worker logs in with its kind's KIND.cred (docs/security.md)")
+    sv.add_argument("--insecure", action="store_true", help="join a router that asks no credentials (benchmarks; never on a shared host)")
 
     r = sub.add_parser("router", formatter_class=_fmt, help="run a Zenoh router",
                        description="A Zenoh router (the same Zenoh runtime in router mode).")
-    r.add_argument("--listen", default="tcp/127.0.0.1:7447", help="endpoint to listen on")
+    r.add_argument("--listen", type=endpoint, default="tcp/127.0.0.1:7447", help="endpoint to listen on")
     r.add_argument("--cpu", type=int, default=None, help="run on this CPU only")
+    r.add_argument("--parent", type=int, default=None, help="exit once process PARENT is no longer this one's parent")
+    r.add_argument("--secrets", default=DEFAULT_SECRETS, help="folder (0700) of the users' secrets and the router's dictionary; made if missing (docs/security.md)")
+    r.add_argument("--insecure", action="store_true", help="ask no credentials and check no access rules (benchmarks; never on a shared host)")
 
     le = sub.add_parser("learn", formatter_class=_fmt, help="the offline learning phase",
                         description="Learn the artefacts of the offline phase: the arms' Q-table (Sec. 3.3), the "
@@ -90,9 +140,9 @@ def build_parser() -> Parser:
     le.add_argument("what", choices=("qtable", "om", "search"), help="what to learn")
     le.add_argument("--task", default="pickplace", help="task (qtable)")
     le.add_argument("--out", default=None, help="output file (default: the shipped artefact's name in the cwd)")
-    le.add_argument("--seed", type=int, default=0, help="seed")
-    le.add_argument("--episodes", type=int, default=None, help="Q-learning episodes (qtable)")
-    le.add_argument("--trials", type=int, default=None, help="simulated trials per FoV (search; default 4)")
+    le.add_argument("--seed", type=SEED, default=0, help="seed, in [0, 2^63)")
+    le.add_argument("--episodes", type=int, default=None, help="Q-learning episodes (qtable), in [1, 10^7]")
+    le.add_argument("--trials", type=ranged(int, 1, 1000), default=None, help="simulated trials per FoV (search; default 4)")
     le.add_argument("--rule", choices=("sequential-clear", "uniform-start"), default="sequential-clear",
                     help="qtable: the learning episodes (docs/choices.md); uniform-start is the ablation's alternative")
     le.add_argument("--range-mode", choices=("support_plane", "belief"), default="support_plane",
@@ -128,16 +178,32 @@ def build_parser() -> Parser:
     return p
 
 
+def _on_terminate(signum, frame):
+    for sig in (signal.SIGTERM, signal.SIGHUP, signal.SIGINT):     # once: the unwinding is not interrupted
+        signal.signal(sig, signal.SIG_IGN)
+    raise Terminated(signal.Signals(signum).name)
+
+
 def main(argv=None) -> int:
     try:
         args = build_parser().parse_args(argv)
-        return _run(args)
+        rc = _run(args)
+        sys.stdout.flush()           # a closed pipe shows here, inside the handlers below
+        return rc
     except UsageError as e:
         print(str(e), file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("gazelab: interrupted", file=sys.stderr)
         return 130
+    except Terminated as e:
+        print(f"gazelab: terminated by {e}", file=sys.stderr)
+        return 143
+    except BrokenPipeError:
+        # the reader went away (`gazelab results show ID | head`): end quietly
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 0
 
 
 def pin_cpu(cpu: int):
@@ -158,8 +224,14 @@ def pin_cpu(cpu: int):
 
 def _run(args) -> int:
     from protocol.config import ConfigError
+    from orchestrator.security import SecurityError
     from orchestrator.store import StoreError
 
+    if args.verb in ("trial", "sweep"):
+        # SIGTERM and SIGHUP unwind like SIGINT: a trial's router and workers are ended on the way
+        # out (serve and router set their own handlers: they stop their loop, close the session)
+        for sig in (signal.SIGTERM, signal.SIGHUP):
+            signal.signal(sig, _on_terminate)
     try:
         if args.verb == "trial":
             from orchestrator.commands import cmd_trial
@@ -170,11 +242,15 @@ def _run(args) -> int:
         if args.verb in ("serve", "router") and args.cpu is not None:
             pin_cpu(args.cpu)
         if args.verb == "serve":
+            from orchestrator.security import client_auth
             from orchestrator.worker import serve
-            return serve(args.kind, args.connect, args.id, args.lease_ms)
+            auth = None if args.insecure else client_auth(os.path.expanduser(args.secrets), args.kind)
+            return serve(args.kind, args.connect, args.id, args.lease_ms, parent=args.parent, auth=auth)
         if args.verb == "router":
+            from orchestrator.security import make_secrets, router_auth
             from orchestrator.worker import run_router
-            return run_router(args.listen)
+            auth = None if args.insecure else router_auth(make_secrets(os.path.expanduser(args.secrets)))
+            return run_router(args.listen, parent=args.parent, auth=auth)
         if args.verb == "learn":
             from orchestrator.commands import cmd_learn
             return cmd_learn(args)
@@ -184,8 +260,15 @@ def _run(args) -> int:
         if args.verb == "results":
             from orchestrator.commands import cmd_results
             return cmd_results(args)
-    except (ConfigError, StoreError, UsageError) as e:
+    except (ConfigError, StoreError, UsageError, SecurityError) as e:
         print(f"gazelab {args.verb}: {e}", file=sys.stderr)
+        return 2
+    except Exception as e:     # noqa: BLE001 - only Zenoh's own errors (a bad or busy endpoint) are the user's
+        if type(e).__name__ != "ZError":
+            raise
+        where = f"--listen {args.listen}" if args.verb == "router" else f"--connect {getattr(args, 'connect', '')}"
+        msg = str(e).split(" at /")[0].replace("\n", " ")
+        print(f"gazelab {args.verb}: Zenoh cannot open {where}: {msg}", file=sys.stderr)
         return 2
     return 0
 

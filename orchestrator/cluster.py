@@ -5,16 +5,25 @@ A trial is a single chain of messages, one service working at a time; on one cor
 is a switch between runnable processes, while spread over cores it wakes a sleeping core,
 which on this kind of virtual machine costs more than the message (docs/results.md).
 Clusters run side by side should each be given a core of their own (`cpu=`); `cpu=None`
-leaves placement to the kernel."""
+leaves placement to the kernel.
+
+The router asks for logins with secrets made for this cluster alone (a 0700 folder removed at
+the end; docs/security.md); `session_config()` is the orchestrator's login. The children exit
+when this process ends, however it ends: `__exit__` terminates them, and each one also exits
+once this process is no longer its parent (SIGKILL)."""
 from __future__ import annotations
 
 import os
+import shutil
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
+from orchestrator.security import client_auth, make_secrets
 from orchestrator.services import KIND_OF_ROLE, ROLES
 
 
@@ -22,6 +31,23 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+SECRETS_PREFIX = "gazelab-secrets-"
+
+
+def _remove_stale_secrets():
+    """Remove the per-run secrets of clusters whose orchestrator died without cleaning up (SIGKILL)."""
+    for d in Path(tempfile.gettempdir()).glob(f"{SECRETS_PREFIX}*-*"):
+        try:
+            pid = int(d.name[len(SECRETS_PREFIX):].split("-")[0])
+            if d.stat().st_uid != os.getuid():
+                continue
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            shutil.rmtree(d, ignore_errors=True)
+        except (ValueError, OSError):
+            continue
 
 
 def _cmd(*args) -> list[str]:
@@ -33,11 +59,29 @@ class LocalCluster:
     """Start with `with LocalCluster() as c:`; c.endpoint, c.workers (role -> (kind, id)), c.procs."""
     lease_ms: int = 3000
     cpu: int | None | str = "auto"
+    tied: bool = True                   # the children exit when this process dies
+    secure: bool = True                 # per-run secrets; the router checks every login and message
+    secrets: str = ""
     endpoint: str = ""
     procs: dict[str, subprocess.Popen] = field(default_factory=dict)
     workers: dict[str, tuple[str, str]] = field(default_factory=dict)
 
     def __enter__(self):
+        try:
+            return self._start()
+        except BaseException:         # a signal or a failed start: end what was started
+            self.__exit__()
+            raise
+
+    def session_config(self, lease_ms: int | None = None):
+        """The Zenoh config of this cluster's orchestrator: a client logged in as `orchestrator`."""
+        from services.runtime.bus import zenoh_config
+        if not self.secure:
+            return zenoh_config(connect=self.endpoint, lease_ms=lease_ms)
+        return zenoh_config(connect=self.endpoint, lease_ms=lease_ms, mode="client",
+                            auth=client_auth(self.secrets, "orchestrator"))
+
+    def _start(self):
         port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{port}"
         # one compute thread per worker: idle BLAS/OpenMP threads of seven processes on two cores
@@ -46,8 +90,17 @@ class LocalCluster:
                    MKL_NUM_THREADS="1")
         if self.cpu == "auto":
             self.cpu = max(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
-        pin = () if self.cpu is None else ("--cpu", str(int(self.cpu)))   # each child pins itself at start
-        self.procs["router"] = subprocess.Popen(_cmd("router", "--listen", self.endpoint, *pin), env=env,
+        common = () if self.cpu is None else ("--cpu", str(int(self.cpu)))   # each child pins itself at start
+        # every child exits when this process is no longer its parent (this one was SIGKILLed)
+        if self.tied:
+            common = (*common, "--parent", str(os.getpid()))
+        if self.secure:
+            _remove_stale_secrets()
+            self.secrets = str(make_secrets(tempfile.mkdtemp(prefix=f"{SECRETS_PREFIX}{os.getpid()}-")))   # 0700, this run only
+            common = (*common, "--secrets", self.secrets)
+        else:
+            common = (*common, "--insecure")
+        self.procs["router"] = subprocess.Popen(_cmd("router", "--listen", self.endpoint, *common), env=env,
                                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         tag = f"{os.getpid()}-{port}"
         for role in ROLES:
@@ -55,7 +108,7 @@ class LocalCluster:
             wid = f"{role}-{tag}"
             self.workers[role] = (kind, wid)
             self.procs[role] = subprocess.Popen(
-                _cmd("serve", kind, "--connect", self.endpoint, "--id", wid, "--lease-ms", str(self.lease_ms), *pin),
+                _cmd("serve", kind, "--connect", self.endpoint, "--id", wid, "--lease-ms", str(self.lease_ms), *common),
                 env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         return self
 
@@ -91,4 +144,6 @@ class LocalCluster:
         for p in self.procs.values():
             if p.stderr:
                 p.stderr.close()
+        if self.secrets:
+            shutil.rmtree(self.secrets, ignore_errors=True)
         return False

@@ -1,7 +1,8 @@
 """The results store: SQLite in WAL mode, one row per trial, one row per logged event.
 
 A trial is written in one transaction when it ends, so a crash mid-sweep loses no stored
-trial and never leaves half of one. The store carries its schema version (PRAGMA user_version);
+trial and never leaves half of one. A busy database is waited for (SQLite's busy timeout, then
+retries); what a trial would write is checked before the write. The store carries its schema version (PRAGMA user_version);
 a file that is not a gazelab store (another program's database, not SQLite at all, a newer
 schema) is refused with one line, and an older gazelab store gains the columns added since
 (ADDED_COLUMNS) when it is opened for writing. `open_readonly` is what users' queries get:
@@ -12,9 +13,10 @@ from __future__ import annotations
 import hashlib
 import json
 import sqlite3
+import time
 from pathlib import Path
 
-SCHEMA_VERSION = 2          # PRAGMA user_version; 0 with a trials table = a store from before versions
+SCHEMA_VERSION = 3          # PRAGMA user_version; 0 with a trials table = a store from before versions
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS trials (
@@ -58,6 +60,7 @@ CREATE INDEX IF NOT EXISTS trials_cfg ON trials(sweep, strategy, threshold_cm, n
 ADDED_COLUMNS = (
     ("experiment", "TEXT NOT NULL DEFAULT ''"),     # v2: the experiment of the sweep (sensitivity, noise, fov, ...)
     ("config_hash", "TEXT NOT NULL DEFAULT ''"),    # v2: config_hash(config): a sweep's trial identity for --resume
+    ("rejected", "TEXT"),                           # v3: each service's count of rejected messages (JSON)
 )
 ADDED_INDEXES = "CREATE INDEX IF NOT EXISTS trials_sweep_hash ON trials(sweep, config_hash);"
 # the columns of the first schema: a `trials` table without them is not ours
@@ -67,6 +70,26 @@ _BASE_COLUMNS = {"trial_id", "sweep", "task", "strategy", "threshold_cm", "noise
 
 class StoreError(RuntimeError):
     """The results store cannot be opened or written; the message says where and why."""
+
+
+TRIAL_COLUMNS = ("trial_id", "sweep", "task", "strategy", "threshold_cm", "noise", "fov_h", "fov_v", "seed",
+                 "duration_s", "status", "objects_placed", "fixations", "sim_time_s", "wall_s", "error", "config",
+                 "summary", "transport", "experiment", "config_hash", "rejected")
+EVENT_COLUMNS = ("trial_id", "seq", "t", "source", "kind", "data")
+BUSY_TIMEOUT_S = 30.0
+RETRIES = 3                         # after the busy timeout, this many more tries ...
+RETRY_PAUSE_S = 2.0                 # ... this far apart
+
+
+def _not_sqlite(path: Path):
+    """Refuse, without opening it, a non-empty file that is not SQLite at all."""
+    try:
+        if path.exists() and path.stat().st_size > 0:
+            with open(path, "rb") as f:
+                if f.read(16) != b"SQLite format 3\x00":
+                    raise StoreError(f"--db {path} is not an SQLite database (nor a gazelab results store)")
+    except OSError as e:
+        raise StoreError(f"--db {path} cannot be read ({e.strerror or e})") from None
 
 
 def config_hash(config: dict) -> str:
@@ -87,7 +110,7 @@ def _recognise(con: sqlite3.Connection, path) -> tuple[int, set[str]]:
         raise StoreError(f"--db {path} has schema version {version}, which this gazelab does not know "
                          f"(it reads versions up to {SCHEMA_VERSION}): a newer gazelab's store or another program's database")
     if tables and not _BASE_COLUMNS <= cols:
-        raise StoreError(f"--db {path} is an SQLite database but not a gazelab results store "
+        raise StoreError(f"--db {path} is an SQLite database without the gazelab schema, not a gazelab results store "
                          f"(tables: {', '.join(sorted(tables)) or 'none'}); give another --db")
     return version, cols
 
@@ -104,21 +127,33 @@ def _migrate(con: sqlite3.Connection, cols: set[str]):
         con.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
 
 
-def open_store(path: str | Path) -> sqlite3.Connection:
+def open_store(path: str | Path, write: bool = True, timeout: float | None = None) -> sqlite3.Connection:
+    """The store at `path` for writing (created if need be, migrated if older), waiting `timeout` s
+    (default BUSY_TIMEOUT_S) on a busy database; with write=False, `open_readonly`."""
+    if not write:
+        return open_readonly(path)
     path = Path(path)
     if path.exists() and path.is_dir():
         raise StoreError(f"--db {path} is a directory; give a file path such as results.db")
     if not path.parent.exists():
         raise StoreError(f"--db {path}: folder {path.parent} does not exist")
+    _not_sqlite(path)
+    con = None
     try:
-        con = sqlite3.connect(str(path), timeout=30)
+        con = sqlite3.connect(str(path), timeout=BUSY_TIMEOUT_S if timeout is None else timeout)
         version, cols = _recognise(con, path)
         con.execute("PRAGMA journal_mode=WAL")
         con.execute("PRAGMA synchronous=NORMAL")
         con.executescript(SCHEMA)
         if version < SCHEMA_VERSION or not {c for c, _ in ADDED_COLUMNS} <= cols:
             _migrate(con, cols)
+    except StoreError:
+        if con is not None:
+            con.close()
+        raise
     except sqlite3.Error as e:
+        if con is not None:
+            con.close()
         raise StoreError(f"--db {path} cannot be opened for writing ({e}); check the path and its permissions") from None
     return con
 
@@ -131,11 +166,18 @@ def open_readonly(path: str | Path) -> sqlite3.Connection:
         raise StoreError(f"--db {path} does not exist; run a trial or a sweep first")
     if path.is_dir():
         raise StoreError(f"--db {path} is a directory; give a file path such as results.db")
+    _not_sqlite(path)
+    con = None
     try:
-        con = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True, timeout=30)
+        con = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True, timeout=BUSY_TIMEOUT_S)
         _recognise(con, path)
         con.execute("PRAGMA query_only=ON")
+    except StoreError:
+        con.close()
+        raise
     except sqlite3.Error as e:
+        if con is not None:
+            con.close()
         raise StoreError(f"--db {path} cannot be opened for reading ({e})") from None
     return con
 
@@ -152,22 +194,49 @@ def check_writable(path: str | Path):
         con.close()
 
 
-def store_trial(con: sqlite3.Connection, config: dict, summary: dict, events: list[dict], transport: str):
+def trial_row(config: dict, summary: dict, events: list[dict], transport: str) -> tuple[tuple, list[tuple]]:
+    """The trial's row (TRIAL_COLUMNS) and its event rows, checked: every number SQLite can hold,
+    every event record seq once (StoreError says what is wrong)."""
     fov = config["fov"]
-    with con:
-        con.execute(
-            "INSERT INTO trials (trial_id, sweep, task, strategy, threshold_cm, noise, fov_h, fov_v, seed, duration_s,"
-            " status, objects_placed, fixations, sim_time_s, wall_s, error, config, summary, transport,"
-            " experiment, config_hash)"
-            " VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
-            (summary["trial_id"], config.get("sweep", ""), config["task"], config["strategy"], config["threshold_cm"],
-             config["noise"], fov[0], fov[1], config["seed"], config["duration_s"], summary["status"],
-             summary.get("objects_placed"), summary.get("fixations"), summary.get("sim_time_s"),
-             summary.get("wall_s"), summary.get("error"), json.dumps(config), json.dumps(summary), transport,
-             config.get("experiment", ""), config_hash(config)))
-        con.executemany(
-            "INSERT INTO events (trial_id, seq, t, source, kind, data) VALUES (?,?,?,?,?,?)",
-            [(summary["trial_id"], e["seq"], e["t"], e["source"], e["kind"], json.dumps(e["data"])) for e in events])
+    row = (summary["trial_id"], config.get("sweep", ""), config["task"], config["strategy"], config["threshold_cm"],
+           config["noise"], fov[0], fov[1], config["seed"], config["duration_s"], summary["status"],
+           summary.get("objects_placed"), summary.get("fixations"), summary.get("sim_time_s"),
+           summary.get("wall_s"), summary.get("error"), json.dumps(config, allow_nan=False),
+           json.dumps(summary, allow_nan=False), transport, config.get("experiment", ""), config_hash(config),
+           json.dumps(summary.get("rejected") or {}))
+    for v in row:
+        if isinstance(v, int) and not -2 ** 63 <= v < 2 ** 63:
+            raise StoreError(f"trial {summary['trial_id']}: {v} does not fit an SQLite integer")
+    seqs = [e["seq"] for e in events]
+    if len(set(seqs)) != len(seqs):
+        raise StoreError(f"trial {summary['trial_id']}: its event log holds a record number twice")
+    return row, [(summary["trial_id"], e["seq"], e["t"], e["source"], e["kind"], json.dumps(e["data"])) for e in events]
+
+
+def store_trial(con: sqlite3.Connection, config: dict, summary: dict, events: list[dict], transport: str,
+                retries: int | None = None, pause_s: float | None = None):
+    """Write one trial in one transaction; a locked database is retried `retries` (RETRIES) times,
+    `pause_s` (RETRY_PAUSE_S) apart, after the connection's busy timeout. Raises StoreError naming
+    the trial if it still cannot be written."""
+    retries = RETRIES if retries is None else retries
+    pause_s = RETRY_PAUSE_S if pause_s is None else pause_s
+    try:
+        row, event_rows = trial_row(config, summary, events, transport)
+    except (ValueError, TypeError) as e:
+        raise StoreError(f"trial {summary.get('trial_id')}: cannot be stored: {e}") from None
+    for attempt in range(retries + 1):
+        try:
+            with con:
+                con.execute(f"INSERT INTO trials ({', '.join(TRIAL_COLUMNS)}) VALUES ({', '.join('?' * len(TRIAL_COLUMNS))})",
+                            row)
+                con.executemany(f"INSERT INTO events ({', '.join(EVENT_COLUMNS)}) VALUES (?,?,?,?,?,?)", event_rows)
+            return
+        except sqlite3.OperationalError as e:
+            if attempt == retries or "locked" not in str(e) and "busy" not in str(e):
+                raise StoreError(f"trial {summary['trial_id']} could not be stored ({e})") from None
+            time.sleep(pause_s)
+        except sqlite3.Error as e:
+            raise StoreError(f"trial {summary['trial_id']} could not be stored ({e})") from None
 
 
 def trial_events(con: sqlite3.Connection, trial_id: str) -> list[dict]:

@@ -243,16 +243,26 @@ def test_resume_after_ctrl_c_and_after_a_kill_loses_and_duplicates_no_trial(tmp_
     assert f"ran {total - len(second)} now, {len(second)} stored before" in out
 
 
-def test_a_failing_trial_is_stored_with_its_error_and_the_sweep_goes_on(tmp_path):
+def test_a_failing_trial_is_stored_with_its_error_and_the_sweep_goes_on(tmp_path, monkeypatch):
+    """A trial that raises inside its worker (injected: a sitecustomize in the workers' path makes
+    seed 2 raise) is stored as failed with its error; the other trials run."""
     from orchestrator.runner import run_sweep
+    (tmp_path / "sitecustomize.py").write_text(
+        "import orchestrator.trial as t\n"
+        "_run = t.run_local\n"
+        "def run_local(config, *a, **kw):\n"
+        "    if config.seed == 2:\n"
+        "        raise RuntimeError('injected failure of seed 2')\n"
+        "    return _run(config, *a, **kw)\n"
+        "t.run_local = run_local\n")
+    monkeypatch.setenv("PYTHONPATH", f"{tmp_path}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
     f = tmp_path / "f.toml"
-    f.write_text('name = "f"\nstrategies = ["random"]\ntrials = 1\nduration_s = 5\n'
-                 f'[vary]\nrobot = ["", "{tmp_path}/no-such-robot.toml"]\n')
+    f.write_text('name = "f"\nstrategies = ["random"]\ntrials = 2\nduration_s = 5\n')
     db = tmp_path / "r.db"
     out = run_sweep(load_toml(f), str(db), workers=1, progress=False)
     assert out.ran == 2 and out.failed == 1 and not out.interrupted
     rows = dict(sqlite3.connect(db).execute("SELECT status, error FROM trials").fetchall())
-    assert set(rows) == {"completed", "failed"} and "no-such-robot" in rows["failed"]
+    assert set(rows) == {"completed", "failed"} and "injected failure of seed 2" in rows["failed"]
 
 
 def test_a_worker_that_dies_fails_its_trial_and_the_sweep_goes_on(tmp_path):

@@ -15,7 +15,7 @@ from protocol.config import TrialConfig
 from protocol.messages import SCHEMA_VERSION
 from orchestrator.trial import run_local, run_zenoh
 
-STRIP = ("trial_id", "wall_s")
+STRIP = ("trial_id", "wall_s", "rejected")   # rejected: counted, not part of the trial
 
 
 def comparable(res):
@@ -201,7 +201,7 @@ def test_killed_service_fails_the_trial_with_a_clear_error_within_seconds():
     from services.runtime.bus import ZenohBus, zenoh_config
 
     with LocalCluster(lease_ms=1000) as cluster:
-        with zenoh.open(zenoh_config(connect=cluster.endpoint, lease_ms=1000)) as session:
+        with zenoh.open(cluster.session_config(1000)) as session:
             bus = ZenohBus(session)
             wait_for_workers(session, cluster.workers, 60, cluster)
             if hasattr(os, "sched_getaffinity"):      # a trial's processes share one core, as batch tasks
@@ -212,7 +212,7 @@ def test_killed_service_fails_the_trial_with_a_clear_error_within_seconds():
 
             def run():
                 out["res"] = run_on_workers(session, bus, cluster.workers,
-                                            TrialConfig(seed=1, duration_s=3000, response_timeout_s=30),
+                                            TrialConfig(seed=1, duration_s=900, response_timeout_s=30),
                                             trial_id="tkill")
             th = threading.Thread(target=run)
             th.start()

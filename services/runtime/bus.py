@@ -8,6 +8,7 @@ either way every service handles one message at a time.
 """
 from __future__ import annotations
 
+import os
 import queue
 import re
 import threading
@@ -91,16 +92,19 @@ class LocalBus:
 
 
 def zenoh_config(connect: str | None = None, listen: str | None = None, mode: str = "peer",
-                 lease_ms: int | None = None):
+                 lease_ms: int | None = None, auth=None):
     """A Zenoh config. Services are peers that join through a router (`connect`) and wait for it
     forever (connect.timeout_ms = -1); the router's gossip then links peers directly, which
     halves a message's latency (measured here: 550 -> 275 us round trip). A peer listens on an
-    ephemeral loopback port unless `listen` says otherwise."""
+    ephemeral loopback port unless `listen` says otherwise. `auth`: config entries to add
+    (orchestrator/security.py: a client's credentials, or a router's dictionary and access
+    control); an authenticated process is a client, so all its traffic passes the router's checks."""
     import json
 
     import zenoh
 
-    conf = zenoh.Config()
+    # a deployer's own settings (TLS between hosts: docs/security.md) come from $ZENOH_CONFIG
+    conf = zenoh.Config.from_env() if os.environ.get("ZENOH_CONFIG") else zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     if connect:
         conf.insert_json5("connect/endpoints", json.dumps([connect]))
@@ -118,6 +122,8 @@ def zenoh_config(connect: str | None = None, listen: str | None = None, mode: st
     if lease_ms is not None:
         conf.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
         conf.insert_json5("transport/link/tx/keep_alive", "4")
+    for key, value in (auth or {}).items():     # credentials, or a router's dictionary and rules
+        conf.insert_json5(key, json.dumps(value))
     return conf
 
 
