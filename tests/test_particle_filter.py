@@ -1,5 +1,6 @@
 """The particle filter against the exact Gaussian posterior in a linear-Gaussian case (Sec. 3.4.1)."""
 import numpy as np
+import pytest
 from scipy.stats import multivariate_normal
 
 from services.memory import particle_filter as pf
@@ -88,3 +89,15 @@ def test_low_variance_resampling_keeps_each_particle_floor_or_ceil_of_j_times_it
         counts = np.bincount(out[r, :, 0].astype(int), minlength=J)
         assert counts.sum() == J
         assert np.all(counts >= np.floor(J * w[r]) - 1e-9) and np.all(counts <= np.ceil(J * w[r]) + 1e-9)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_the_jitter_normals_are_standard_normal_and_independent(dtype):
+    from scipy import stats
+    z = pf.normal_pair(np.random.default_rng(4), (200_000,), dtype)
+    assert z.shape == (2, 200_000) and z.dtype == dtype
+    for k in (0, 1):
+        assert abs(z[k].mean()) < 0.01 and abs(z[k].std() - 1) < 0.01
+        assert stats.kstest(z[k].astype(float), "norm").pvalue > 0.01
+    assert abs(np.corrcoef(z)[0, 1]) < 0.01
+    assert abs(np.mean(z[0] ** 2 * z[1] ** 2) - 1) < 0.03          # independent, not merely uncorrelated

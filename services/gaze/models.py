@@ -85,16 +85,19 @@ class ArmValue:
     success probability of each candidate landmark can be replaced by imagined ones (Eq. 4)."""
 
     def __init__(self, qtable, view: ArmView, threshold: float, container_radius: float,
-                 clouds: dict[str, np.ndarray]):
+                 clouds: dict[str, np.ndarray], p_now: dict[str, float] | None = None):
+        """p_now: each landmark's success probability at its own mean (objects: the threshold,
+        containers: container_radius), if the caller has it for all landmarks at once."""
         self.view = view
         self.q = dict(zip(qtable.actions, qtable.values(view.state).tolist()))
         self.threshold = threshold
         self.objects = list(view.objects)
-        self.p_obj = np.array([float(success_probability(clouds[i], pf.mean(clouds[i]), threshold))
-                               for i in self.objects])                                       # (n,)
-        self.p_cont = (None if view.container is None else
-                       float(success_probability(clouds[view.container], pf.mean(clouds[view.container]),
-                                                 container_radius)))
+        if p_now is None:
+            p_now = {i: float(success_probability(clouds[i], pf.mean(clouds[i]),
+                                                  container_radius if i == view.container else threshold))
+                     for i in (*self.objects, *([view.container] if view.container else []))}
+        self.p_obj = np.array([p_now[i] for i in self.objects])                              # (n,)
+        self.p_cont = None if view.container is None else p_now[view.container]
         self.grasps = view.grasp_target is not None and view.hand_xy is not None
         self.p_grasp = (float(success_probability(clouds[view.grasp_target], view.hand_xy, threshold))
                         if self.grasps else None)
@@ -291,9 +294,11 @@ class RU(LookAhead):
         ids, post = self.imagine(inp, clouds)
         radius = np.array([self.container_radius if inp.kinds[i] == "container" else self.threshold for i in ids])
         p_new = post.within(post.mean(), radius[:, None])                                 # (L, O), both arms'
+        stacked = np.stack([clouds[i] for i in ids])                                      # (L, J, 2)
+        p_now = dict(zip(ids, success_probability(stacked, pf.mean(stacked), radius[:, None]).tolist()))
         candidates = {}
         for v in self.views(inp):
-            av = ArmValue(self.qtable, v, self.threshold, self.container_radius, clouds)
+            av = ArmValue(self.qtable, v, self.threshold, self.container_radius, clouds, p_now)
             ks = [k for k, i in enumerate(ids) if av.relevant(i)]
             if not ks:
                 candidates[v.arm] = None
