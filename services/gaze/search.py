@@ -312,6 +312,6 @@ class VisualSearch(Strategy):
 
 def with_visual_search(strategy: Strategy, robot, config, **kw) -> Strategy:
     """The strategy itself, or with the visual search when the trial has it on (Sec. 4.3)."""
-    if getattr(config, "visual_search", "off") != "on":
-        return strategy
+    if getattr(config, "visual_search", "off") != "on" or strategy.name == "oracle":
+        return strategy         # the oracle's memory holds every object already: nothing to search for
     return VisualSearch(strategy, robot, config, **kw)
