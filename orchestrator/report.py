@@ -187,7 +187,8 @@ def performance_figure(exp: Experiment) -> bytes:
     bottom.set_ylim(0, min(peak, 1.6) * 1.05)          # a CI of a few trials can reach far above 1
     bottom.set_xlim(-0.5, len(xs) - 0.5)
     bottom.grid(alpha=0.3)
-    bottom.set_xticks(xs, exp.values, rotation=0 if len(exp.values) < 8 else 45)
+    long = len(exp.values) >= 8 or max(len(v) for v in exp.values) > 12
+    bottom.set_xticks(xs, exp.values, rotation=20 if long else 0, ha="right" if long else "center")
     bottom.set_xlabel(exp.axis)
     top.set_title(f"{exp.title}: mean and 95% CI per strategy", fontsize=10)
     return _png(fig)
