@@ -138,7 +138,7 @@ def build_parser() -> Parser:
                                     "observation model (Sec. 3.4.1) or the visual search's probabilities "
                                     "(Sec. 4.3, Eq. 9). Writes a versioned file.")
     le.add_argument("what", choices=("qtable", "om", "search"), help="what to learn")
-    le.add_argument("--task", default="pickplace", help="task (qtable)")
+    le.add_argument("--task", default="pickplace", help="task (qtable): pickplace or johansson")
     le.add_argument("--out", default=None, help="output file (default: the shipped artefact's name in the cwd)")
     le.add_argument("--seed", type=SEED, default=0, help="seed, in [0, 2^63)")
     le.add_argument("--episodes", type=int, default=None, help="Q-learning episodes (qtable), in [1, 10^7]")

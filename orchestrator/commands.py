@@ -36,6 +36,7 @@ def _config(args, **over) -> TrialConfig:
     return TrialConfig(**{**kw, **parse_settings(getattr(args, "set", None)), **over})
 
 
+QTABLE_TASKS = ("pickplace", "johansson")    # the SMDPs `learn qtable` knows (services/arm/smdp.TASKS)
 NOT_STORED = 3      # exit status: the trial ran to its end but its row could not be written
 
 
@@ -120,8 +121,10 @@ def cmd_learn(args) -> int:
 
     if args.episodes is not None and not 1 <= args.episodes <= 10 ** 7:
         raise ConfigError(f"--episodes must be in [1, 10^7], got {args.episodes}")
-    if args.what == "qtable" and args.task != "pickplace":
-        raise ConfigError(f"unknown task {args.task!r}; choose one of: pickplace")
+    if args.what == "qtable" and args.task not in QTABLE_TASKS:
+        raise ConfigError(f"unknown task {args.task!r}; choose one of: {', '.join(QTABLE_TASKS)}")
+    if args.what == "qtable" and args.task == "johansson" and getattr(args, "rule", "sequential-clear") != "sequential-clear":
+        raise ConfigError("--rule is for pickplace: johansson has one learning-episode rule")
     if args.out is not None:                  # checked before the learning runs, not after
         out = Path(args.out)
         if out.is_dir():
@@ -160,14 +163,12 @@ def cmd_learn(args) -> int:
         model.save(out)
         what = f"visual search model: P(obj_new | vm) and P(obj_seeing | p_vs) for {len(model.fovs)} FoVs"
     else:
-        if args.task != "pickplace":
-            raise ConfigError(f"unknown task {args.task!r}; choose one of: pickplace")
         from services.arm.qlearning import learn_qtable
         kw = {} if args.episodes is None else {"episodes": args.episodes}
         if args.episodes is not None and args.episodes < 1:
             raise ConfigError("--episodes must be >= 1")
         rule = getattr(args, "rule", "sequential-clear")
-        q = learn_qtable(robot, seed=args.seed, progress=progress, rule=rule, **kw)
+        q = learn_qtable(robot, seed=args.seed, progress=progress, task=args.task, rule=rule, **kw)
         out = Path(args.out or (f"qtable-{args.task}-v1.json" if rule == "sequential-clear"
                                 else f"qtable-{args.task}-{rule}-v1.json"))
         q.save(out)

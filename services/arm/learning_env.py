@@ -31,6 +31,12 @@ placement; it is the only rule measured whose greedy policy does the task.
 
 It never holds an object while another is on the table, so those states are unvisited;
 `fill_unvisited` gives them the single-object values (see there).
+
+Johansson's task (`JohanssonLearningEnv`, Sec. 5.1): one arm, one bar, episodes from (onTable,
+handEmpty, targetUntouched); transitions `smdp.johansson_effect`; -1 per action, 0 for the
+release on the support with the target touched, which ends the episode (Sec. 3.3's reward,
+"learning occurs as described in Section 3.3 for one arm"). It has one episode rule,
+`JOHANSSON_RULE`: there is nothing to appear.
 """
 from __future__ import annotations
 
@@ -40,10 +46,12 @@ import numpy as np
 
 from robots.description import Robot
 
-from .smdp import PICKPLACE, PICKPLACE_START, PickPlaceWorld, TaskSMDP, duration_sampler, pickplace_effect
+from .smdp import (JOHANSSON, JOHANSSON_START, PICKPLACE, PICKPLACE_START, JohanssonWorld, PickPlaceWorld, TaskSMDP,
+                   duration_sampler, johansson_effect, johansson_stays_put, pickplace_effect)
 
 MAX_OBJECTS = 10          # Sec. 3.3: "the number of objects appearing on the table is limited to 10"
 RULES = ("uniform-start", "sequential", "per-arm-split", "sequential-clear", "split-clear")
+JOHANSSON_RULE = "single-bar"   # Johansson's only episode rule: one bar, one target, episode ends at the replace
 
 
 @dataclass(frozen=True)
@@ -135,3 +143,47 @@ def fill_unvisited(q: np.ndarray, visits: np.ndarray) -> tuple[np.ndarray, dict[
             q[i] = q[j]
             filled[dst] = src
     return q, filled
+
+
+class JohanssonLearningEnv:
+    """One arm's Johansson episodes (Sec. 5.1), fully observable; the same reset/fast_step as pick & place."""
+
+    task: TaskSMDP = JOHANSSON
+    max_objects = 1
+
+    def __init__(self, robot: Robot, rule: str = JOHANSSON_RULE):
+        if rule != JOHANSSON_RULE:
+            raise ValueError(f"johansson has one learning-episode rule, {JOHANSSON_RULE!r}; got {rule!r}")
+        self.robot, self.rule = robot, rule
+        self._mean, self._sd, self._floor = (a.tolist() for a in duration_sampler(self.task, robot))
+        self._noaction = self.task.actions.index("noAction")
+        self._effects: dict = {}
+        self.world = JohanssonWorld(*JOHANSSON_START)
+
+    def reset(self, rng: np.random.Generator) -> int:
+        """Start an episode at (onTable, handEmpty, targetUntouched); returns the state index."""
+        self.world = JohanssonWorld(*JOHANSSON_START)
+        return self.task.index(self.world.discrete())
+
+    def step(self, action: int, rng: np.random.Generator) -> Step:
+        s, r, k, done, event = self.fast_step(action, float(rng.standard_normal()))
+        return Step(s, r, k, done, event)
+
+    def fast_step(self, action: int, z: float) -> tuple[int, float, float, bool, str | None]:
+        """step() given the duration's standard-normal draw z: s', r, k_a, done, event."""
+        key = (self.world, action)
+        eff = self._effects.get(key)
+        if eff is None:
+            name = self.task.actions[action]
+            new, event = johansson_effect(self.world, name)
+            eff = self._effects[key] = (new, event, johansson_stays_put(self.world, name))
+        world, event, still = eff
+        if still:
+            k = self._mean[self._noaction]       # nothing moves: noAction's time
+        else:
+            k = self._mean[action] + self._sd[action] * z
+            if k < self._floor[action]:
+                k = self._floor[action]
+        self.world = world
+        done = event == "replaced"
+        return self.task.index(world.discrete()), (0.0 if done else -1.0), k, done, event

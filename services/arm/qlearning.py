@@ -22,7 +22,7 @@ import numpy as np
 
 from robots.description import Robot
 
-from .learning_env import PickPlaceLearningEnv, fill_unvisited
+from .learning_env import JOHANSSON_RULE, JohanssonLearningEnv, PickPlaceLearningEnv, fill_unvisited
 from .smdp import TASKS, TaskSMDP
 
 FORMAT = "gazelab-qtable"
@@ -179,11 +179,14 @@ def q_learning(env, rng: np.random.Generator, episodes: int, alpha: float = ALPH
 
 
 def learn_qtable(robot: Robot, episodes: int = EPISODES, seed: int = 0,
-                 progress: Callable[[int, int], None] | None = None, *, rule: str = RULE,
+                 progress: Callable[[int, int], None] | None = None, *, task: str = "pickplace", rule: str = RULE,
                  epsilon: float = EPSILON, alpha: float = ALPHA, gamma: float = GAMMA,
                  max_steps: int = MAX_STEPS, decay: float = DECAY_VISITS, block: int = BLOCK,
                  stable_blocks: int = STABLE_BLOCKS, max_decay_episodes: int = MAX_DECAY_EPISODES) -> QTable:
-    """Learn the pick & place Q-table by SMDP Q-learning (Eq. 1) in the learning simulator.
+    """Learn a task's Q-table by SMDP Q-learning (Eq. 1) in the learning simulator.
+
+    `task`: "pickplace" (episodes by `rule`) or "johansson" (`JohanssonLearningEnv`; its one
+    episode rule, whatever `rule` says: Sec. 5.1 learns "as described in Section 3.3").
 
     Two phases. The paper's: `episodes` episodes with alpha = 0.2, gamma = 0.9/s, gamma^k,
     epsilon-greedy. Then the same rule with the step of each (s, a) decaying as
@@ -204,7 +207,12 @@ def learn_qtable(robot: Robot, episodes: int = EPISODES, seed: int = 0,
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
-    env = PickPlaceLearningEnv(robot, rule)
+    if task == "johansson":
+        env, rule = JohanssonLearningEnv(robot), JOHANSSON_RULE
+    elif task == "pickplace":
+        env = PickPlaceLearningEnv(robot, rule)
+    else:
+        raise ValueError(f"unknown task {task!r}; choose one of: {', '.join(TASKS)}")
     rng = np.random.default_rng(seed)
     learner = SMDPQLearner(env, gamma, epsilon, max_steps)
     t0 = time.perf_counter()
@@ -226,7 +234,7 @@ def learn_qtable(robot: Robot, episodes: int = EPISODES, seed: int = 0,
         progress(learner.episodes, learner.episodes)      # done: the total becomes the episodes run
     q, visits = learner.arrays()
     task = env.task
-    q, filled = fill_unvisited(q, visits)
+    q, filled = fill_unvisited(q, visits) if task == "pickplace" else (q, {})
     meta = {"alpha": alpha, "gamma": gamma, "epsilon": epsilon, "episodes": episodes, "seed": seed,
             "max_steps": max_steps, "robot": robot.name, "robot_version": robot.version,
             "durations": {a: list(task.duration_params(robot, a)) for a in task.actions},
@@ -244,6 +252,9 @@ def learn_qtable(robot: Robot, episodes: int = EPISODES, seed: int = 0,
 @functools.cache
 def default_qtable(task: str = "pickplace", rule: str = RULE) -> QTable:
     """The shipped Q-table for a task (services/arm/data/qtable-<task>-v1.json), cached; learnt with
-    another episode rule (docs/choices.md, "Switches"): qtable-<task>-<rule>-v1.json."""
+    another episode rule (docs/choices.md, "Switches"): qtable-<task>-<rule>-v1.json. Johansson's
+    task has one rule (learning_env.JOHANSSON_RULE): its table is qtable-johansson-v1.json."""
+    if task == "johansson" and rule in (RULE, JOHANSSON_RULE):
+        rule = RULE
     name = f"qtable-{task}-v{FORMAT_VERSION}.json" if rule == RULE else f"qtable-{task}-{rule}-v{FORMAT_VERSION}.json"
     return QTable.load(DATA_DIR / name)

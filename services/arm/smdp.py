@@ -19,11 +19,39 @@ simulated robot does exactly this at execution, with location uncertainty on top
 * noAction: nothing.
 No arm action leads to outsideTable: it is only the start (rest) position.
 
+Johansson's task (`JOHANSSON`, Sec. 5.1): armPosition (onTable, onBar, onTarget, onPos1..6,
+onSupport) x handStatus (graspingBar, handEmpty) x targetStatus (targetTouched,
+targetUntouched) = 40 states, the eleven actions of Sec. 5.1, one arm. Start: (onTable,
+handEmpty, targetUntouched). The bar rests on the support surface; the obstacle stands between
+the support and the target switch. Pos1..6 are via-points numbered along the bar's path
+(`BAR_PATH`, our reading of Fig. 7b): onBar - Pos1 (the bar lifted off the support) - Pos2 -
+Pos3 (over the obstacle, on the way out) - onTarget - Pos4 - Pos5 - Pos6 (over the obstacle,
+on the way back) - onSupport (the bar set down on the support). `johansson_effect`:
+
+* An empty hand moves anywhere: moveToPosN -> onPosN, moveToTarget -> onTarget (nothing is
+  touched without the bar), moveToBar -> onBar (the grasp site).
+* Carrying the bar, a move goes only to a neighbour on `BAR_PATH` (either way); any other move
+  would swing the bar through the obstacle (or the switch), so the controller refuses it: the
+  arm stays where it is ('blocked'). moveToBar carrying takes the bar back to its place on the
+  support, onSupport, reachable only from Pos6. The first move off onBar lifts the bar
+  ('lifted'); reaching onTarget with the bar touches the switch with its tip ('touched',
+  targetTouched), reachable only from Pos3 (or Pos4).
+* graspBar: onBar with an empty hand -> graspingBar ('grasped'); anywhere else no effect.
+* releaseBar, when grasping: onSupport -> handEmpty, and with the target touched the task is
+  done ('replaced', reward 0, terminal); untouched, 'released' (the bar lies on the support,
+  grasp it again at onBar). onBar -> 'released' where it lay. Anywhere else (in the air) the bar
+  falls ('dropped'): the world puts it back on the support, like pick & place's new object.
+* noAction: nothing.
+An action that changes nothing (a move to where the hand is, a refused move, a grasp away from
+the bar, a release with an empty hand) takes noAction's time (`johansson_stays_put`), as in pick
+& place. The landmark each action depends on (the fixation targets g, b, o, t, s of Sec. 5) is
+`johansson_landmarks`; `LANDMARKS` gives their ids and letters.
+
 Durations (Sec. 3.1): each action's completion time k_a is drawn from its Gaussian
 (mean, sd) in the robot description, clipped below at `robot.min_duration`; noAction
-is exactly its mean (0.01 s). A Johansson task (Sec. 5.1: 10 arm positions x grasp x
-target, 11 actions, every moveToX timed as moveToObject) is another `TaskSMDP` whose
-`duration_of` maps its actions onto the description's timing entries.
+is exactly its mean (0.01 s). The Johansson SMDP's `duration_of` maps its actions onto the
+description's timing entries: every moveToX as moveToObject (2.65, 0.56) s (Sec. 5.1),
+graspBar as graspObject, releaseBar as releaseObject.
 """
 from __future__ import annotations
 
@@ -190,3 +218,136 @@ def stays_put(arm_position: str, hand_status: str, objects_on_table: bool, actio
     w = PickPlaceWorld(arm_position, hand_status, int(objects_on_table))
     new, event = pickplace_effect(w, action)
     return new == w and event is None
+
+
+# -- Johansson's task (Sec. 5.1) ------------------------------------------------------------
+
+POSITIONS = ("onTable", "onBar", "onTarget", "onPos1", "onPos2", "onPos3", "onPos4", "onPos5", "onPos6", "onSupport")
+JOHANSSON_ACTIONS = ("moveToBar", "moveToTarget", "moveToPos1", "moveToPos2", "moveToPos3", "moveToPos4",
+                     "moveToPos5", "moveToPos6", "graspBar", "releaseBar", "noAction")
+JOHANSSON = TaskSMDP(
+    name="johansson",
+    variables=(
+        ("armPosition", POSITIONS),
+        ("handStatus", ("graspingBar", "handEmpty")),
+        ("targetStatus", ("targetTouched", "targetUntouched")),
+    ),
+    actions=JOHANSSON_ACTIONS,
+    # Sec. 5.1: "the times used for each action are those defined in Section 3.1, where all
+    # moveToX actions have a mean and standard deviation of (2.65, 0.56)"
+    duration_of={**{a: "moveToObject" for a in JOHANSSON_ACTIONS if a.startswith("moveTo")},
+                 "graspBar": "graspObject", "releaseBar": "releaseObject", "noAction": "noAction"},
+)
+JOHANSSON_START = ("onTable", "handEmpty", "targetUntouched")
+
+# The bar's path around the obstacle (our reading of Fig. 7b; docs/choices.md "Johansson's task"):
+# a chain in the vertical plane, support -> over the obstacle -> target -> over it again -> support.
+BAR_PATH = ("onBar", "onPos1", "onPos2", "onPos3", "onTarget", "onPos4", "onPos5", "onPos6", "onSupport")
+_NEIGHBOURS = {p: {BAR_PATH[j] for j in (i - 1, i + 1) if 0 <= j < len(BAR_PATH)} for i, p in enumerate(BAR_PATH)}
+
+# The landmarks of Sec. 5 (the fixation targets): id -> letter of the fixation sequence (Sec. 5.2).
+LANDMARKS = {"grasp_site": "g", "bar_tip": "b", "obstacle": "o", "target": "t", "support": "s"}
+
+TASKS["johansson"] = JOHANSSON
+
+
+@dataclass(frozen=True)
+class JohanssonWorld:
+    """The arm's world under full observability: the discrete state of Sec. 5.1 is all there is."""
+
+    armPosition: str
+    handStatus: str
+    targetStatus: str
+
+    def discrete(self) -> tuple[str, str, str]:
+        return (self.armPosition, self.handStatus, self.targetStatus)
+
+
+def _move_goal(action: str, world: JohanssonWorld) -> str:
+    """Where a move takes the hand: moveToPosN -> onPosN, moveToTarget -> onTarget; moveToBar -> the
+    bar's place on the support: onBar with an empty hand, onSupport when it brings the bar back."""
+    if action == "moveToTarget":
+        return "onTarget"
+    if action == "moveToBar":
+        return "onSupport" if world.handStatus == "graspingBar" else "onBar"
+    return "on" + action[len("moveTo"):]
+
+
+def johansson_effect(world: JohanssonWorld, action: str) -> tuple[JohanssonWorld, str | None]:
+    """The Johansson transition (module docstring): the new world and an event.
+
+    Events: 'grasped', 'lifted' (the bar leaves the support), 'touched' (the bar's tip on the
+    target switch), 'replaced' (the bar released on the support with the target touched: the
+    task is done), 'released' (let go on the support, target untouched), 'dropped' (let go away
+    from the support), 'blocked' (a move with the bar that is not along `BAR_PATH`), or None.
+    """
+    arm, hand, target = world.armPosition, world.handStatus, world.targetStatus
+    event = None
+    if action.startswith("moveTo"):
+        goal = _move_goal(action, world)
+        if goal == arm:
+            pass                                              # already there: nothing moves
+        elif hand == "handEmpty":
+            arm = goal                                        # the empty hand goes anywhere
+        elif goal in _NEIGHBOURS.get(arm, ()):
+            if arm == "onBar":
+                event = "lifted"
+            arm = goal
+            if goal == "onTarget" and target == "targetUntouched":
+                target, event = "targetTouched", "touched"
+        else:
+            event = "blocked"                                 # the bar would hit the obstacle: refused
+    elif action == "graspBar":
+        if arm == "onBar" and hand == "handEmpty":
+            hand, event = "graspingBar", "grasped"
+    elif action == "releaseBar":
+        if hand == "graspingBar":
+            hand = "handEmpty"
+            if arm == "onSupport":
+                event = "replaced" if target == "targetTouched" else "released"
+            elif arm == "onBar":
+                event = "released"                            # put down where it was picked up
+            else:
+                # let go in the air: the bar falls; the world puts it back at its start (as pick &
+                # place makes a new object appear), the target stays as it is
+                event = "dropped"
+    elif action != "noAction":
+        raise ValueError(f"johansson: unknown action {action!r}; actions are {JOHANSSON_ACTIONS}")
+    return JohanssonWorld(arm, hand, target), event
+
+
+def johansson_stays_put(world: JohanssonWorld, action: str) -> bool:
+    """Whether an action changes nothing (a move to where the hand is, a refused move, a grasp
+    away from the bar, a release with an empty hand): it takes noAction's time, as in pick & place."""
+    if action == "noAction":
+        return False
+    new, event = johansson_effect(world, action)
+    return new == world and event in (None, "blocked")
+
+
+def johansson_landmarks(state, action: str) -> tuple[str, ...]:
+    """The landmarks (ids of `LANDMARKS`) an action in a state depends on, first the one it is
+    directed at; () for one that needs none. `state` is (armPosition, handStatus, targetStatus).
+
+    moveToBar: the grasp site (empty hand) or the support (bringing the bar back). graspBar: the
+    grasp site. moveToPos1, the lift: the bar's tip, which must clear the support. moveToPos2..6:
+    the obstacle (the via-points are placed around it). moveToTarget: the target, and the bar's
+    tip when it carries the bar (the tip touches the switch). releaseBar: the support surface.
+    """
+    arm, hand, _ = tuple(state)
+    carrying = hand == "graspingBar"
+    if action == "moveToBar":
+        return ("support",) if carrying else ("grasp_site",)
+    if action == "graspBar":
+        return ("grasp_site",)
+    if action == "moveToPos1":
+        return ("bar_tip",) if carrying else ("obstacle",)
+    if action.startswith("moveToPos"):
+        return ("obstacle",)
+    if action == "moveToTarget":
+        return ("target", "bar_tip") if carrying else ("target",)
+    if action == "releaseBar":
+        return ("support",)
+    if action == "noAction":
+        return ()
+    raise ValueError(f"johansson: unknown action {action!r}; actions are {JOHANSSON_ACTIONS}")
