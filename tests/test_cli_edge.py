@@ -98,6 +98,8 @@ CASES = [
     ("learn qtable --episodes 0", "episodes", ""),
     ("learn qtable --episodes 100000000", "episodes", ""),
     ("learn qtable --task juggling", "task", ""),
+    ("learn qtable --task bogus", "choose one of: pickplace, johansson", ""),
+    ("learn qtable --task johansson --rule uniform-start", "one learning-episode rule", ""),
     ("learn qtable --seed -1", "seed", FOUND),
     ("learn qtable --out {dir}/no/such/q.json", "does not exist", FOUND),
     ("learn om --out {dir}", "directory", FOUND),

@@ -281,6 +281,8 @@ def johansson_effect(world: JohanssonWorld, action: str) -> tuple[JohanssonWorld
     task is done), 'released' (let go on the support, target untouched), 'dropped' (let go away
     from the support), 'blocked' (a move with the bar that is not along `BAR_PATH`), or None.
     """
+    if action not in JOHANSSON_ACTIONS:
+        raise ValueError(f"johansson: unknown action {action!r}; actions are {JOHANSSON_ACTIONS}")
     arm, hand, target = world.armPosition, world.handStatus, world.targetStatus
     event = None
     if action.startswith("moveTo"):
@@ -311,8 +313,6 @@ def johansson_effect(world: JohanssonWorld, action: str) -> tuple[JohanssonWorld
                 # let go in the air: the bar falls; the world puts it back at its start (as pick &
                 # place makes a new object appear), the target stays as it is
                 event = "dropped"
-    elif action != "noAction":
-        raise ValueError(f"johansson: unknown action {action!r}; actions are {JOHANSSON_ACTIONS}")
     return JohanssonWorld(arm, hand, target), event
 
 
