@@ -1,7 +1,8 @@
 """Manipulation tasks as semi-Markov decision processes (Sec. 3.1, 5.1).
 
 Owns the discrete state spaces, the action sets, the action durations and the
-pick & place transition semantics under full observability. A `TaskSMDP` is a factorised
+transition semantics of pick & place and of Johansson's task under full observability,
+and which landmark each Johansson action depends on. A `TaskSMDP` is a factorised
 state space (named state variables, each with named values) plus named actions; a state
 index is the row-major position of its values (the first variable varies slowest).
 
