@@ -8,10 +8,15 @@ STAMP := $(VENV)/.installed
 
 setup: $(STAMP)
 
-$(STAMP): pyproject.toml
+# Every package at the version deploy/requirements.lock pins (the container image installs the same
+# lock), without resolving again: sapien's own requirement would pull in opencv-python, which
+# shadows opencv-python-headless in the same cv2/ folder. tests/test_docker.py checks the lock
+# covers pyproject's requirements; `deploy/build.sh --relock` rewrites it from this venv.
+$(STAMP): pyproject.toml deploy/requirements.lock
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[test]'
+	$(BIN)/python -m pip install -q --no-deps -r deploy/requirements.lock
+	$(BIN)/python -m pip install -q --no-deps -e .
 	touch $(STAMP)
 
 run: setup
