@@ -183,9 +183,14 @@ def test_cli_trial_takes_the_papers_belief_range(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("strategy", ["roundrobin", "rug"])     # rug: the gaze also waits for arm commands
-def test_zenoh_processes_give_the_same_trial_as_one_process(strategy):
-    cfg = TrialConfig(strategy=strategy, seed=7, duration_s=120)
+@pytest.mark.parametrize("strategy, extra", [
+    ("roundrobin", {}), ("rug", {}),                     # rug: the gaze also waits for arm commands
+    ("rug", {"fov": (25.0, 20.0), "visual_search": "on"}),   # visual search fixations (Sec. 4.3)
+    ("oracle", {}),                                      # ground truth in the events, oracle trials only
+    ("ru", {"arm_decisions": "on_action_end", "current_value": "cached"}),   # the switches' other readings
+])
+def test_zenoh_processes_give_the_same_trial_as_one_process(strategy, extra):
+    cfg = TrialConfig(strategy=strategy, seed=7, duration_s=120, **extra)
     a = run_local(cfg)
     b = run_zenoh(cfg)
     assert b.transport == "zenoh" and b.summary["status"] == "completed", b.summary
