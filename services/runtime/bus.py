@@ -1,19 +1,22 @@
-"""Two buses with one interface: `LocalBus` (all services in one process) and `ZenohBus`.
+"""Two buses with one declared interface, `Bus`: `LocalBus` (all services in one process) and `ZenohBus`.
 
 A bus moves bytes between keys. `subscribe(key, callback)` with callback(key, payload);
-`publish(key, payload)`. The local bus queues messages and delivers them in order when
-`drain()` runs; the Zenoh bus delivers either into a queue that the owning process's main
-loop drains, or (`direct=True`) on the Zenoh thread that received the message, under a lock:
-either way every service handles one message at a time.
+`publish(key, payload)`; `declare_queryable(key, handler)` and `query(key, parameters)`;
+`pump(timeout)` runs one pending message on the caller's thread. The local bus queues messages
+and delivers them in order when `pump` or `drain()` runs; the Zenoh bus delivers either into a
+queue that the owning process's main loop pumps, or (`direct=True`) on the Zenoh thread that
+received the message, under a lock: either way every service handles one message at a time.
+Both match keys with Zenoh's own key-expression semantics (`zenoh.KeyExpr`), so a subscription
+that Zenoh would never deliver (`gazelab/**` on a key with an `@` chunk) does not match locally
+either (docs/architecture.md, 'Protocol').
 """
 from __future__ import annotations
 
 import os
 import queue
-import re
 import threading
 from collections import defaultdict, deque
-from typing import Callable
+from typing import Callable, Protocol, runtime_checkable
 
 Callback = Callable[[str, bytes], None]
 
@@ -25,32 +28,53 @@ Callback = Callable[[str, bytes], None]
 WORKER_RUNTIME = "(rx: (worker_threads: 1))"
 
 
-def _pattern(key_expr: str) -> re.Pattern:
-    """A Zenoh key expression as a regex: `**` any chunks, `*` one chunk, `$*` part of a chunk."""
-    out = []
-    for chunk in key_expr.split("/"):
-        if chunk == "**":
-            out.append(r"(?:[^/]+(?:/[^/]+)*)?")
-        elif chunk == "*":
-            out.append(r"[^/]+")
-        else:
-            out.append("[^/]*".join(re.escape(p) for p in chunk.split("$*")))
-    return re.compile("/".join(out).replace("/(?:[^/]+(?:/[^/]+)*)?", "(?:/[^/]+)*") + r"\Z")
+@runtime_checkable
+class Bus(Protocol):
+    """What every service, the collector and the orchestrator may use of a bus."""
+
+    def subscribe(self, key: str, callback: Callback): ...          # -> a handle for unsubscribe
+
+    def unsubscribe(self, handle) -> None: ...
+
+    def publish(self, key: str, payload: bytes) -> None: ...
+
+    def declare_queryable(self, key: str, handler: Callable[[dict], bytes]): ...   # -> a handle
+
+    def query(self, key: str, parameters: dict, timeout: float = 5.0) -> bytes: ...
+
+    def pump(self, timeout: float) -> bool: ...     # run one pending message; False if none came
+
+    def forget_publishers(self, prefix: str) -> None: ...   # a trial is over: drop its publishers
+
+
+def key_matches(sub: str, key: str) -> bool:
+    """Whether Zenoh delivers a sample published on `key` to a subscription on `sub`.
+
+    Zenoh's own rule (`zenoh.KeyExpr.intersects`): `*` is one chunk, `**` any number, `$*` part of
+    a chunk, and no wildcard matches a chunk that begins with `@`. Raises zenoh.ZError on a key
+    expression Zenoh would refuse."""
+    import zenoh
+
+    return zenoh.KeyExpr(sub).intersects(zenoh.KeyExpr(key))
 
 
 class LocalBus:
-    """In-process bus: FIFO delivery, Zenoh-style key expressions, no threads."""
+    """In-process bus: FIFO delivery, Zenoh's key expressions, no threads."""
 
     def __init__(self):
+        import zenoh
+
+        self._key_expr = zenoh.KeyExpr
         self._subs: dict[str, list[Callback]] = defaultdict(list)
         self._queue: deque[tuple[str, bytes]] = deque()
         self._queryables: dict[str, Callable[[dict], bytes]] = {}
-        self._patterns: dict[str, re.Pattern] = {}
+        self._exprs: dict[str, object] = {}         # subscribed expression -> its zenoh.KeyExpr
         self._routes: dict[str, list[str]] = {}     # published key -> subscribed expressions matching it
 
     def subscribe(self, key: str, callback: Callback):
+        expr = self._exprs.get(key) or self._key_expr(key)   # an invalid expression fails here, as in Zenoh
         self._subs[key].append(callback)
-        self._patterns[key] = _pattern(key)
+        self._exprs[key] = expr
         self._routes.clear()
         return (key, callback)
 
@@ -76,17 +100,31 @@ class LocalBus:
             raise LookupError(f"no queryable on {key}")
         return self._queryables[key](dict(parameters))
 
+    def forget_publishers(self, prefix: str):
+        """Nothing to forget: the local bus declares no publishers."""
+
+    def _deliver(self, key: str, payload: bytes):
+        route = self._routes.get(key)
+        if route is None:
+            ke = self._key_expr(key)
+            route = self._routes[key] = [k for k, e in self._exprs.items() if e.intersects(ke)]
+        for expr in route:
+            for cb in list(self._subs.get(expr, ())):
+                cb(key, payload)
+
+    def pump(self, timeout: float = 0.0) -> bool:
+        """Deliver one queued message; False if none is queued (nothing else can bring one, so
+        this never waits: `timeout` is there for the interface)."""
+        if not self._queue:
+            return False
+        self._deliver(*self._queue.popleft())
+        return True
+
     def drain(self, stop: Callable[[], bool] = lambda: False) -> int:
         """Deliver queued messages (and those they cause) until none are left or stop() is true."""
         n = 0
         while self._queue and not stop():
-            key, payload = self._queue.popleft()
-            route = self._routes.get(key)
-            if route is None:
-                route = self._routes[key] = [k for k, p in self._patterns.items() if p.match(key)]
-            for expr in route:
-                for cb in list(self._subs.get(expr, ())):
-                    cb(key, payload)
+            self._deliver(*self._queue.popleft())
             n += 1
         return n
 
