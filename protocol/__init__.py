@@ -1,4 +1,4 @@
-"""The wire contract of gazelab: key expressions, message schemas, codec (DESIGN 2.1).
+"""The wire contract of gazelab: key expressions, message schemas, codec (docs/architecture.md, 'Protocol').
 
 This package is the only place a key or a field is spelled. `PROTOCOL.md` beside it documents
 the same for someone writing a robot driver in another language.

@@ -1,4 +1,4 @@
-"""msgpack codec with numpy arrays as an extension type (DESIGN 2.1).
+"""msgpack codec with numpy arrays as an extension type (docs/architecture.md, 'Protocol').
 
 Ext type 1 carries an array as msgpack([dtype str, shape list, raw bytes]); only plain numeric
 dtypes are allowed, so a payload can never make the decoder build arbitrary objects.

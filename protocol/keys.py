@@ -1,4 +1,4 @@
-"""Key expressions (DESIGN 2.1): gazelab/<trial>/<service>/<topic>.
+"""Key expressions (docs/architecture.md, 'Protocol'): gazelab/<trial>/<service>/<topic>.
 
 One trial's traffic lives under its own prefix, so it never reaches another trial's services.
 """
@@ -100,7 +100,7 @@ def errors(t: str) -> str:          # any service -> orchestrator: a rejected me
     return f"{trial(t)}/@errors"
 
 
-# -- workers (long-lived processes, DESIGN 2.6) ----------------------------------------------
+# -- workers (long-lived processes, docs/architecture.md, 'Scale') -----------------
 def worker_token(kind: str, worker_id: str) -> str:   # liveliness token of a worker process
     return f"{ROOT}/@workers/{_check(kind)}/{_check(worker_id)}"
 

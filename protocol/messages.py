@@ -1,4 +1,4 @@
-"""Message schemas and their validation (DESIGN 2.1; documented in PROTOCOL.md).
+"""Message schemas and their validation (docs/architecture.md, 'Protocol'; documented in PROTOCOL.md).
 
 Every payload is a map with `v` (the schema version) and `type`. `validate(msg, expected_type)`
 checks a decoded map against its schema and raises `InvalidMessage` saying what was wrong;

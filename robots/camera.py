@@ -1,4 +1,6 @@
-"""The pan-tilt head's pinhole camera: pointing, projection and back-projection (DESIGN 2.3).
+"""The pan-tilt head's pinhole camera: pointing, projection and back-projection.
+
+docs/architecture.md, 'Robots'.
 
 Owns the one camera geometry that the simulator uses to make detections and perception uses
 to back-project them (Sec. 3.4.1). Robot frame, metres, degrees. The optical centre is the

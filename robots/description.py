@@ -1,4 +1,4 @@
-"""The robot description: geometry, head and camera, reach regions, timings (DESIGN 2.3).
+"""The robot description: geometry, head and camera, reach regions, timings (docs/architecture.md, 'Robots').
 
 Loaded from TOML into frozen dataclasses and validated here, at the edge, so the rest of the
 code can trust it. Units: metres, degrees, seconds; robot frame (x forward, y left, z up,

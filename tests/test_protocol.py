@@ -1,4 +1,4 @@
-"""Codec round trip and rejection of malformed payloads (DESIGN 2.1)."""
+"""Codec round trip and rejection of malformed payloads (docs/architecture.md, 'Protocol')."""
 import msgpack
 import numpy as np
 import pytest

@@ -1,4 +1,6 @@
-"""Perception (DESIGN 2, Sec. 3.4.1): detections -> noisy triangulated observations, and the OM.
+"""Perception (Sec. 3.4.1): detections -> noisy triangulated observations, and the OM.
+
+Its place among the services: docs/architecture.md, 'Processes'.
 
 `triangulation.perceive` turns one camera frame's detections into observations omega;
 `observation_model` holds the learnt OM p(omega | g) used by the visual memory and the gaze

@@ -72,7 +72,7 @@ class Service:
                 self.fail(f"{type(e).__name__}: {e}", detail=traceback.format_exc(limit=-6))
         return dispatch
 
-    # -- 'at least seq N' work (DESIGN 2.2) ---------------------------------------------
+    # -- 'at least seq N' work (docs/architecture.md, 'Time') ---------------------------------------------
     def expect(self, seq: int):
         """Queue the work of event `seq`; it runs, in seq order, once `ready(seq)` holds."""
         bisect.insort(self._pending, seq)
@@ -104,7 +104,9 @@ class Service:
 
 
 class SeqBuffer:
-    """Messages keyed by sequence number, for 'at least seq N' reads (DESIGN 2.2), within a window.
+    """Messages keyed by sequence number, for 'at least seq N' reads within a window.
+
+    (docs/architecture.md, 'Time'.)
 
     The receiver expects seqs in [floor, floor + keep): `put` refuses any other seq, and a second
     message for a seq it holds, and says why (the caller rejects it); nothing put is ever pushed
