@@ -1,4 +1,4 @@
-"""The simulated robot's driver: the discrete-event clock of DESIGN 2.2 around the SAPIEN world.
+"""The simulated robot's driver: the discrete-event clock (docs/architecture.md, 'Time') around the SAPIEN world.
 
 It pops the next event (an arm action ends, a fixation ends, an object is due to appear),
 steps physics up to it, publishes it, and advances only when every answer the event calls for

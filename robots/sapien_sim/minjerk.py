@@ -1,4 +1,4 @@
-"""Minimum-jerk hand paths through waypoints (the simulated arms' motion, DESIGN 2.3).
+"""Minimum-jerk hand paths through waypoints (the simulated arms' motion, docs/architecture.md, 'Robots').
 
 Between consecutive waypoints the hand follows the minimum-jerk profile of Flash & Hogan,
 s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5 (tau = normalised time in the segment), so it starts

@@ -1,4 +1,4 @@
-"""The simulated robot's physical world in SAPIEN 3 (DESIGN 2.3; paper Sec. 1.2, 3.1).
+"""The simulated robot's physical world in SAPIEN 3 (docs/architecture.md, 'Robots'; paper Sec. 1.2, 3.1).
 
 Owns the physics scene (CPU PhysX, collision shapes only, so no GPU or renderer is needed):
 a static table whose top is z = 0, two static open containers (bottom plate + four walls),

@@ -16,7 +16,7 @@ Episode rules (`RULES`), measured with gamma = 0.9/s, alpha = 0.2, 20 000 episod
   reward 0 only for the n-th placement. 0/4 seeds pick (same stall; even holding an
   object at the container, it keeps moving rather than release).
 * "per-arm-split": (a) with each of the n objects on this arm's side with prob. 1/2
-  (DESIGN: objects spawn on one arm's side). 0/4 seeds pick.
+  (docs/architecture.md, 'Robots': objects spawn on one arm's side). 0/4 seeds pick.
 * "sequential-clear" (c, the default): as (b), but every placement that leaves the table
   empty, i.e. puts all objects that have appeared into containers, earns 0, not -1; the
   episode ends with the n-th placement. 24/24 runs (seeds 0-7 x epsilon 0.05/0.1/0.2)
