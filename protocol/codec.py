@@ -10,6 +10,8 @@ import math
 import msgpack
 import numpy as np
 
+from protocol.messages import show
+
 NDARRAY_EXT = 1
 _ALLOWED = {s: np.dtype(s) for s in ("<f8", "<f4", "<i8", "<i4", "<u8", "<u4", "|u1", "|i1", "|b1", "<i2", "<u2")}
 
@@ -38,9 +40,9 @@ def _ext_hook(code, data):
         raise DecodeError(f"malformed array extension: {e}") from None
     dt = _ALLOWED.get(dtype) if isinstance(dtype, str) else None
     if dt is None:
-        raise DecodeError(f"array dtype {dtype!r} not allowed")
+        raise DecodeError(f"array dtype {show(dtype)} not allowed")
     if not (isinstance(shape, list) and all(isinstance(s, int) and s >= 0 for s in shape)):
-        raise DecodeError(f"bad array shape {shape!r}")
+        raise DecodeError(f"bad array shape {show(shape)}")
     if not isinstance(raw, bytes):
         raise DecodeError(f"array data must be bytes, got {type(raw).__name__}")
     if math.prod(shape) * dt.itemsize != len(raw):

@@ -7,6 +7,7 @@ services call it on every receipt, count and report what fails, and go on.
 from __future__ import annotations
 
 import math
+import reprlib
 from typing import Any, Callable
 
 import numpy as np
@@ -38,6 +39,17 @@ def _path(p) -> str:
     return f"{_path(parent)}[{k}]" if isinstance(k, int) else f"{_path(parent)}.{k}"
 
 
+_SHOW = reprlib.Repr()
+_SHOW.maxstring = _SHOW.maxother = 60
+
+
+def show(x) -> str:
+    """A bounded repr for error messages: a 64 MB field must not make a 256 MB report."""
+    if isinstance(x, (bytes, bytearray)) and len(x) > 60:     # reprlib would repr it whole first
+        return f"{x[:60]!r}..."
+    return _SHOW.repr(x)
+
+
 def _fail(path, why: str):
     raise InvalidMessage(f"{_path(path)}: {why}")
 
@@ -54,7 +66,7 @@ def integer(lo: int | None = 0) -> Check:
 def number(lo: float | None = None) -> Check:
     def check(x, p):
         if not isinstance(x, (int, float)) or isinstance(x, bool) or not math.isfinite(x):
-            _fail(p, f"expected a finite number, got {x!r}")
+            _fail(p, f"expected a finite number, got {show(x)}")
         if lo is not None and x < lo:
             _fail(p, f"must be >= {lo}, got {x}")
     return check
@@ -65,13 +77,13 @@ def text(choices: tuple[str, ...] | None = None) -> Check:
         if not isinstance(x, str):
             _fail(p, f"expected a string, got {type(x).__name__}")
         if choices is not None and x not in choices:
-            _fail(p, f"{x!r} is not one of {', '.join(choices)}")
+            _fail(p, f"{show(x)} is not one of {', '.join(choices)}")
     return check
 
 
 def boolean(x, p):
     if not isinstance(x, bool):
-        _fail(p, f"expected true/false, got {x!r}")
+        _fail(p, f"expected true/false, got {show(x)}")
 
 
 def optional(inner: Check) -> Check:
@@ -128,8 +140,9 @@ def mapping(fields: dict[str, Check], extra: bool = False) -> Check:
                 _fail((p, k), "missing")
             c(x[k], (p, k))
         if not extra and not x.keys() <= allowed:
-            unknown = set(x) - allowed
-            _fail(p, f"unknown field(s) {', '.join(sorted(map(str, unknown)))}")
+            unknown = sorted(map(str, set(x) - allowed))
+            more = f" and {len(unknown) - 5} more" if len(unknown) > 5 else ""
+            _fail(p, f"unknown field(s) {', '.join(map(show, unknown[:5]))}{more}")
     return check
 
 
@@ -211,11 +224,12 @@ def validate(msg: Any, expected: str | tuple[str, ...]) -> dict:
     if not isinstance(msg, dict):
         raise InvalidMessage(f"payload must be a map, got {type(msg).__name__}")
     v = msg.get("v")
-    if v != SCHEMA_VERSION:
-        raise InvalidMessage(f"schema version {v!r} not supported (this build speaks v{SCHEMA_VERSION})")
+    # type first: an array compared with == gives an array, whose truth value raises ValueError
+    if not isinstance(v, int) or isinstance(v, bool) or v != SCHEMA_VERSION:
+        raise InvalidMessage(f"schema version {show(v)} not supported (this build speaks v{SCHEMA_VERSION})")
     typ = msg.get("type")
     allowed = (expected,) if isinstance(expected, str) else expected
-    if typ not in allowed:
-        raise InvalidMessage(f"message type {typ!r} where {' or '.join(allowed)} was expected")
+    if not isinstance(typ, str) or typ not in allowed:
+        raise InvalidMessage(f"message type {show(typ)} where {' or '.join(allowed)} was expected")
     SCHEMAS[typ](msg, typ)
     return msg

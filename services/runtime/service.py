@@ -94,6 +94,8 @@ class Service:
 
     def reject(self, why: str):
         self.rejected += 1
+        if len(why) > 2000:         # the report must stay small whatever the input was
+            why = why[:2000] + "..."
         self.send(keys.errors(self.trial), "error", service=self.name, error=why, fatal=False, count=self.rejected)
 
     def fail(self, why: str, detail: str = ""):
