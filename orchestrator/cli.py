@@ -151,8 +151,14 @@ def build_parser() -> Parser:
     rs = sub.add_parser("results", formatter_class=_fmt, help="query or export the results store",
                         description="List, show, query (read-only SQL) or export (CSV/Parquet) stored trials. The "
                                     "store is opened read-only, so this is safe while a sweep writes.")
-    rs.add_argument("action", choices=("list", "show", "query", "export"), help="list | show ID | query SQL | export")
-    rs.add_argument("arg", nargs="?", default=None, help="trial id (show) or SQL (query)")
+    rs.add_argument("action", choices=("list", "show", "query", "export", "serve", "fetch"),
+                    help="list | show ID | query SQL | export | serve (answer gazelab/@results/** on a router) | fetch KEY")
+    rs.add_argument("arg", nargs="?", default=None, help="trial id (show), SQL (query) or a gazelab/@results/ key (fetch)")
+    rs.add_argument("--connect", type=endpoint, default="tcp/127.0.0.1:7447", help="serve/fetch: router endpoint")
+    rs.add_argument("--secrets", default=DEFAULT_SECRETS, help="serve/fetch: folder of the router's secrets; logs in "
+                    "with orchestrator.cred, the one login allowed these keys (docs/security.md)")
+    rs.add_argument("--insecure", action="store_true", help="serve/fetch: a router that asks no credentials")
+    rs.add_argument("--timeout", type=ranged(float, 0.1, 600), default=5.0, help="fetch: seconds to wait for the reply")
     rs.add_argument("--db", default="results.db", help="SQLite results store")
     rs.add_argument("--format", choices=("csv", "parquet"), default="csv", help="export: file format")
     rs.add_argument("--events", action="store_true", help="export: also the event logs, to OUT's stem + .events")

@@ -179,11 +179,34 @@ def cmd_learn(args) -> int:
     return 0
 
 
+def _results_over_zenoh(args) -> int:
+    """`results serve`: answer gazelab/@results/** from --db; `results fetch KEY`: print the JSON reply
+    (exit 1 if it is an error reply, or none came)."""
+    from orchestrator import results_server
+    from orchestrator.security import client_auth
+    from protocol import keys
+
+    if args.action == "fetch" and not (args.arg or "").startswith(keys.RESULTS + "/"):
+        raise ConfigError(f"results fetch needs a key under {keys.RESULTS}/, e.g. {keys.results_trial('ID')}")
+    auth = None if args.insecure else client_auth(os.path.expanduser(args.secrets), "orchestrator")
+    if args.action == "serve":
+        return results_server.serve(args.db, args.connect, auth=auth)
+    try:
+        reply = results_server.fetch(args.arg, args.connect, auth=auth, timeout=args.timeout)
+    except (TimeoutError, ValueError) as e:
+        print(f"gazelab results fetch: {e}", file=sys.stderr)
+        return 1
+    print(json.dumps(reply, indent=2, sort_keys=True))
+    return 0 if reply["ok"] else 1
+
+
 def cmd_results(args) -> int:
     import sqlite3
 
     from orchestrator.store import open_readonly
 
+    if args.action in ("serve", "fetch"):
+        return _results_over_zenoh(args)
     if args.action == "export":
         if not args.out:
             raise ConfigError("results export needs --out FILE (e.g. --out trials.csv)")

@@ -18,11 +18,14 @@ import secrets
 import stat
 from pathlib import Path
 
+from protocol import keys
+
 USERS = ("orchestrator", "sim", "perception", "memory", "arm", "gaze")
 DICTIONARY = "users.txt"
 T = "gazelab/*"                    # any trial
 ASSIGN = "gazelab/@workers/{kind}/*/assign"
 TOKEN = "gazelab/@workers/{kind}/*"
+RESULTS = keys.results_all()
 
 
 class SecurityError(RuntimeError):
@@ -130,7 +133,12 @@ def acl() -> dict:
                           ["gazelab/@workers/**"]),
                      rule("orchestrator-sees", ["liveliness_token", "reply"], ["egress"], ["gazelab/@workers/**"]),
                      rule("orchestrator-asks-memory", ["query"], ["ingress"], [f"{T}/memory/query"]),
-                     rule("orchestrator-hears-memory", ["reply"], ["egress"], [f"{T}/memory/query"])]
+                     rule("orchestrator-hears-memory", ["reply"], ["egress"], [f"{T}/memory/query"]),
+                     # the results server (`gazelab results serve`) and whoever fetches from it
+                     # (`gazelab results fetch`) both log in as the orchestrator: no other login
+                     # may declare, ask or hear gazelab/@results/** (docs/security.md)
+                     rule("orchestrator-results", ["declare_queryable", "query", "reply"], ["ingress", "egress"],
+                          [RESULTS])]
         else:
             mine += [rule(f"{u}-errors", ["put"], ["ingress"], [f"{T}/@errors"]),
                      rule(f"{u}-assigned", ["declare_subscriber"], ["ingress"], [ASSIGN.format(kind=u)]),

@@ -116,3 +116,38 @@ def worker_assign(kind: str, worker_id: str) -> str:  # orchestrator -> worker: 
 def parse_worker_token(key: str) -> tuple[str, str]:
     parts = str(key).split("/")
     return parts[2], parts[3]
+
+
+# -- results (orchestrator/results_server.py: answered from the results store) ---------------
+RESULTS = f"{ROOT}/@results"
+
+
+def results_all() -> str:                 # the results server's queryable
+    return f"{RESULTS}/**"
+
+
+def results_trial(trial_id: str) -> str:  # a trial's summary
+    return f"{RESULTS}/trial/{_check(trial_id)}"
+
+
+def results_sweep(name: str) -> str:      # a sweep's trials: id, strategy, settings, status, placed
+    return f"{RESULTS}/sweep/{_check(name)}"
+
+
+def results_sweep_summary(name: str) -> str:   # per experiment, strategy and value: n, mean placed
+    return f"{results_sweep(name)}/summary"
+
+
+def parse_results_key(key: str) -> tuple[str, str]:
+    """('trial', id) | ('sweep', name) | ('summary', name); ValueError saying why for any other key."""
+    parts = str(key).split("/")
+    if parts[:2] == [ROOT, "@results"]:
+        rest = parts[2:]
+        if len(rest) == 2 and rest[0] == "trial":
+            return "trial", _check(rest[1])
+        if len(rest) == 2 and rest[0] == "sweep":
+            return "sweep", _check(rest[1])
+        if len(rest) == 3 and rest[0] == "sweep" and rest[2] == "summary":
+            return "summary", _check(rest[1])
+    raise ValueError(f"{key!r} is not a results key: ask {RESULTS}/trial/<id>, {RESULTS}/sweep/<name> "
+                     f"or {RESULTS}/sweep/<name>/summary")

@@ -211,6 +211,8 @@ SCHEMAS: dict[str, Check] = {
     "gaze_command": mapping({**_HEAD, "seq": integer(), "target": vector(3), "landmark": optional(text()),
                              "strategy": text(), "decision": optional(DECISION), "search": optional(boolean)}),
     "error": mapping({**_HEAD, "service": text(), "error": text(), "fatal": boolean, "count": integer()}),
+    # results server -> whoever asked gazelab/@results/...: the answer, or why there is none
+    "results": mapping({**_HEAD, "key": text(), "ok": boolean, "result": optional(anymap), "error": optional(text())}),
 }
 
 

@@ -55,6 +55,7 @@ VALID = {
                          decision={"arms": {"left": {"landmark": "obj-1", "score": 0.5}, "right": None},
                                    "allocated": "left", "search": False}, search=False),
     "error": make("error", service="sim", error="x", fatal=False, count=1),
+    "results": make("results", key="gazelab/@results/trial/t1", ok=True, result={"trial_id": "t1"}, error=None),
 }
 TYPES = sorted(VALID)
 
