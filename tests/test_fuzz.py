@@ -197,6 +197,7 @@ def _ext(dtype, shape, raw):
 
 LYING_ARRAYS = [
     _ext("<f8", [2**40, 2**20], b"\0" * 16),         # claims 8 PB
+    _ext("<f8", [10**7, 2], b"\0" * 16),             # claims 160 MB: allocating it first would show in the peak
     _ext("<f8", [2**62, 2**62], b""),                 # product overflows int64
     _ext("<f8", [0] * 100, b""),                      # more axes than numpy allows
     _ext("<f8", [10, 2], b"\0" * 8),                  # too short
