@@ -64,6 +64,12 @@ def _fmt(prog):
     return argparse.ArgumentDefaultsHelpFormatter(prog, max_help_position=32)
 
 
+def _selection_args(p):
+    """--db and --sweep of the verbs that read stored trials (report, analyze)."""
+    p.add_argument("--db", default="results.db", help="SQLite results store (opened read-only)")
+    p.add_argument("--sweep", default=None, help="only this sweep's trials (None: every stored trial)")
+
+
 def build_parser() -> Parser:
     p = Parser(prog="gazelab", formatter_class=_fmt,
                description="Gaze control for manipulation (Nunez-Varela & Wyatt 2013): run trials of a simulated "
@@ -169,16 +175,14 @@ def build_parser() -> Parser:
                         description="Write report.html (self-contained) and report.md with PNG figures: per experiment "
                                     "the Fig. 4b/5b/6b panels, means and 95% CIs, the two-way ANOVA, RUG's t-tests, "
                                     "the mechanism figures and the verdicts on the paper's claims (Sec. 4).")
-    rp.add_argument("--db", default="results.db", help="SQLite results store (opened read-only)")
-    rp.add_argument("--sweep", default=None, help="only this sweep's trials (None: every stored trial)")
+    _selection_args(rp)
     rp.add_argument("--out", required=True, help="folder for report.html, report.md and the figures")
 
     an = sub.add_parser("analyze", formatter_class=_fmt, help="mechanism figures of stored trials, per strategy",
                         description="For stored trials grouped by strategy: fresh looks at reach/grasp targets, "
                                     "P(success), real success rates, idle arm time, fixations on containers and repeated, "
                                     "gaze allocation between arms.")
-    an.add_argument("--db", default="results.db", help="SQLite results store (opened read-only)")
-    an.add_argument("--sweep", default=None, help="only this sweep's trials (None: every stored trial)")
+    _selection_args(an)
     an.add_argument("--where", default=None, help="an SQL condition on table trials, e.g. \"threshold_cm = 1.0\"")
     an.add_argument("--json", action="store_true", help="print the figures as JSON")
     return p

@@ -138,15 +138,25 @@ def open_store(path: str | Path, write: bool = True, timeout: float | None = Non
     if not path.parent.exists():
         raise StoreError(f"--db {path}: folder {path.parent} does not exist")
     _not_sqlite(path)
-    con = None
-    try:
-        con = sqlite3.connect(str(path), timeout=BUSY_TIMEOUT_S if timeout is None else timeout)
+
+    def prepare(con):
         version, cols = _recognise(con, path)
         con.execute("PRAGMA journal_mode=WAL")
         con.execute("PRAGMA synchronous=NORMAL")
         con.executescript(SCHEMA)
         if version < SCHEMA_VERSION or not {c for c, _ in ADDED_COLUMNS} <= cols:
             _migrate(con, cols)
+    return _connect(path, str(path), {}, BUSY_TIMEOUT_S if timeout is None else timeout, prepare,
+                    "for writing", "; check the path and its permissions")
+
+
+def _connect(path, target: str, kw: dict, timeout: float, prepare, what: str, hint: str = "") -> sqlite3.Connection:
+    """sqlite3.connect(target), then prepare(con); any failure closes the connection and becomes a
+    StoreError that names the file."""
+    con = None
+    try:
+        con = sqlite3.connect(target, timeout=timeout, **kw)
+        prepare(con)
     except StoreError:
         if con is not None:
             con.close()
@@ -154,7 +164,7 @@ def open_store(path: str | Path, write: bool = True, timeout: float | None = Non
     except sqlite3.Error as e:
         if con is not None:
             con.close()
-        raise StoreError(f"--db {path} cannot be opened for writing ({e}); check the path and its permissions") from None
+        raise StoreError(f"--db {path} cannot be opened {what} ({e}){hint}") from None
     return con
 
 
@@ -167,19 +177,11 @@ def open_readonly(path: str | Path) -> sqlite3.Connection:
     if path.is_dir():
         raise StoreError(f"--db {path} is a directory; give a file path such as results.db")
     _not_sqlite(path)
-    con = None
-    try:
-        con = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True, timeout=BUSY_TIMEOUT_S)
+
+    def prepare(con):
         _recognise(con, path)
         con.execute("PRAGMA query_only=ON")
-    except StoreError:
-        con.close()
-        raise
-    except sqlite3.Error as e:
-        if con is not None:
-            con.close()
-        raise StoreError(f"--db {path} cannot be opened for reading ({e})") from None
-    return con
+    return _connect(path, f"{path.resolve().as_uri()}?mode=ro", {"uri": True}, BUSY_TIMEOUT_S, prepare, "for reading")
 
 
 def check_writable(path: str | Path):
