@@ -20,7 +20,7 @@ def parse_settings(items) -> dict:
         if not sep or name not in fields:
             raise ConfigError(f"--set {item!r}: expected FIELD=VALUE with FIELD one of: "
                               f"{', '.join(sorted(f for f in fields if f not in ('fov', 'seed', 'strategy', 'task')))}")
-        kind = type(getattr(TrialConfig(), name))
+        kind = type(fields[name].default)
         try:
             out[name] = value if kind is str else (kind(float(value)) if kind is int else kind(value))
         except ValueError:

@@ -88,12 +88,16 @@ EXPERIMENTS = {
 # the five strategies of the paper (no oracle: it has no gaze to ablate).
 ABLATION_CONDITIONS = {"threshold_cm": [1.0, 0.5], "noise": [1.0, 2.0]}
 PAPER_STRATEGIES = tuple(s for s in STRATEGIES if s != "oracle")
-EXPERIMENTS["ablation-defaults"] = Experiment("ablation-defaults", dict(ABLATION_CONDITIONS), {"fov": (60.0, 40.0)},
-                                              PAPER_STRATEGIES)
-for _field, (_default, *_alternatives) in SWITCHES.items():
-    for _alt in _alternatives:
-        EXPERIMENTS[f"ablation-{_field}={_alt}"] = Experiment(
-            f"ablation-{_field}={_alt}", dict(ABLATION_CONDITIONS), {"fov": (60.0, 40.0), _field: _alt}, PAPER_STRATEGIES)
+
+
+def _ablation() -> dict[str, Experiment]:
+    """ablation-defaults, then ablation-FIELD=VALUE for every alternative of every switch."""
+    readings = {"defaults": {}} | {f"{f}={alt}": {f: alt} for f, (_, *alts) in SWITCHES.items() for alt in alts}
+    return {f"ablation-{name}": Experiment(f"ablation-{name}", dict(ABLATION_CONDITIONS), {"fov": (60.0, 40.0), **over},
+                                           PAPER_STRATEGIES) for name, over in readings.items()}
+
+
+EXPERIMENTS.update(_ablation())
 NAMED = {"sensitivity": ("sensitivity",), "noise": ("noise",), "fov": ("fov",), "paper": ("sensitivity", "noise", "fov"),
          "quick": ("quick",), "ablation": tuple(e for e in EXPERIMENTS if e.startswith("ablation-"))}
 ABLATION_TRIALS = 10

@@ -113,8 +113,6 @@ class TrialConfig:
         _in("imagined_observations", self.imagined_observations, 1, 1000, integer=True)
         if not isinstance(self.experiment, str) or len(self.experiment) > 200:
             raise ConfigError("experiment must be a name of at most 200 characters")
-        if self.range_mode not in ("support_plane", "belief"):
-            raise ConfigError(f"range_mode must be support_plane or belief, got {self.range_mode!r}")
         # -- ranges: every number finite and within what the trial can serve (README "Using it") --
         _in("--seed", self.seed, 0, SEED_END, integer=True, hi_open=True)
         _in("--threshold", self.threshold_cm, 0, MAX_THRESHOLD_CM, lo_open=True, unit=" cm")

@@ -70,6 +70,28 @@ def _mean_xy(particles: np.ndarray) -> np.ndarray:
     return np.asarray(particles, dtype=float).reshape(-1, 2).mean(axis=0)
 
 
+def available_actions(has_objects: bool, has_container: bool, has_grasp: bool) -> set[str]:
+    """The actions Eq. (2) can evaluate now: those that need no landmark, and those whose landmark
+    is in memory (an object to reach, the arm's container, an object under the hand to grasp)."""
+    out = set(ALWAYS_SUCCEED)
+    if has_objects:
+        out.add("moveToObject")
+    if has_container:
+        out.add("moveToContainer")
+    if has_grasp:
+        out.add("graspObject")
+    return out
+
+
+def greedy(values: Mapping[str, float], actions) -> str:
+    """The action of the highest value; noAction wins exact ties (it is the do-nothing action),
+    other ties go to the action listed first in `actions`."""
+    top = max(values[a] for a in actions)
+    if "noAction" in values and values["noAction"] == top:
+        return "noAction"
+    return next(a for a in actions if values[a] == top)
+
+
 def action_values(q: Mapping[str, float], p_objects=None, p_container=None, p_grasp=None):
     """Eq. (2) for every action of one state, given the success probability of each landmark action.
 
@@ -82,8 +104,8 @@ def action_values(q: Mapping[str, float], p_objects=None, p_container=None, p_gr
     available actions.
     """
     has_obj = p_objects is not None and np.shape(p_objects)[-1] > 0
-    avail = [a for a in q if a in ALWAYS_SUCCEED or (a == "moveToObject" and has_obj)
-             or (a == "moveToContainer" and p_container is not None) or (a == "graspObject" and p_grasp is not None)]
+    can = available_actions(has_obj, p_container is not None, p_grasp is not None)
+    avail = [a for a in q if a in can]
     ranked = sorted((q[a] for a in avail), reverse=True)
     q_second = ranked[1] if len(ranked) > 1 else ranked[0]
     shape = np.shape(p_objects)[:-1] if has_obj else np.shape(p_container if p_container is not None else
@@ -153,9 +175,5 @@ def select_action(qtable: QTable, state, objects: Mapping[str, np.ndarray], cont
         success["graspObject"], landmarks["graspObject"] = p_grasp, grasp_target
         targets["graspObject"] = tuple(hxy.tolist())
 
-    top = max(values.values())
-    if "noAction" in values and values["noAction"] == top:
-        action = "noAction"
-    else:
-        action = next(a for a in actions if values[a] == top)
+    action = greedy(values, actions)
     return Selection(action, landmarks[action], targets[action], values, success, landmarks)

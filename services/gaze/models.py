@@ -93,9 +93,9 @@ class ArmValue:
         self.threshold = threshold
         self.objects = list(view.objects)
         if p_now is None:
-            p_now = {i: float(success_probability(clouds[i], pf.mean(clouds[i]),
-                                                  container_radius if i == view.container else threshold))
-                     for i in (*self.objects, *([view.container] if view.container else []))}
+            ids = [*self.objects, *([view.container] if view.container else [])]
+            p_now = success_now(ids, np.stack([clouds[i] for i in ids]) if ids else np.zeros((0, 1, 2)),
+                                np.array([container_radius if i == view.container else threshold for i in ids]))
         self.p_obj = np.array([p_now[i] for i in self.objects])                              # (n,)
         self.p_cont = None if view.container is None else p_now[view.container]
         self.grasps = view.grasp_target is not None and view.hand_xy is not None
@@ -176,6 +176,14 @@ class Imagined:
         return Imagined(self.x[k:k + 1], self.y[k:k + 1], None if self.weights is None else self.weights[k:k + 1])
 
 
+def success_now(ids: list[str], clouds: np.ndarray, radius: np.ndarray) -> dict[str, float]:
+    """Each landmark's Eq. (2) success probability at its own cloud's mean, all at once:
+    ids (L,), clouds (L, J, 2), radius (L,) in metres (the threshold, or a container's)."""
+    if not ids:
+        return {}
+    return dict(zip(ids, success_probability(clouds, pf.mean(clouds), radius[:, None]).tolist()))
+
+
 def cached_value(cmd: dict | None) -> float | None:
     """Eq. (7)'s max_a V_ms^a as the arm computed it at its last selection (Eq. 2), if it sent one."""
     if not cmd or not cmd.get("values"):
@@ -222,11 +230,11 @@ class LookAhead(Strategy):
             out[i] = pf.diffuse(self.rng, cloud, self.forget_sd * np.sqrt(extra)) if extra > 0 else cloud
         return out
 
-    def imagine(self, inp: GazeInput, clouds: dict[str, np.ndarray]) -> tuple[list[str], Imagined]:
-        """Each landmark's posterior after each of O imagined observations: ids, Imagined (L, O)."""
-        ids = list(clouds)
+    def imagine(self, inp: GazeInput, ids: list[str], clouds: np.ndarray) -> Imagined:
+        """Each landmark's posterior after each of O imagined observations, from the clouds
+        (L, J, 2) of landmarks `ids`: Imagined (L, O)."""
         # float32, as the particles travel: the batch (L, O, J, 2) is the gaze's hot path
-        prior = np.stack([clouds[i] for i in ids]).astype(np.float32)                     # (L, J, 2)
+        prior = clouds.astype(np.float32)                                                 # (L, J, 2)
         L, J = prior.shape[:2]
         O = self.n_obs
         head = np.asarray(self.robot.head.position)
@@ -238,9 +246,15 @@ class LookAhead(Strategy):
         loglik = self.om.log_likelihood(omega, prior[:, None], ob_bins, self.noise)       # (L, O, J)
         x, y = np.ascontiguousarray(prior[:, None, :, 0]), np.ascontiguousarray(prior[:, None, :, 1])  # (L, 1, J)
         if self.weighted:
-            return ids, Imagined(x, y, pf.normalised_weights(loglik))
+            return Imagined(x, y, pf.normalised_weights(loglik))
         _, cov = self.om.density(bins[:, None], self.noise)                                # (L, 1, 2, 2)
-        return ids, Imagined(*pf.update_xy(self.rng, x, y, loglik, cov * self.jitter_scale))
+        return Imagined(*pf.update_xy(self.rng, x, y, loglik, cov * self.jitter_scale))
+
+    def clouds_stacked(self, inp: GazeInput) -> tuple[list[str], dict[str, np.ndarray], np.ndarray]:
+        """`clouds_then` by id and stacked (L, J, 2), in memory order."""
+        clouds = self.clouds_then(inp)
+        ids = list(clouds)
+        return ids, clouds, np.stack([clouds[i] for i in ids])
 
     def views(self, inp: GazeInput) -> list[ArmView]:
         means = {i: pf.mean(p) for i, p in inp.landmarks.items()}
@@ -266,9 +280,8 @@ class Unc(LookAhead):
     def choose(self, inp):
         if not inp.landmarks:
             return Choice(None)
-        clouds = self.clouds_then(inp)
-        ids, post = self.imagine(inp, clouds)
-        prior = np.stack([clouds[i] for i in ids])
+        ids, _, prior = self.clouds_stacked(inp)
+        post = self.imagine(inp, ids, prior)
         reduction = pf.spread(prior) - post.spread().mean(axis=1)                         # (L,)  Eq. (3)
         candidates = {}
         for v in self.views(inp):
@@ -290,12 +303,11 @@ class RU(LookAhead):
     def choose(self, inp):
         if not inp.landmarks:
             return Choice(None)
-        clouds = self.clouds_then(inp)
-        ids, post = self.imagine(inp, clouds)
+        ids, clouds, stacked = self.clouds_stacked(inp)
+        post = self.imagine(inp, ids, stacked)
         radius = np.array([self.container_radius if inp.kinds[i] == "container" else self.threshold for i in ids])
         p_new = post.within(post.mean(), radius[:, None])                                 # (L, O), both arms'
-        stacked = np.stack([clouds[i] for i in ids])                                      # (L, J, 2)
-        p_now = dict(zip(ids, success_probability(stacked, pf.mean(stacked), radius[:, None]).tolist()))
+        p_now = success_now(ids, stacked, radius)
         candidates = {}
         for v in self.views(inp):
             av = ArmValue(self.qtable, v, self.threshold, self.container_radius, clouds, p_now)

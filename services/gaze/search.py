@@ -38,7 +38,7 @@ import numpy as np
 
 from protocol.messages import ARMS
 from robots.camera import look_at, project
-from services.arm.qmdp import ALWAYS_SUCCEED
+from services.arm.qmdp import available_actions as qmdp_available, greedy
 from services.gaze.models import arm_view
 from services.gaze.strategies import Choice, GazeInput, Strategy, fixation_point
 from services.memory import particle_filter as pf
@@ -144,13 +144,11 @@ def default_search_model() -> SearchModel:
 # -- Eq. (9) -----------------------------------------------------------------------------------
 
 def current_action(q_s: np.ndarray, actions, available) -> int:
-    """argmax over the available actions of Q(s, a), noAction winning exact ties (as Q-MDP's
-    selection breaks them): what the arm does now."""
-    idx = [k for k, a in enumerate(actions) if a in available]
-    best = max(q_s[k] for k in idx)
-    if "noAction" in available and q_s[list(actions).index("noAction")] == best:
-        return list(actions).index("noAction")
-    return next(k for k in idx if q_s[k] == best)
+    """argmax over the available actions of Q(s, a), ties broken as Q-MDP's selection breaks them
+    (`qmdp.greedy`): what the arm does now."""
+    actions = list(actions)
+    return actions.index(greedy({a: q_s[k] for k, a in enumerate(actions) if a in available},
+                                [a for a in actions if a in available]))
 
 
 def gain(p_new: float, p_see: float, q_s, q_s_new, actions, available_now, available_after) -> float:
@@ -173,16 +171,9 @@ def state_with_objects(state: tuple[str, str, str]) -> tuple[str, str, str]:
 
 
 def available_actions(view) -> set[str]:
-    """The actions Q-MDP can evaluate for an arm now (`qmdp.select_action`'s rule): those that
-    need no landmark, and those whose landmark is in memory."""
-    out = set(ALWAYS_SUCCEED)
-    if view.objects:
-        out.add("moveToObject")
-    if view.container is not None:
-        out.add("moveToContainer")
-    if view.grasp_target is not None and view.hand_xy is not None:
-        out.add("graspObject")
-    return out
+    """The actions Q-MDP can evaluate for an arm as the gaze plans for it (`qmdp.available_actions`)."""
+    return qmdp_available(bool(view.objects), view.container is not None,
+                          view.grasp_target is not None and view.hand_xy is not None)
 
 
 @dataclass(frozen=True)

@@ -76,8 +76,7 @@ def resample(rng: np.random.Generator, particles: np.ndarray, weights: np.ndarra
     axes may be 1 where the weights' are not (one prior, many imagined observations): they
     broadcast, so the prior is never copied per observation.
     """
-    src = resample_indices(rng, weights, particles.shape[:-2])
-    return particles.reshape(-1, particles.shape[-1])[src].reshape(*weights.shape, particles.shape[-1])
+    return _repeat_drawn(particles, resample_counts(rng, weights), weights.shape)
 
 
 def resample_counts(rng: np.random.Generator, weights: np.ndarray) -> np.ndarray:
@@ -96,28 +95,12 @@ def resample_counts(rng: np.random.Generator, weights: np.ndarray) -> np.ndarray
     return np.diff(upto, axis=1, prepend=0)
 
 
-def resample_indices(rng: np.random.Generator, weights: np.ndarray, particle_lead: tuple[int, ...]) -> np.ndarray:
-    """`resample`'s draw as flat indices into particles of leading shape `particle_lead` (which
-    broadcasts to the weights' leading shape): (rows, J)."""
-    lead = weights.shape[:-1]
-    j = weights.shape[-1]
-    counts = resample_counts(rng, weights)
-    rows = counts.shape[0]
-    # each row's particles: its own block of the (possibly broadcast) particle array
-    blocks = np.broadcast_to(np.arange(int(np.prod(particle_lead)), dtype=np.int32).reshape(particle_lead), lead)
-    base = np.arange(j, dtype=np.int32)[None, :] + (blocks.reshape(rows) * j)[:, None]      # (rows, J) flat
-    return np.repeat(base.ravel(), counts.ravel()).reshape(rows, j)
-
-
-def jitter(rng: np.random.Generator, particles: np.ndarray, cov: np.ndarray) -> np.ndarray:
-    """Add N(0, cov) to every particle; cov (..., 2, 2) broadcast over the particle axis."""
-    chol = np.linalg.cholesky(cov + 1e-12 * np.eye(2)).astype(particles.dtype)   # (..., 2, 2) lower
-    z = rng.standard_normal(particles.shape, dtype=particles.dtype)        # (..., J, 2); float32 for the gaze
-    l00, l10, l11 = (chol[..., i, j][..., None] for i, j in ((0, 0), (1, 0), (1, 1)))
-    out = particles.copy()
-    out[..., 0] += l00 * z[..., 0]
-    out[..., 1] += l10 * z[..., 0] + l11 * z[..., 1]
-    return out
+def _repeat_drawn(v: np.ndarray, counts: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """Each row's values (the last axis of `shape`; v broadcast to it, with any trailing axes of
+    its own) repeated as often as `resample_counts` drew them, in order: the resampled rows."""
+    tail = v.shape[len(shape):]
+    rows = np.broadcast_to(v, (*shape, *tail)).reshape(-1, *tail)
+    return np.repeat(rows, counts.ravel(), axis=0).reshape(*shape, *tail)
 
 
 def update(rng: np.random.Generator, particles: np.ndarray, log_likelihood: np.ndarray,
@@ -138,10 +121,8 @@ def update_xy(rng: np.random.Generator, x: np.ndarray, y: np.ndarray, log_likeli
     contiguous memory. Returns the posterior's (x, y), of the likelihood's shape."""
     w = np.exp(log_likelihood - np.max(log_likelihood, axis=-1, keepdims=True))    # ∝ p(ω|g^j), not normalised
     shape = w.shape
-    counts = resample_counts(rng, w).ravel()
-    # each particle repeated as often as it is drawn, in order: the resampled set of its row
-    xr = np.repeat(np.broadcast_to(x, shape).reshape(-1), counts).reshape(shape)
-    yr = np.repeat(np.broadcast_to(y, shape).reshape(-1), counts).reshape(shape)
+    counts = resample_counts(rng, w)
+    xr, yr = _repeat_drawn(x, counts, shape), _repeat_drawn(y, counts, shape)
     chol = np.linalg.cholesky(jitter_cov + 1e-12 * np.eye(2)).astype(xr.dtype)    # (..., 2, 2) lower
     z = normal_pair(rng, shape, xr.dtype.type)                                    # float32 for the gaze
     l00, l10, l11 = (chol[..., i, j][..., None] for i, j in ((0, 0), (1, 0), (1, 1)))
