@@ -92,6 +92,10 @@ def build_parser() -> Parser:
                         "the distance to its belief mean (Sec. 3.4.1's wording; see docs/choices.md)")
     t.add_argument("--visual-search", choices=("on", "off"), default="off",
                    help="the visual-search perceptual action of Sec. 4.3 (Eq. 9): look for objects not yet in memory")
+    t.add_argument("--frames", choices=("detections", "images"), default="detections",
+                   help="what the camera sends: detections, the landmarks' pixel centroids projected by the "
+                        "simulator; images, RGB pictures SAPIEN renders on the CPU, in which perception finds the "
+                        "landmarks with OpenCV (needs Vulkan: deploy/install-lavapipe.sh)")
     t.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="any other trial setting, e.g. --set arm_decisions=on_action_end --set current_value=cached "
                         "(the readings of the paper kept as switches: docs/choices.md, 'Switches'); repeatable")

@@ -32,7 +32,7 @@ def _config(args, **over) -> TrialConfig:
     kw = dict(task=args.task, strategy=args.strategy, threshold_cm=args.threshold, noise=args.noise,
               fov=parse_fov(args.fov), seed=args.seed, duration_s=args.duration,
               range_mode=getattr(args, "range_mode", "support_plane"),
-              visual_search=getattr(args, "visual_search", "off"))
+              visual_search=getattr(args, "visual_search", "off"), frames=getattr(args, "frames", "detections"))
     return TrialConfig(**{**kw, **parse_settings(getattr(args, "set", None)), **over})
 
 

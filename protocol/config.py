@@ -30,6 +30,9 @@ SWITCHES = {
     "learning_rule": ("sequential-clear", "uniform-start"),
 }
 VISUAL_SEARCH = ("on", "off")
+# what the camera sends at a fixation's end (docs/architecture.md, "Frames"): the landmarks' pixel
+# centroids as the simulator projects them, or RGB images that perception segments itself
+FRAMES = ("detections", "images")
 FOV_CHOICES_HINT = "e.g. 60x40, 50x35, 40x30, 35x25, 25x20"
 
 
@@ -99,6 +102,7 @@ class TrialConfig:
     imagined_observations: int = 10         # O, imagined observations per perceptual action (Sec. 3.5.1)
     response_timeout_s: float = 20.0   # wall seconds the sim waits for any answer before failing the trial
     robot: str = ""                    # a shipped robot description's name; "" = gazebot (robots/gazebot.toml)
+    frames: str = "detections"         # the camera's frames: detections (pixel centroids) | images (RGB, rendered)
 
     def __post_init__(self):
         if self.task not in TASKS:
@@ -107,6 +111,8 @@ class TrialConfig:
             raise ConfigError(f"unknown strategy {self.strategy!r}; choose one of: {', '.join(STRATEGIES)}")
         if self.visual_search not in VISUAL_SEARCH:
             raise ConfigError(f"--visual-search must be on or off, got {self.visual_search!r}")
+        if self.frames not in FRAMES:
+            raise ConfigError(f"--frames must be one of {', '.join(FRAMES)}, got {self.frames!r}")
         for name, allowed in SWITCHES.items():
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"{name} must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")

@@ -169,10 +169,25 @@ CANDIDATE = mapping({"landmark": text(), "score": number()})
 DECISION = mapping({"arms": mapping({a: optional(CANDIDATE) for a in ARMS}), "allocated": optional(text(ARMS)),
                     "search": optional(boolean)})
 
+def binary(max_len: int) -> Check:
+    def check(x, p):
+        if not isinstance(x, bytes):
+            _fail(p, f"expected bytes, got {type(x).__name__}")
+        if len(x) > max_len:
+            _fail(p, f"{len(x)} bytes, more than {max_len}")
+    return check
+
+
+# an image frame's picture: lossless PNG of (height, width, 3) uint8 RGB (docs/architecture.md, 'Frames')
+IMAGE = mapping({"encoding": text(("png",)), "width": integer(1), "height": integer(1), "data": binary(16 << 20)})
+# which landmark wears which hue (degrees) in an image frame
+LEGEND_ENTRY = mapping({"landmark": text(), "kind": text(KINDS), "hue": number(0.0)})
 # the camera frame of a fixation's end: the head's odometry, the commanded fixation point and
-# the landmarks in view as pixel centroids
+# either the landmarks in view as pixel centroids (detection frames) or the picture and its
+# legend (image frames, `--frames images`)
 CAMERA = mapping({"pan": number(), "tilt": number(), "fixation": vector(3), "fov": vector(2),
-                  "detections": listof(DETECTION)})
+                  "detections": optional(listof(DETECTION)), "image": optional(IMAGE),
+                  "legend": optional(listof(LEGEND_ENTRY))})
 EVENT_FIELDS = {"seq": integer(), "t": number(0.0), "kind": text(("start", "frame", "arm", "end")),
                 "acting": listof(text(ARMS), 2), "arm_results": listof(ARM_RESULT, 2),
                 "world": listof(WORLD_EVENT), "frame": boolean,

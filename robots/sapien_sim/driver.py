@@ -37,6 +37,7 @@ class SimService(Service):
     def __init__(self, *a, **kw):
         super().__init__(*a, **kw)
         self.world: World | None = None
+        self.renderer = None                            # image frames: the world's visual twin (render.py)
         self.seq = -1
         self.t = 0.0
         self.awaiting: set[str] = set()
@@ -250,7 +251,21 @@ class SimService(Service):
         self.log("gaze", "fixation", {"landmark": fx["landmark"], "target": fx["target"],
                                       "seen": [d["landmark"] for d in dets],
                                       **({"search": True} if fx.get("search") else {})})
-        return {"pan": fx["pan"], "tilt": fx["tilt"], "fixation": fx["target"], "fov": list(fov), "detections": dets}
+        head = {"pan": fx["pan"], "tilt": fx["tilt"], "fixation": fx["target"], "fov": list(fov)}
+        if self.config.frames == "images":
+            # the picture instead of the projections (the log's "seen" stays the projection's:
+            # what was in view, whatever perception makes of it)
+            return {**head, **self.picture(fx["pan"], fx["tilt"], fov)}
+        return {**head, "detections": dets}
+
+    def picture(self, pan: float, tilt: float, fov) -> dict:
+        """An image frame's fields: the world rendered by SAPIEN (PNG) and its colour legend."""
+        from robots.sapien_sim.render import Renderer     # only image trials load the renderer
+        from services.perception.detect import encode
+        if self.renderer is None:
+            self.renderer = Renderer(self.robot)
+        rgb, legend = self.renderer.frame(self.world, pan, tilt, fov)
+        return {"image": encode(rgb), "legend": legend}
 
     # -- end ------------------------------------------------------------------------------
     def check_timeout(self) -> bool:

@@ -196,6 +196,12 @@ class World:
         """Ids of the objects still in the world (held ones included)."""
         return list(self._objects)
 
+    def object_poses(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """Every object's pose (centre xyz, wxyz quaternion), held ones included: what a camera
+        sees (robots/sapien_sim/render.py). Reads the physics state, changes nothing."""
+        return {oid: (np.asarray(o.entity.pose.p, dtype=float), np.asarray(o.entity.pose.q, dtype=float))
+                for oid, o in self._objects.items()}
+
     def _pos(self, oid: str) -> np.ndarray:
         return np.asarray(self._objects[oid].entity.pose.p, dtype=float)
 

@@ -14,6 +14,7 @@ import numpy as np
 from protocol import keys
 from protocol.messages import EVENT_FIELDS
 from services.memory import particle_filter as pf
+from services.perception import detect
 from services.perception.triangulation import PerceptionParams, perceive
 from services.runtime.service import SeqBuffer, Service
 
@@ -66,7 +67,7 @@ class PerceptionService(Service):
         self.beliefs.advance(seq)            # the next frame (> seq) reads beliefs >= seq
         frame = ev["camera"]
         means = {b["id"]: pf.mean(b["particles"]) for b in prior["landmarks"]}
-        dets = [(d["landmark"], d["kind"], d["u"], d["v"]) for d in frame["detections"]]
+        dets = self.detections(frame)
         obs = perceive(self.robot, self.params, frame["pan"], frame["tilt"], np.asarray(frame["fixation"]),
                        dets, means, self.rng, fov=tuple(frame["fov"]), known=self.seen)
         self.seen.update(o.landmark for o in obs)
@@ -75,3 +76,17 @@ class PerceptionService(Service):
                   fixation=list(frame["fixation"]), observations=[
                       {"landmark": o.landmark, "kind": o.kind, "omega": [float(v) for v in o.omega],
                        "geometry": [float(v) for v in o.geometry], "new": bool(o.new)} for o in obs])
+
+    def detections(self, frame: dict) -> list[tuple[str, str, float, float]]:
+        """(landmark, kind, u, v) of the landmarks in a frame: a detection frame's own, or those
+        OpenCV finds in an image frame's picture (services/perception/detect.py). A picture that
+        cannot be decoded is counted as rejected and sees nothing, so the trial goes on."""
+        if frame.get("image") is None:
+            return [(d["landmark"], d["kind"], d["u"], d["v"]) for d in frame.get("detections") or ()]
+        try:
+            rgb = detect.decode(frame["image"])
+        except detect.ImageError as e:
+            self.reject(f"image frame: {e}")
+            return []
+        return [(b.landmark, b.kind, b.u, b.v) for b in detect.detect(
+            self.robot, rgb, frame.get("legend") or [], frame["pan"], frame["tilt"], tuple(frame["fov"]))]
