@@ -23,7 +23,7 @@ import numpy as np
 
 from protocol import keys
 from protocol.messages import ARMS
-from robots.camera import look_at, project
+from robots.camera import look_at
 from robots.sapien_sim.world import World
 from services.runtime.service import Service
 
@@ -77,7 +77,8 @@ class SimService(Service):
 
     def start(self):
         self.started_wall = time.perf_counter()
-        self.world = World(self.robot, self.config.threshold_m, self.config.rng("sim.world"), self.config.container_reach)
+        self.world = World(self.robot, self.config.threshold_m, self.config.rng("sim.world"), self.config.container_reach,
+                           fov=tuple(self.config.fov))
         for _ in range(self.config.initial_objects):
             self.spawn()
         x, y = self.robot.head.home_fixation
@@ -135,6 +136,7 @@ class SimService(Service):
         pan, tilt = look_at(np.asarray(self.robot.head.position), np.asarray(target, dtype=float))
         pan = float(np.clip(pan, *self.robot.head.pan_limits))
         tilt = float(np.clip(tilt, *self.robot.head.tilt_limits))
+        self.world.move_head(pan, tilt)
         return {"landmark": landmark, "target": [float(v) for v in target], "pan": pan, "tilt": tilt}
 
     # -- the clock ------------------------------------------------------------------------
@@ -237,20 +239,13 @@ class SimService(Service):
     def camera_frame(self) -> dict:
         """The frame the camera takes as the fixation ends: the landmarks in view."""
         fx = self.fixation
-        cam = self.robot.camera
-        fov = tuple(self.config.fov)
-        lms = self.world.landmarks()
-        dets = []
-        if lms:
-            pts = np.array([p for _, _, p in lms], dtype=float)
-            uv, vis = project(np.asarray(self.robot.head.position), fx["pan"], fx["tilt"], pts,
-                              cam.width, cam.height, fov)
-            dets = [{"landmark": lid, "kind": kind, "u": float(uv[i, 0]), "v": float(uv[i, 1])}
-                    for i, (lid, kind, _) in enumerate(lms) if vis[i]]
+        frame = self.world.frame()
+        dets = frame["detections"]
         self.log("gaze", "fixation", {"landmark": fx["landmark"], "target": fx["target"],
                                       "seen": [d["landmark"] for d in dets],
                                       **({"search": True} if fx.get("search") else {})})
-        return {"pan": fx["pan"], "tilt": fx["tilt"], "fixation": fx["target"], "fov": list(fov), "detections": dets}
+        return {"pan": frame["pan"], "tilt": frame["tilt"], "fixation": fx["target"], "fov": frame["fov"],
+                "detections": dets}
 
     # -- end ------------------------------------------------------------------------------
     def check_timeout(self) -> bool:

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from robots.camera import project
 from robots.description import ACTIONS, Robot
 
 warnings.filterwarnings("ignore", message="Failed to find system libvulkan")
@@ -73,10 +74,14 @@ class _Object:
 
 
 class World:
-    """The table-top world of one trial; see the module docstring."""
+    """The table-top world of one trial; see the module docstring. It implements the robot
+    interface (`robots.interface.SimulatedRobot`)."""
 
-    def __init__(self, robot: Robot, threshold_m: float, rng: np.random.Generator, container_reach: str = "threshold"):
+    def __init__(self, robot: Robot, threshold_m: float, rng: np.random.Generator, container_reach: str = "threshold",
+                 fov: tuple[float, float] | None = None):
         self.robot = robot
+        self.fov = tuple(float(v) for v in (robot.camera.fov if fov is None else fov))   # the trial's zoom
+        self.head = (0.0, 0.0)      # pan, tilt (degrees): where move_head last pointed the camera
         self.threshold = max(float(threshold_m), robot.hand.threshold_floor)   # Sec. 3.1: floor 0.5 cm
         self.container_reach = container_reach    # "physics": a move over the container's footprint arrives
         self.rng = rng
@@ -227,6 +232,27 @@ class World:
 
     def arm_position(self, arm: str) -> str:
         return self.arms[arm].arm_position
+
+    # ---- the head and its camera (robots/interface.py) ----------------------------------------
+
+    def move_head(self, pan: float, tilt: float) -> None:
+        """Point the camera; the simulated head gets there exactly (its saccade takes the
+        description's gaze.saccade seconds of trial time, which the runtime schedules)."""
+        self.head = (float(pan), float(tilt))
+
+    def frame(self) -> dict:
+        """The detection camera: every landmark on the table whose true centre projects into the
+        image at the head's pose, as a pixel centroid (robots/camera.py's pinhole model)."""
+        pan, tilt = self.head
+        cam = self.robot.camera
+        lms = self.landmarks()
+        dets = []
+        if lms:
+            pts = np.array([p for _, _, p in lms], dtype=float)
+            uv, vis = project(np.asarray(self.robot.head.position), pan, tilt, pts, cam.width, cam.height, self.fov)
+            dets = [{"landmark": lid, "kind": kind, "u": float(uv[i, 0]), "v": float(uv[i, 1])}
+                    for i, (lid, kind, _) in enumerate(lms) if vis[i]]
+        return {"pan": pan, "tilt": tilt, "fov": list(self.fov), "detections": dets}
 
     # ---- actions -----------------------------------------------------------------------------
 
