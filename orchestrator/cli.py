@@ -70,6 +70,12 @@ def _selection_args(p):
     p.add_argument("--sweep", default=None, help="only this sweep's trials (None: every stored trial)")
 
 
+def _pool_args(p):
+    p.add_argument("--retries", type=ranged(int, 0, 100), default=2,
+                   help="zenoh: times a trial lost to its workers (a worker killed, frozen past its lease, cut "
+                        "off) is run again on others; each loss is stored in table attempts")
+
+
 def build_parser() -> Parser:
     p = Parser(prog="gazelab", formatter_class=_fmt,
                description="Gaze control for manipulation (Nunez-Varela & Wyatt 2013): run trials of a simulated "
@@ -110,22 +116,51 @@ def build_parser() -> Parser:
     s.add_argument("name", nargs="?", default="quick", help="sensitivity | noise | fov | paper | quick | ablation | FILE.toml")
     s.add_argument("--trials", type=ranged(int, 1, 10_000), default=argparse.SUPPRESS, help="trials per strategy and value (default 15; quick 3)")
     s.add_argument("--duration", type=float, default=argparse.SUPPRESS, help="simulated seconds per trial (default 300, Sec. 1.2)")
-    s.add_argument("--workers", type=ranged(int, 1, 256), default=argparse.SUPPRESS, help="trials run at once (default: one per core)")
+    s.add_argument("--workers", type=ranged(int, 1, 256), default=argparse.SUPPRESS,
+                   help="trials run at once (default: one per core; with --router: as many as the pool has workers for)")
     s.add_argument("--transport", choices=("local", "zenoh"), default="local",
-                   help="local: each trial's services in its worker process; zenoh: each trial on its own cluster")
+                   help="local: each trial's services in one worker process; zenoh: each service its own process, "
+                        "the trials formed from a pool of workers (its own on loopback, or --router's)")
     s.add_argument("--db", default="results.db", help="SQLite results store")
     s.add_argument("--resume", action="store_true",
                    help="finish a sweep already in the store: run only its trials not stored yet")
     s.add_argument("--seed-base", type=SEED, default=argparse.SUPPRESS, help="trial i of every cell has seed SEED_BASE + i (default 1)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
+    _pool_args(s)
+    s.add_argument("--router", type=endpoint, default=None,
+                   help="zenoh: use the workers joined to this router (`gazelab serve KIND --connect ENDPOINT`) instead "
+                        "of a local pool; waits while no full set of six is idle")
+    s.add_argument("--secrets", default=DEFAULT_SECRETS, help="with --router: folder of the router's secrets; the sweep "
+                   "logs in with orchestrator.cred (docs/security.md)")
+    s.add_argument("--insecure", action="store_true", help="with --router: a router that asks no credentials")
+
+    u = sub.add_parser("up", formatter_class=_fmt, help="router, local worker pool and sweeps on this machine",
+                       description="The embedded default on one machine: start a Zenoh router on loopback and a "
+                                   "pool of worker processes (six per trial at once: sim, perception, memory, two "
+                                   "arms, gaze; --workers sets of them, default one per core), run the sweeps on "
+                                   "it one after the other, storing each trial as it ends, and say where the "
+                                   "results are. The pool ends with the command. Same as `gazelab sweep NAME "
+                                   "--transport zenoh` for each NAME, on one pool.")
+    u.add_argument("sweeps", nargs="*", default=[], metavar="SWEEP", help="sweeps to run (default: quick): "
+                   "sensitivity | noise | fov | paper | quick | ablation | FILE.toml")
+    u.add_argument("--trials", type=ranged(int, 1, 10_000), default=argparse.SUPPRESS, help="trials per strategy and value (default 15; quick 3)")
+    u.add_argument("--duration", type=float, default=argparse.SUPPRESS, help="simulated seconds per trial (default 300, Sec. 1.2)")
+    u.add_argument("--seed-base", type=SEED, default=argparse.SUPPRESS, help="trial i of every cell has seed SEED_BASE + i (default 1)")
+    u.add_argument("--workers", type=ranged(int, 1, 256), default=argparse.SUPPRESS,
+                   help="trials at once: sets of six worker processes in the pool (default: one per core)")
+    u.add_argument("--db", default="results.db", help="SQLite results store")
+    u.add_argument("--resume", action="store_true", help="finish sweeps already in the store")
+    u.add_argument("--quiet", action="store_true", help="no progress bar")
+    _pool_args(u)
 
     sv = sub.add_parser("serve", formatter_class=_fmt, help="run one long-lived worker joined to a router",
                         description="A worker process: declares its liveliness and serves trials as assigned.")
     sv.add_argument("kind", choices=("sim", "perception", "memory", "arm", "gaze"), help="service kind")
     sv.add_argument("--connect", type=endpoint, default="tcp/127.0.0.1:7447", help="router endpoint")
     sv.add_argument("--id", type=worker_id, default=None, help="worker id: letters, digits, _ . - (default: kind-host-pid)")
-    sv.add_argument("--lease-ms", type=ranged(int, MIN_LEASE_MS, MAX_LEASE_MS), default=3000,
-                    help=f"Zenoh lease, in [{MIN_LEASE_MS}, {MAX_LEASE_MS}] ms: how soon a frozen worker is seen gone")
+    sv.add_argument("--lease-ms", type=ranged(int, MIN_LEASE_MS, MAX_LEASE_MS), default=1000,
+                    help=f"Zenoh lease, in [{MIN_LEASE_MS}, {MAX_LEASE_MS}] ms: how soon a frozen worker is seen gone "
+                         "(and its trial run again elsewhere); longer across a slow network (docs/deploy.md)")
     sv.add_argument("--cpu", type=int, default=None, help="run on this CPU only, as a batch task (the local cluster puts a trial's processes on one core)")
     sv.add_argument("--parent", type=int, default=None, help="exit once process PARENT is no longer this one's parent (the local cluster sets it)")
     sv.add_argument("--secrets", default=DEFAULT_SECRETS, help="folder of the router's secrets (0700): this worker logs in with its kind's KIND.cred (docs/security.md)")
@@ -237,7 +272,7 @@ def _run(args) -> int:
     from orchestrator.security import SecurityError
     from orchestrator.store import StoreError
 
-    if args.verb in ("trial", "sweep"):
+    if args.verb in ("trial", "sweep", "up"):
         # SIGTERM and SIGHUP unwind like SIGINT: a trial's router and workers are ended on the way
         # out (serve and router set their own handlers: they stop their loop, close the session)
         for sig in (signal.SIGTERM, signal.SIGHUP):
@@ -249,6 +284,9 @@ def _run(args) -> int:
         if args.verb == "sweep":
             from orchestrator.commands import cmd_sweep
             return cmd_sweep(args)
+        if args.verb == "up":
+            from orchestrator.commands import cmd_up
+            return cmd_up(args)
         if args.verb in ("serve", "router") and args.cpu is not None:
             pin_cpu(args.cpu)
         if args.verb == "serve":

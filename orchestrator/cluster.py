@@ -62,9 +62,11 @@ class LocalCluster:
     tied: bool = True                   # the children exit when this process dies
     secure: bool = True                 # per-run secrets; the router checks every login and message
     secrets: str = ""
+    sets: int = 1                       # full sets of workers (one per role each): a pool for `sets` trials at once
     endpoint: str = ""
     procs: dict[str, subprocess.Popen] = field(default_factory=dict)
-    workers: dict[str, tuple[str, str]] = field(default_factory=dict)
+    workers: dict[str, tuple[str, str]] = field(default_factory=dict)      # role -> (kind, id) of the first set
+    commands: dict[str, list[str]] = field(default_factory=dict)           # process name -> its command line
 
     def __enter__(self):
         try:
@@ -103,14 +105,39 @@ class LocalCluster:
         self.procs["router"] = subprocess.Popen(_cmd("router", "--listen", self.endpoint, *common), env=env,
                                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         tag = f"{os.getpid()}-{port}"
-        for role in ROLES:
-            kind = KIND_OF_ROLE[role]
-            wid = f"{role}-{tag}"
-            self.workers[role] = (kind, wid)
-            self.procs[role] = subprocess.Popen(
-                _cmd("serve", kind, "--connect", self.endpoint, "--id", wid, "--lease-ms", str(self.lease_ms), *common),
-                env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        self._env = env
+        self._restarts: dict[str, int] = {}
+        for i in range(self.sets):
+            for role in ROLES:
+                kind = KIND_OF_ROLE[role]
+                name = role if i == 0 else f"{role}-{i}"          # the first set keeps the roles' names
+                wid = f"{name}-{tag}"
+                if i == 0:
+                    self.workers[role] = (kind, wid)
+                self.commands[name] = _cmd("serve", kind, "--connect", self.endpoint, "--id", wid,
+                                           "--lease-ms", str(self.lease_ms), *common)
+                self.start(name)
         return self
+
+    def start(self, name: str):
+        """(Re)start worker process `name` with its command line (a restarted worker rejoins the pool)."""
+        self.procs[name] = subprocess.Popen(self.commands[name], env=self._env, stdout=subprocess.DEVNULL,
+                                            stderr=subprocess.PIPE)
+
+    def supervise(self, most: int = 3) -> list[str]:
+        """Restart the workers that exited (a local pool keeps its size); what was done, as lines.
+        Raises RuntimeError if the router exited, or a worker keeps exiting (`most` restarts)."""
+        said = []
+        for name in self.dead():
+            tail = self.stderr_tail(name)
+            if name == "router":
+                raise RuntimeError(f"the local pool's router exited: {tail or 'no output'}")
+            self._restarts[name] = self._restarts.get(name, 0) + 1
+            if self._restarts[name] > most:
+                raise RuntimeError(f"worker {name} exited {most + 1} times: {tail or 'no output'}")
+            said.append(f"local pool: worker {name} exited ({tail or 'no output'}); restarted")
+            self.start(name)
+        return said
 
     def dead(self) -> list[str]:
         return [name for name, p in self.procs.items() if p.poll() is not None]

@@ -79,39 +79,115 @@ def cmd_trial(args) -> int:
     return 0 if s["status"] == "completed" else 1
 
 
-def cmd_sweep(args) -> int:
-    from orchestrator.runner import SweepBroken, run_sweep, table
-    from orchestrator.store import check_writable, open_readonly
+def _resolve_sweep(name, args):
     from orchestrator.sweep import resolve
 
     # unset options are absent (argparse.SUPPRESS): the sweep's own defaults apply
-    sweep = resolve(args.name, trials=getattr(args, "trials", None), duration_s=getattr(args, "duration", None),
-                    seed_base=getattr(args, "seed_base", None))
-    workers = getattr(args, "workers", None)
-    if workers is not None and workers < 1:
-        raise ConfigError(f"--workers must be >= 1, got {workers}")
-    check_writable(args.db)
-    n = len(sweep.configs())
-    try:
-        out = run_sweep(sweep, args.db, workers, args.transport, args.resume, progress=not args.quiet)
-    except SweepBroken as e:
-        print(f"gazelab sweep: stopped: {e}", file=sys.stderr)
-        return 1
+    return resolve(name, trials=getattr(args, "trials", None), duration_s=getattr(args, "duration", None),
+                   seed_base=getattr(args, "seed_base", None))
+
+
+def _report_sweep(sweep, args, out) -> int:
+    """Print what a sweep did and its table; the exit status."""
+    from orchestrator.runner import table
+    from orchestrator.store import open_readonly
+
     con = open_readonly(args.db)
     lines = table(con, sweep)
     con.close()
+    n = len(sweep.configs())
     print(f"sweep {sweep.name}: {n} trials ({sweep.trials} per strategy and value, {sweep.duration_s:g} s each, "
           f"seeds {sweep.seed_base}-{sweep.seed_base + sweep.trials - 1}); ran {out.ran} now"
           + (f" ({out.failed} failed, stored with their errors)" if out.failed else "")
+          + (f"; {out.retried} attempt(s) lost to their workers and run again" if out.retried else "")
           + (f", {out.stored_before} stored before" if out.stored_before else "")
           + (f"; {out.sim_s / out.wall_s:.0f} simulated s per wall s" if out.ran and out.wall_s > 0 else "")
           + f"; stored in {args.db}")
     print("\n".join(lines))
     if out.interrupted:
-        print(f"interrupted: every trial that ended is stored; `gazelab sweep {args.name} --resume` "
+        print(f"interrupted: every trial that ended is stored; `gazelab sweep {sweep.name} --resume` "
               "finishes the sweep", file=sys.stderr)
         return 130
     return 0
+
+
+def _pool_args_check(args):
+    workers = getattr(args, "workers", None)
+    if workers is not None and workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
+    if getattr(args, "router", None) and getattr(args, "transport", "zenoh") != "zenoh":
+        raise ConfigError("--router is for --transport zenoh (a pool of workers joined to that router)")
+
+
+def cmd_sweep(args) -> int:
+    from orchestrator.runner import SweepBroken, run_sweep
+    from orchestrator.store import check_writable
+
+    sweep = _resolve_sweep(args.name, args)
+    _pool_args_check(args)
+    check_writable(args.db)
+    workers = getattr(args, "workers", None)
+    if args.transport == "zenoh":
+        if args.router:
+            out = _sweep_on_router(sweep, args, args.router)
+        else:
+            with _local_pool(args) as pool:
+                out = _sweep_on_router(sweep, args, pool.endpoint, pool)
+        return _report_sweep(sweep, args, out)
+    try:
+        out = run_sweep(sweep, args.db, workers, args.transport, args.resume, progress=not args.quiet)
+    except SweepBroken as e:
+        print(f"gazelab sweep: stopped: {e}", file=sys.stderr)
+        return 1
+    return _report_sweep(sweep, args, out)
+
+
+def _local_pool(args):
+    """A router and a local pool of workers (one set of six per trial at once), with per-run secrets."""
+    from orchestrator.cluster import LocalCluster
+    from orchestrator.pool import POOL_LEASE_MS
+    from orchestrator.runner import default_workers
+
+    sets = getattr(args, "workers", None) or default_workers()
+    cluster = LocalCluster(lease_ms=POOL_LEASE_MS, cpu=None, sets=sets)
+    if not args.quiet:
+        print(f"gazelab: a local pool: a router on loopback and {sets} set(s) of {6} workers "
+              f"({sets} trial(s) at once)", file=sys.stderr)
+    return cluster
+
+
+def _sweep_on_router(sweep, args, endpoint, local=None):
+    """The sweep on the pool of workers joined to `endpoint` (`local`: the LocalCluster that is that pool)."""
+    from orchestrator.pool import run_pool_sweep
+    from orchestrator.security import client_auth
+
+    if local is not None:
+        auth = client_auth(local.secrets, "orchestrator")
+    else:
+        auth = None if args.insecure else client_auth(os.path.expanduser(args.secrets), "orchestrator")
+    return run_pool_sweep(sweep, args.db, endpoint, auth=auth, concurrency=getattr(args, "workers", None),
+                          retries=args.retries, resume=args.resume, progress=not args.quiet,
+                          check=None if local is None else local.supervise)
+
+
+def cmd_up(args) -> int:
+    """`gazelab up [SWEEP ...]`: a router and a local pool on this machine, then each sweep on it."""
+    from orchestrator.store import check_writable
+
+    sweeps = [_resolve_sweep(name, args) for name in (args.sweeps or ["quick"])]
+    _pool_args_check(args)
+    check_writable(args.db)
+    rc = 0
+    with _local_pool(args) as pool:
+        for sweep in sweeps:
+            out = _sweep_on_router(sweep, args, pool.endpoint, pool)
+            rc = _report_sweep(sweep, args, out) or rc
+            if out.interrupted:
+                break
+    names = " ".join(s.name for s in sweeps)
+    print(f"results: {os.path.abspath(args.db)} (sweeps {names}); `gazelab report --db {args.db} --out report` "
+          f"writes the paper's figures and claims, `gazelab results list --db {args.db}` lists the trials")
+    return rc
 
 
 def cmd_learn(args) -> int:

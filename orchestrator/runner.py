@@ -118,6 +118,7 @@ class Outcome:
     sim_s: float = 0.0
     wall_s: float = 0.0
     stored_at: list = None          # wall seconds from the start at which each trial was stored
+    retried: int = 0                # attempts lost to their workers and run again (a worker pool)
 
     def __post_init__(self):
         self.stored_at = [] if self.stored_at is None else self.stored_at

@@ -52,6 +52,20 @@ CREATE TABLE IF NOT EXISTS events (
 );
 CREATE INDEX IF NOT EXISTS events_kind ON events(trial_id, kind);
 CREATE INDEX IF NOT EXISTS trials_cfg ON trials(sweep, strategy, threshold_cm, noise, fov_h, fov_v);
+-- every attempt of a sweep's trial on a worker pool (orchestrator/pool.py): lost ones with their
+-- reason, run again or not; created by any writable open, so an older store gains it
+CREATE TABLE IF NOT EXISTS attempts (
+    trial_id TEXT PRIMARY KEY,          -- this attempt's trial id (the stored trial's, if outcome is 'stored')
+    sweep TEXT NOT NULL,
+    config_hash TEXT NOT NULL,          -- the trial of the grid it is an attempt at
+    attempt INTEGER NOT NULL,           -- 1, 2, ... per (sweep, config_hash)
+    workers TEXT NOT NULL,              -- JSON: role -> kind/worker id
+    reason TEXT,                        -- why it was lost (NULL: it was not)
+    outcome TEXT NOT NULL,              -- stored | retried
+    wall_s REAL,
+    created TEXT NOT NULL DEFAULT (datetime('now'))
+);
+CREATE INDEX IF NOT EXISTS attempts_hash ON attempts(sweep, config_hash);
 """
 
 # Columns added to `trials` since the first schema, in order. A new store and an old one both
@@ -239,6 +253,21 @@ def store_trial(con: sqlite3.Connection, config: dict, summary: dict, events: li
             time.sleep(pause_s)
         except sqlite3.Error as e:
             raise StoreError(f"trial {summary['trial_id']} could not be stored ({e})") from None
+
+
+def record_attempt(con: sqlite3.Connection, sweep: str, chash: str, trial_id: str, workers: dict,
+                   reason: str | None, outcome: str, wall_s: float) -> int:
+    """Store one attempt at a sweep's trial (table `attempts`); returns its number (1, 2, ...)."""
+    wjson = json.dumps({r: f"{k}/{w}" for r, (k, w) in workers.items()}, sort_keys=True)
+    try:
+        with con:
+            n = con.execute("SELECT coalesce(max(attempt), 0) + 1 FROM attempts WHERE sweep=? AND config_hash=?",
+                            (sweep, chash)).fetchone()[0]
+            con.execute("INSERT INTO attempts (trial_id, sweep, config_hash, attempt, workers, reason, outcome, wall_s) "
+                        "VALUES (?,?,?,?,?,?,?,?)", (trial_id, sweep, chash, n, wjson, reason, outcome, round(wall_s, 3)))
+    except sqlite3.Error as e:
+        raise StoreError(f"attempt {trial_id} could not be stored ({e})") from None
+    return n
 
 
 def trial_events(con: sqlite3.Connection, trial_id: str) -> list[dict]:

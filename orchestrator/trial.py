@@ -22,6 +22,7 @@ class TrialResult:
     events: list[dict]
     errors: list[dict]
     transport: str
+    fault: str | None = None      # why the attempt was lost to its workers, not to the trial (a pool runs it again)
 
 
 def new_trial_id() -> str:
@@ -80,6 +81,16 @@ def run_on_workers(session, bus, workers: dict[str, tuple[str, str]], config: Tr
 
     h_ready = bus.subscribe(keys.ready_all(trial_id), on_ready)
     live = session.liveliness().declare_subscriber(f"{keys.ROOT}/@workers/**", on_alive)
+    # a worker whose token went just before the watch began is gone too (a liveliness query can
+    # come back short when several run at once: asked again before a worker is taken for gone)
+    want = {keys.worker_token(k, w) for k, w in workers.values()}
+    seen: set[str] = set()
+    for _ in range(3):
+        seen |= {str(r.ok.key_expr) for r in session.liveliness().get(f"{keys.ROOT}/@workers/*/*", timeout=5.0) if r.ok}
+        if want <= seen:
+            break
+        time.sleep(0.2)
+    gone.extend(role for role, (k, w) in workers.items() if keys.worker_token(k, w) not in seen and role not in gone)
     # the workers hold the trial only while this token lives: if this process dies, they drop it
     me = session.liveliness().declare_token(keys.orchestrator_token(trial_id))
     t0 = time.perf_counter()
@@ -91,15 +102,18 @@ def run_on_workers(session, bus, workers: dict[str, tuple[str, str]], config: Tr
         while len(ready) < len(workers) and not gone and not col.fatal:
             if time.monotonic() > deadline:
                 missing = sorted(set(workers) - ready)
-                return _fail(trial_id, config, col, f"workers did not join within {join_timeout_s:.0f} s: {', '.join(missing)}", t0)
+                return _fail(trial_id, config, col, f"workers did not join within {join_timeout_s:.0f} s: {', '.join(missing)}", t0,
+                             fault=True)
             bus.pump(0.05)
         t_start = time.perf_counter()
+        refused = col.fatal if not gone else None       # a worker refused the assignment: the workers' fault
         if not gone and not col.fatal:
             bus.publish(keys.control(trial_id), encode(make("control", command="start")))
         limit = trial_timeout_s or max(120.0, config.duration_s)
         while not col.finished and not gone:
             if time.perf_counter() - t_start > limit:
-                return _fail(trial_id, config, col, f"trial did not finish within {limit:.0f} wall seconds", t0)
+                return _fail(trial_id, config, col, f"trial did not finish within {limit:.0f} wall seconds", t0,
+                             fault=True)
             bus.pump(0.05)
         # drain what is already queued (the last log records travel just before the summary)
         while bus.pump(0.02):
@@ -107,9 +121,10 @@ def run_on_workers(session, bus, workers: dict[str, tuple[str, str]], config: Tr
         if gone and col.summary is None:
             lost = ", ".join(f"{r} ({workers[r][1]})" for r in gone)
             return _fail(trial_id, config, col, f"lost the {lost} worker during the trial: its liveliness token "
-                         "went away (process killed, frozen past the Zenoh lease, or cut off); the trial is not scored", t0)
+                         "went away (process killed, frozen past the Zenoh lease, or cut off); the trial is not scored", t0,
+                         fault=True)
         if col.fatal:
-            return _fail(trial_id, config, col, col.fatal, t0)
+            return _fail(trial_id, config, col, col.fatal, t0, fault=refused is not None)
         return TrialResult({**col.summary, "rejected": col.rejected()}, col.events, col.errors, "zenoh")
     finally:
         for role, (kind, wid) in workers.items():
@@ -122,9 +137,10 @@ def run_on_workers(session, bus, workers: dict[str, tuple[str, str]], config: Tr
         bus.forget_publishers(keys.trial(trial_id))
 
 
-def _fail(trial_id, config, col, error, t0) -> TrialResult:
+def _fail(trial_id, config, col, error, t0, fault: bool = False) -> TrialResult:
+    """A failed trial; `fault`: lost to its workers (gone, not joined, refused, too slow), not to itself."""
     return TrialResult({**_failed_summary(trial_id, config, error, time.perf_counter() - t0),
-                        "rejected": col.rejected()}, col.events, col.errors, "zenoh")
+                        "rejected": col.rejected()}, col.events, col.errors, "zenoh", fault=error if fault else None)
 
 
 def wait_for_workers(session, workers: dict[str, tuple[str, str]], timeout_s: float, cluster=None):

@@ -131,6 +131,11 @@ def serve(kind: str, connect: str, worker_id: str | None = None, lease_ms: int =
             except AssignmentError as e:
                 refuse(trial, role, str(e))
                 return
+            if current and current["trial"] != trial and not _token_seen(
+                    session, keys.orchestrator_token(current["trial"]), within_s=0.0):
+                # a stale trial: its orchestrator's token went while this worker was cut off or
+                # frozen (SIGSTOP past its lease, then SIGCONT), and the news of its end was lost
+                drop("its orchestrator's liveliness token is gone")
             if current:
                 if current["trial"] != trial:
                     # the end of the current trial's orchestrator token may still be on its way,
@@ -162,6 +167,7 @@ def serve(kind: str, connect: str, worker_id: str | None = None, lease_ms: int =
                 return
             current.update(trial=trial, service=svc, watch=watch)
             bus.publish(keys.ready(trial, role), encode(make("ready", service=role, worker=wid)))
+            say(f"joined trial {trial} as {role}")
 
         bus.subscribe(keys.worker_assign(kind, wid), on_assign, direct=False)
         token = session.liveliness().declare_token(keys.worker_token(kind, wid))

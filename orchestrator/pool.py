@@ -1,0 +1,318 @@
+"""The worker pool: a sweep's trials run on long-lived workers found through their liveliness.
+
+Workers (`gazelab serve KIND`) declare gazelab/@workers/<kind>/<id> on a router. `Pool` keeps
+the book: which workers are alive, which of them are idle and which busy; `form()` takes one
+idle worker of each role of a trial (sim, perception, memory, two arm, gaze) and `free()` gives
+them back at the trial's end, only those still alive. `Retries` decides what becomes of a
+failed attempt. Both are plain bookkeeping, tested with fakes.
+
+`run_pool_sweep` is the orchestrator of one sweep on a pool (docs/deploy.md, 'The worker pool'):
+  * one thread per trial in flight, each with its own `ZenohBus` (its own inbox, pumped by that
+    thread: `orchestrator.trial.run_on_workers`) over the one shared session; as many trials at
+    once as there are full sets of idle workers, at most `concurrency`;
+  * the main thread alone writes the store (one connection) and answers gazelab/@results/**
+    from it (`orchestrator.results_server.answer`), so another process can follow the sweep;
+  * an attempt lost to a worker (its liveliness token went: killed, frozen past its lease, cut
+    off), a worker that did not join, or a trial past its wall-time limit is recorded in the
+    store's `attempts` table with its reason and run again, as a new trial id, on other idle
+    workers, up to `retries` times; a trial that fails by itself (a service's error) is stored
+    as failed, as it would fail again. Attempts lost while the router was away do not use up a
+    retry: the sweep waits for the router and the workers to come back;
+  * each trial of the grid is stored once (its config_hash), when its last attempt ends, so a
+    killed sweep loses nothing stored and `--resume` runs only the rest (`runner.plan`).
+"""
+from __future__ import annotations
+
+import json
+import queue
+import sys
+import threading
+import time
+from collections import OrderedDict
+from dataclasses import dataclass, field
+
+from orchestrator.services import KIND_OF_ROLE, KINDS, ROLES
+
+NEEDED = {k: sum(1 for r in ROLES if KIND_OF_ROLE[r] == k) for k in KINDS}   # workers of each kind per trial
+POOL_LEASE_MS = 1000          # the orchestrator's and the local pool's lease: a frozen worker is seen within ~1 s
+ROUTER_POLL_S = 0.05          # how often the orchestrator looks whether it is connected to its router
+
+
+class Pool:
+    """Which workers are alive, idle or busy. Thread-safe: liveliness callbacks call `joined` and
+    `left` on Zenoh's threads, the orchestrator's main thread calls `form` and `free`."""
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self.alive: set[tuple[str, str]] = set()
+        self.idle: dict[str, OrderedDict] = {k: OrderedDict() for k in KINDS}   # kind -> ids, longest idle first
+        self.busy: dict[tuple[str, str], str] = {}                              # (kind, id) -> trial id
+        self.changed = threading.Event()        # set on every change, cleared by whoever waits on it
+
+    def joined(self, kind: str, wid: str):
+        """A worker's token appeared (a new worker, a restarted one, or one back from a cut)."""
+        if kind not in self.idle:
+            return
+        with self._lock:
+            self.alive.add((kind, wid))
+            if (kind, wid) not in self.busy:
+                self.idle[kind][wid] = None
+        self.changed.set()
+
+    def left(self, kind: str, wid: str):
+        """A worker's token went: it is not used again until it declares its token again."""
+        with self._lock:
+            self.alive.discard((kind, wid))
+            if kind in self.idle:
+                self.idle[kind].pop(wid, None)
+        self.changed.set()
+
+    def form(self, trial_id: str) -> dict[str, tuple[str, str]] | None:
+        """role -> (kind, id) of idle workers, now busy with `trial_id`; None if no full set is idle."""
+        with self._lock:
+            if any(len(self.idle[k]) < n for k, n in NEEDED.items()):
+                return None
+            out = {}
+            for role in ROLES:
+                kind = KIND_OF_ROLE[role]
+                wid, _ = self.idle[kind].popitem(last=False)
+                self.busy[(kind, wid)] = trial_id
+                out[role] = (kind, wid)
+            return out
+
+    def free(self, workers: dict[str, tuple[str, str]]):
+        """The trial's end: its workers that are still alive are idle again."""
+        with self._lock:
+            for kind, wid in workers.values():
+                self.busy.pop((kind, wid), None)
+                if (kind, wid) in self.alive:
+                    self.idle[kind][wid] = None
+        self.changed.set()
+
+    def sets_idle(self) -> int:
+        with self._lock:
+            return min(len(self.idle[k]) // n for k, n in NEEDED.items())
+
+    def describe(self) -> str:
+        with self._lock:
+            return ", ".join(f"{k} {len(self.idle[k])}/{n} idle" for k, n in NEEDED.items())
+
+
+@dataclass
+class Retries:
+    """What becomes of an attempt: stored, or run again. A fault (the attempt was lost to its
+    workers, not to the trial itself) is run again up to `limit` times; a fault while the router
+    was away is run again without counting."""
+    limit: int = 2
+    used: dict[str, int] = field(default_factory=dict)       # config_hash -> retries used
+
+    def decide(self, chash: str, fault: str | None, outage: bool) -> str:
+        """'store' (the result, completed or failed, is the trial's), 'retry' or 'retry-free'."""
+        if fault is None:
+            return "store"
+        if outage:
+            return "retry-free"
+        if self.used.get(chash, 0) < self.limit:
+            self.used[chash] = self.used.get(chash, 0) + 1
+            return "retry"
+        return "store"
+
+
+@dataclass
+class RouterWatch:
+    """Counts the times the session lost its router (`outages`), polling session.info."""
+    session: object
+    outages: int = 0
+    connected: bool = True
+    _stop: threading.Event = field(default_factory=threading.Event)
+
+    def start(self):
+        self.connected = self._up()
+        threading.Thread(target=self._run, daemon=True, name="router-watch").start()
+        return self
+
+    def _up(self) -> bool:
+        try:
+            return bool(list(self.session.info.routers_zid()))
+        except Exception:  # noqa: BLE001 - a closing session
+            return False
+
+    def _run(self):
+        while not self._stop.wait(ROUTER_POLL_S):
+            up = self._up()
+            if self.connected and not up:
+                self.outages += 1
+            self.connected = up
+
+    def stop(self):
+        self._stop.set()
+
+
+@dataclass
+class Attempt:
+    cfg: dict
+    chash: str
+    trial_id: str
+    workers: dict
+    outages: int                 # RouterWatch.outages when it started
+    t0: float
+    result: object = None
+
+
+def _say(line: str, bar=None):
+    (bar.write if bar is not None else print)(line, file=sys.stderr)
+
+
+def run_pool_sweep(sweep, db: str, connect: str, auth=None, concurrency: int | None = None, retries: int = 2,
+                   resume: bool = False, progress: bool = True, lease_ms: int = POOL_LEASE_MS,
+                   join_timeout_s: float = 60.0, on_start=None, check=None):
+    """Run `sweep` on the workers joined to the router at `connect`; returns a runner.Outcome.
+    `auth`: the orchestrator's login (security.client_auth), None for a router without logins.
+    `concurrency`: most trials at once (None: as many as the pool has full sets of workers).
+    `check`: called in the main loop (a local pool restarts its dead workers; raises if it cannot)."""
+    import zenoh
+    from tqdm import tqdm
+
+    from orchestrator import results_server
+    from orchestrator.runner import Outcome, plan
+    from orchestrator.store import config_hash, open_readonly, open_store, record_attempt, store_trial
+    from orchestrator.trial import new_trial_id
+    from protocol import keys
+    from protocol.codec import encode
+    from services.runtime.bus import zenoh_config
+
+    con = open_store(db)
+    p = plan(con, sweep, resume, db)
+    out = Outcome(stored_before=p.stored)
+    if not p.todo:
+        con.close()
+        return out
+    todo = [(c, config_hash(c)) for c in p.todo]
+    concurrency = concurrency or len(todo)
+    pool = Pool()
+    book = Retries(retries)
+    events: "queue.Queue[tuple]" = queue.Queue()
+    inflight: dict[str, Attempt] = {}
+
+    def on_token(sample):
+        try:
+            kind, wid = keys.parse_worker_token(sample.key_expr)
+        except IndexError:
+            return
+        (pool.left if sample.kind == zenoh.SampleKind.DELETE else pool.joined)(kind, wid)
+
+    conf = zenoh_config(connect=connect, lease_ms=lease_ms, auth=auth, mode="client" if auth else "peer")
+    bar = None
+    t0 = time.perf_counter()
+    with zenoh.open(conf) as session:
+        watch = RouterWatch(session).start()
+        live = session.liveliness().declare_subscriber(f"{keys.ROOT}/@workers/*/*", on_token, history=True)
+        qbl = session.declare_queryable(keys.results_all(), lambda q: events.put(("query", q)))
+        ro = open_readonly(db)
+        bar = tqdm(total=len(todo), desc=f"sweep {sweep.name}" + (f" ({p.stored} stored before)" if p.stored else ""),
+                   unit="trial", file=sys.stderr, disable=not progress, dynamic_ncols=True, smoothing=0.1)
+        bar.set_postfix(failed=0, retried=0)
+        if on_start is not None:
+            on_start()
+        waiting_said = False
+        retried = 0
+
+        def launch(cfg, chash):
+            tid = new_trial_id()
+            workers = pool.form(tid)
+            if workers is None:
+                return False
+            a = Attempt(cfg, chash, tid, workers, watch.outages, time.perf_counter())
+            inflight[tid] = a
+            threading.Thread(target=_run_attempt, args=(session, a, events, join_timeout_s),
+                             daemon=True, name=f"trial-{tid}").start()
+            return True
+
+        def answer(q):
+            try:
+                q.reply(str(q.key_expr), encode(results_server.answer(ro, str(q.key_expr))))
+            except Exception:  # noqa: BLE001 - a querier gone or a reply refused: the next query still gets one
+                pass
+            finally:
+                q.drop()
+
+        try:
+            while todo or inflight:
+                if check is not None:
+                    for line in check():
+                        _say(line, bar)
+                while todo and len(inflight) < concurrency and watch.connected and launch(*todo[0]):
+                    todo.pop(0)
+                    waiting_said = False
+                if todo and not inflight and not waiting_said:
+                    why = "the router" if not watch.connected else "a full set of idle workers"
+                    _say(f"gazelab sweep {sweep.name}: waiting for {why} ({pool.describe()}; a trial needs "
+                         + ", ".join(f"{n} {k}" for k, n in NEEDED.items()) + ")", bar)
+                    waiting_said = True
+                pool.changed.clear()
+                try:
+                    ev = events.get(timeout=0.1)
+                except queue.Empty:
+                    continue
+                if ev[0] == "query":
+                    answer(ev[1])
+                    continue
+                a: Attempt = inflight.pop(ev[1])
+                pool.free(a.workers)
+                res = a.result
+                outage = watch.outages != a.outages or not watch.connected
+                fault = getattr(res, "fault", None)
+                verdict = book.decide(a.chash, fault, outage)
+                wall = time.perf_counter() - a.t0
+                record_attempt(con, sweep.name, a.chash, a.trial_id, a.workers,
+                               None if fault is None else (f"router outage: {fault}" if outage else fault),
+                               {"store": "stored", "retry": "retried", "retry-free": "retried"}[verdict], wall)
+                if verdict != "store":
+                    todo.insert(0, (a.cfg, a.chash))
+                    retried += 1
+                    bar.set_postfix(failed=out.failed, retried=retried)
+                    _say(f"trial {a.trial_id} (seed {a.cfg['seed']}, {a.cfg['strategy']}) lost: {fault}; "
+                         + ("the router was away: run again, not counted as a retry" if verdict == "retry-free"
+                            else f"run again on other workers (retry {book.used[a.chash]} of {book.limit})"), bar)
+                    continue
+                store_trial(con, a.cfg, res.summary, res.events, "zenoh")
+                out.stored_at.append(time.perf_counter() - t0)
+                out.ran += 1
+                if res.summary["status"] != "completed":
+                    out.failed += 1
+                else:
+                    out.sim_s += res.summary.get("sim_time_s") or 0.0
+                bar.set_postfix(failed=out.failed, retried=retried)
+                bar.update(1)
+        except KeyboardInterrupt:
+            out.interrupted = True          # the session closes below: the workers drop the trials under way
+        finally:
+            out.wall_s = time.perf_counter() - t0
+            out.retried = retried
+            bar.close()
+            watch.stop()
+            for h in (qbl, live):
+                try:
+                    h.undeclare()
+                except Exception:  # noqa: BLE001
+                    pass
+            ro.close()
+            con.close()
+    return out
+
+
+def _run_attempt(session, a: Attempt, events, join_timeout_s: float):
+    """One attempt on its workers, on this thread with a bus of its own; the result goes to the main thread."""
+    from orchestrator.trial import TrialResult, _failed_summary, run_on_workers
+    from protocol.config import TrialConfig
+    from services.runtime.bus import ZenohBus
+
+    config = TrialConfig.from_dict(a.cfg)
+    try:
+        a.result = run_on_workers(session, ZenohBus(session), a.workers, config, a.trial_id,
+                                  join_timeout_s=join_timeout_s)
+    except Exception as e:  # noqa: BLE001 - e.g. the session closed under it: a fault, run again
+        why = f"{type(e).__name__}: {e}"
+        a.result = TrialResult(_failed_summary(a.trial_id, config, why, time.perf_counter() - a.t0), [], [],
+                               "zenoh", fault=why)
+    events.put(("done", a.trial_id))
