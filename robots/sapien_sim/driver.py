@@ -23,7 +23,7 @@ import numpy as np
 
 from protocol import keys
 from protocol.messages import ARMS
-from robots.camera import look_at, project
+from robots.camera import look_at
 from robots.sapien_sim.world import World
 from services.runtime.service import Service
 
@@ -37,7 +37,6 @@ class SimService(Service):
     def __init__(self, *a, **kw):
         super().__init__(*a, **kw)
         self.world: World | None = None
-        self.renderer = None                            # image frames: the world's visual twin (render.py)
         self.seq = -1
         self.t = 0.0
         self.awaiting: set[str] = set()
@@ -78,7 +77,8 @@ class SimService(Service):
 
     def start(self):
         self.started_wall = time.perf_counter()
-        self.world = World(self.robot, self.config.threshold_m, self.config.rng("sim.world"), self.config.container_reach)
+        self.world = World(self.robot, self.config.threshold_m, self.config.rng("sim.world"), self.config.container_reach,
+                           fov=tuple(self.config.fov), frames=self.config.frames)
         for _ in range(self.config.initial_objects):
             self.spawn()
         x, y = self.robot.head.home_fixation
@@ -136,6 +136,7 @@ class SimService(Service):
         pan, tilt = look_at(np.asarray(self.robot.head.position), np.asarray(target, dtype=float))
         pan = float(np.clip(pan, *self.robot.head.pan_limits))
         tilt = float(np.clip(tilt, *self.robot.head.tilt_limits))
+        self.world.move_head(pan, tilt)
         return {"landmark": landmark, "target": [float(v) for v in target], "pan": pan, "tilt": tilt}
 
     # -- the clock ------------------------------------------------------------------------
@@ -238,34 +239,14 @@ class SimService(Service):
     def camera_frame(self) -> dict:
         """The frame the camera takes as the fixation ends: the landmarks in view."""
         fx = self.fixation
-        cam = self.robot.camera
-        fov = tuple(self.config.fov)
-        lms = self.world.landmarks()
-        dets = []
-        if lms:
-            pts = np.array([p for _, _, p in lms], dtype=float)
-            uv, vis = project(np.asarray(self.robot.head.position), fx["pan"], fx["tilt"], pts,
-                              cam.width, cam.height, fov)
-            dets = [{"landmark": lid, "kind": kind, "u": float(uv[i, 0]), "v": float(uv[i, 1])}
-                    for i, (lid, kind, _) in enumerate(lms) if vis[i]]
-        self.log("gaze", "fixation", {"landmark": fx["landmark"], "target": fx["target"],
-                                      "seen": [d["landmark"] for d in dets],
+        frame = self.world.frame()
+        # "seen": the landmarks in view; an image frame's are the simulator's ground truth, whatever
+        # perception will make of the picture
+        seen = ([d["landmark"] for d in frame["detections"]] if "detections" in frame
+                else [lid for lid, *_ in self.world.in_view()])
+        self.log("gaze", "fixation", {"landmark": fx["landmark"], "target": fx["target"], "seen": seen,
                                       **({"search": True} if fx.get("search") else {})})
-        head = {"pan": fx["pan"], "tilt": fx["tilt"], "fixation": fx["target"], "fov": list(fov)}
-        if self.config.frames == "images":
-            # the picture instead of the projections (the log's "seen" stays the projection's:
-            # what was in view, whatever perception makes of it)
-            return {**head, **self.picture(fx["pan"], fx["tilt"], fov)}
-        return {**head, "detections": dets}
-
-    def picture(self, pan: float, tilt: float, fov) -> dict:
-        """An image frame's fields: the world rendered by SAPIEN (PNG) and its colour legend."""
-        from robots.sapien_sim.render import Renderer     # only image trials load the renderer
-        from services.perception.detect import encode
-        if self.renderer is None:
-            self.renderer = Renderer(self.robot)
-        rgb, legend = self.renderer.frame(self.world, pan, tilt, fov)
-        return {"image": encode(rgb), "legend": legend}
+        return {**frame, "fixation": fx["target"]}
 
     # -- end ------------------------------------------------------------------------------
     def check_timeout(self) -> bool:
