@@ -45,6 +45,10 @@ def cmd_trial(args) -> int:
     from orchestrator.trial import run_trial
 
     config = _config(args)                     # ConfigError -> exit 2, nothing stored
+    if config.frames == "images" and args.transport == "local":
+        from robots.sapien_sim.render import vulkan_problem
+        if (problem := vulkan_problem()) is not None:
+            raise ConfigError(f"--frames images: {problem}")     # exit 2, nothing run or stored
     check_writable(args.db)                    # StoreError -> exit 2 before any work
     res = run_trial(config, args.transport)
     s = res.summary

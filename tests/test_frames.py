@@ -268,9 +268,11 @@ def test_image_frames_find_every_landmark_in_view_within_2px_of_the_detection_fr
 @needs_vulkan
 def test_a_trial_with_image_frames_runs_end_to_end():
     """Memory learns of landmarks only from perception, which only sees the pictures: arms that
-    reach for named objects and a gaze that scores candidates show the pictures were understood."""
-    from orchestrator.trial import run_local
-    res = run_local(TrialConfig(strategy="rug", seed=3, duration_s=30.0, frames="images"))
+    reach for named objects and a gaze that scores candidates show the pictures were understood.
+    Over Zenoh (one process per service) the trial is the same."""
+    from orchestrator.trial import run_local, run_zenoh
+    cfg = TrialConfig(strategy="rug", seed=3, duration_s=30.0, frames="images")
+    res = run_local(cfg)
     s = res.summary
     assert s["status"] == "completed", s
     assert s["rejected"] == {} or not any(s["rejected"].values()), s["rejected"]
@@ -279,3 +281,10 @@ def test_a_trial_with_image_frames_runs_end_to_end():
     assert reaches and all(e["data"]["landmark"].startswith("obj-") for e in reaches)
     decisions = [e for e in res.events if e["source"] == "gaze" and e["kind"] == "decision"]
     assert any(c is not None for d in decisions for c in d["data"]["arms"].values())
+    # the pictures travel as PNG between processes: the same trial over Zenoh
+    z = run_zenoh(cfg)
+    assert z.summary["status"] == "completed", z.summary
+    wall = ("trial_id", "wall_s")
+    assert {k: v for k, v in z.summary.items() if k not in wall} == {k: v for k, v in res.summary.items() if k not in wall}
+    assert [{**e, "data": {k: v for k, v in e["data"].items() if k not in wall}} for e in z.events] == \
+        [{**e, "data": {k: v for k, v in e["data"].items() if k not in wall}} for e in res.events]
