@@ -55,12 +55,17 @@ def slot_hue_deg(slot: int) -> float:
     return (slot % HUES) * 360.0 / HUES
 
 
+_DEVICE = None     # the probe's render system, kept for the process: while one lives, SAPIEN keeps its
+                   # Vulkan device and compiled pipelines, so a trial's renderer after the first starts at once
+
+
 @functools.lru_cache(maxsize=1)
 def vulkan_problem() -> str | None:
     """None if SAPIEN can make a render device here, else one line saying what is missing and
     how to get it. (Probes once per process: SAPIEN keeps its Vulkan instance.)"""
+    global _DEVICE
     try:
-        sapien.render.RenderSystem()
+        _DEVICE = sapien.render.RenderSystem()
     except Exception as e:  # noqa: BLE001 - whatever SAPIEN raises, the answer is 'no device'
         return (f"SAPIEN found no Vulkan device ({str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__}): "
                 "image frames need a GPU or Mesa's lavapipe; install it with "
