@@ -68,6 +68,8 @@ def cmd_trial(args) -> int:
               f"visual search {s['visual_search']}  [{res.transport}]")
         if s["status"] != "completed":
             print(f"  {s['status']}: {s['error']}")
+        elif s["task"] == "johansson":
+            _print_johansson(args.db, s)
         else:
             print(f"  objects placed {s['objects_placed']} in {s['sim_time_s']:.0f} s simulated "
                   f"({s['wall_s']:.2f} s wall), fixations {s['fixations']}")
@@ -77,6 +79,25 @@ def cmd_trial(args) -> int:
             print("  rejected messages: " + ", ".join(f"{k} {v}" for k, v in s["rejected"].items()))
         print(f"  stored in {args.db}")
     return 0 if s["status"] == "completed" else 1
+
+
+def _print_johansson(db, s: dict):
+    """A Johansson trial's measures as stored (Sec. 5.2; the `johansson` table)."""
+    from orchestrator.store import open_readonly
+    con = open_readonly(db)
+    try:
+        row = con.execute("SELECT sequence, sequence_raw, distance, distance_raw, fixations, duration_s, completed, "
+                          "phases FROM johansson WHERE trial_id=?", (s["trial_id"],)).fetchone()
+    finally:
+        con.close()
+    seq, raw, dist, dist_raw, fixations, duration, completed, phases = row
+    done = "task done" if completed else f"task NOT done within the {s['sim_time_s']:.0f} s limit"
+    print(f"  {done}: duration {duration:.1f} s simulated ({s['wall_s']:.2f} s wall), fixations {fixations}, "
+          f"{s['actions']['right']} actions ({s['failures']['right']} failed)")
+    print(f"  fixation sequence {seq or '-'}  (raw {raw or '-'})")
+    print(f"  Levenshtein distance to the human gbotos: {dist} merged, {dist_raw} raw")
+    for name, (t0, t1) in json.loads(phases).items():
+        print(f"  phase {name:15s} {t0:7.2f} - {t1:7.2f} s")
 
 
 def cmd_sweep(args) -> int:

@@ -108,14 +108,48 @@ def action_phases(events: list[dict], arm: str = ARM, end: float | None = None) 
     return out
 
 
+def fixation_log(events: list[dict], end: float | None = None, letters: dict[str, str] = LANDMARKS) -> list[list]:
+    """[t_start, t_end, letter] of every fixation of a landmark: from the frame that lands on it to
+    the next frame (the next decision and saccade included: the fixations tile the trial) or `end`."""
+    fx = [e for e in _ordered(events) if e.get("source") == "gaze" and e.get("kind") == "fixation"]
+    if end is None:
+        end = max((float(e["t"]) for e in events), default=0.0)
+    out = []
+    for i, e in enumerate(fx):
+        lm = (e.get("data") or {}).get("landmark")
+        if lm in letters:
+            t1 = float(fx[i + 1]["t"]) if i + 1 < len(fx) else max(float(end), float(e["t"]))
+            out.append([float(e["t"]), t1, letters[lm]])
+    return out
+
+
+# the `johansson` table's phase keys (docs/architecture.md, "Results store")
+PHASE_KEYS = {"reach": "reach", "load & lift": "load_lift", "target switch": "target_switch",
+              "replace & unload": "replace_unload", "reset": "reset"}
+
+
+def table_row(trial_id: str, events: list[dict], end: float | None, completed: bool) -> dict:
+    """The trial's row of the results store's `johansson` table (TEAM contract): sequences, distances,
+    fixations, task duration (the replace's time if completed, else the trial's end: censored),
+    phases that were reached, and the fixation log."""
+    m = trial_measures(events, end)
+    duration = m["task_duration_s"] if completed and m["task_duration_s"] is not None else end
+    return {"trial_id": trial_id, "sequence_raw": m["sequence_raw"], "sequence": m["sequence"],
+            "distance": m["levenshtein"], "distance_raw": m["levenshtein_raw"], "fixations": m["fixations"],
+            "duration_s": None if duration is None else float(duration), "completed": int(bool(completed)),
+            "phases": {PHASE_KEYS[k]: v for k, v in m["phases"].items() if v is not None},
+            "fixation_log": fixation_log(events, end)}
+
+
 def trial_measures(events: list[dict], end: float | None = None, arm: str = ARM) -> dict:
-    """One trial's Johansson measures (Sec. 5.2): sequence (raw, merged), distances, fixations,
-    duration (the end of replace & unload: the task done; None if it never was) and phases."""
+    """One trial's Johansson measures (Sec. 5.2): sequence (raw, merged), distances, fixations (of
+    the five landmarks: the trial's first look, at the home fixation, is none of them), duration
+    (the end of replace & unload: the task done; None if it never was) and phases."""
     seq = fixation_sequence(events)
     phases = action_phases(events, arm, end)
     done = phases["replace & unload"]
     return {"sequence": seq.merged, "sequence_raw": seq.raw, "levenshtein": seq.distance,
             "levenshtein_raw": seq.raw_distance,
-            "fixations": sum(1 for e in events if e.get("source") == "gaze" and e.get("kind") == "fixation"),
+            "fixations": len(seq.raw),
             "task_duration_s": None if done is None else done[1],
             "phases": {k: None if v is None else list(v) for k, v in phases.items()}}

@@ -7,6 +7,13 @@ ROLES = ("sim", "perception", "memory", "arm-left", "arm-right", "gaze")
 KIND_OF_ROLE = {"sim": "sim", "perception": "perception", "memory": "memory",
                 "arm-left": "arm", "arm-right": "arm", "gaze": "gaze"}
 KINDS = ("sim", "perception", "memory", "arm", "gaze")
+# Johansson's task (Sec. 5.1) has one arm: the left arm's role does not run (its worker idles)
+TASK_ROLES = {"johansson": ("sim", "perception", "memory", "arm-right", "gaze")}
+
+
+def roles(task: str) -> tuple[str, ...]:
+    """The roles a trial of the task runs."""
+    return TASK_ROLES.get(task, ROLES)
 
 
 def build(role: str, trial_id: str, config, bus, robot=None):
@@ -22,6 +29,11 @@ def build(role: str, trial_id: str, config, bus, robot=None):
         from services.memory.service import MemoryService
         return MemoryService(trial_id, config, bus, robot)
     if role in ("arm-left", "arm-right"):
+        if config.task == "johansson":
+            if role not in roles(config.task):
+                raise ValueError(f"Johansson's task has one arm: no role {role!r}")
+            from services.arm.johansson_service import JohanssonArmService
+            return JohanssonArmService(trial_id, config, bus, robot, side=role.split("-")[1])
         from services.arm.service import ArmService
         return ArmService(trial_id, config, bus, robot, side=role.split("-")[1])
     if role == "gaze":

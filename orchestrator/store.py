@@ -51,6 +51,18 @@ CREATE TABLE IF NOT EXISTS events (
     PRIMARY KEY (trial_id, seq)
 );
 CREATE INDEX IF NOT EXISTS events_kind ON events(trial_id, kind);
+CREATE TABLE IF NOT EXISTS johansson (
+    trial_id TEXT PRIMARY KEY REFERENCES trials(trial_id),
+    sequence_raw TEXT,
+    sequence TEXT,
+    distance INTEGER,
+    distance_raw INTEGER,
+    fixations INTEGER,
+    duration_s REAL,
+    completed INTEGER,
+    phases TEXT,
+    fixation_log TEXT
+);
 CREATE INDEX IF NOT EXISTS trials_cfg ON trials(sweep, strategy, threshold_cm, noise, fov_h, fov_v);
 """
 
@@ -215,6 +227,21 @@ def trial_row(config: dict, summary: dict, events: list[dict], transport: str) -
     return row, [(summary["trial_id"], e["seq"], e["t"], e["source"], e["kind"], json.dumps(e["data"])) for e in events]
 
 
+JOHANSSON_COLUMNS = ("trial_id", "sequence_raw", "sequence", "distance", "distance_raw", "fixations", "duration_s",
+                     "completed", "phases", "fixation_log")
+
+
+def johansson_row(config: dict, summary: dict, events: list[dict]) -> tuple | None:
+    """A Johansson trial's row of the `johansson` table (orchestrator/johansson.table_row, from its
+    event log), None for another task's trial or a trial that did not run (no sim time)."""
+    if config.get("task") != "johansson" or summary.get("sim_time_s") is None:
+        return None
+    from orchestrator.johansson import table_row
+    r = table_row(summary["trial_id"], events, float(summary["sim_time_s"]), bool(summary.get("task_done")))
+    return tuple(json.dumps(r[c], allow_nan=False) if c in ("phases", "fixation_log") else r[c]
+                 for c in JOHANSSON_COLUMNS)
+
+
 def store_trial(con: sqlite3.Connection, config: dict, summary: dict, events: list[dict], transport: str,
                 retries: int | None = None, pause_s: float | None = None):
     """Write one trial in one transaction; a locked database is retried `retries` (RETRIES) times,
@@ -224,6 +251,7 @@ def store_trial(con: sqlite3.Connection, config: dict, summary: dict, events: li
     pause_s = RETRY_PAUSE_S if pause_s is None else pause_s
     try:
         row, event_rows = trial_row(config, summary, events, transport)
+        jrow = johansson_row(config, summary, events)
     except (ValueError, TypeError) as e:
         raise StoreError(f"trial {summary.get('trial_id')}: cannot be stored: {e}") from None
     for attempt in range(retries + 1):
@@ -232,6 +260,9 @@ def store_trial(con: sqlite3.Connection, config: dict, summary: dict, events: li
                 con.execute(f"INSERT INTO trials ({', '.join(TRIAL_COLUMNS)}) VALUES ({', '.join('?' * len(TRIAL_COLUMNS))})",
                             row)
                 con.executemany(f"INSERT INTO events ({', '.join(EVENT_COLUMNS)}) VALUES (?,?,?,?,?,?)", event_rows)
+                if jrow is not None:
+                    con.execute(f"INSERT INTO johansson ({', '.join(JOHANSSON_COLUMNS)}) VALUES "
+                                f"({', '.join('?' * len(JOHANSSON_COLUMNS))})", jrow)
             return
         except sqlite3.OperationalError as e:
             if attempt == retries or "locked" not in str(e) and "busy" not in str(e):

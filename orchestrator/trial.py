@@ -12,7 +12,7 @@ from protocol.codec import DecodeError, decode, encode
 from protocol.config import TrialConfig
 from protocol.messages import InvalidMessage, make, validate
 from orchestrator.collector import Collector
-from orchestrator.services import ROLES, build
+from orchestrator.services import build, roles
 from services.runtime.bus import LocalBus
 
 
@@ -38,7 +38,7 @@ def run_local(config: TrialConfig, trial_id: str | None = None) -> TrialResult:
     trial_id = trial_id or new_trial_id()
     bus = LocalBus()
     col = Collector(bus, trial_id)
-    services = [build(role, trial_id, config, bus) for role in ROLES]
+    services = [build(role, trial_id, config, bus) for role in roles(config.task)]
     for s in services:
         s.attach()
     t0 = time.perf_counter()
@@ -61,6 +61,7 @@ def run_on_workers(session, bus, workers: dict[str, tuple[str, str]], config: Tr
                    trial_timeout_s: float | None = None) -> TrialResult:
     """Run one trial on assigned Zenoh workers (role -> (kind, worker id)), watching their liveliness."""
     trial_id = trial_id or new_trial_id()
+    workers = {r: w for r, w in workers.items() if r in roles(config.task)}   # the others idle
     col = Collector(bus, trial_id)
     ready: set[str] = set()
     gone: list[str] = []

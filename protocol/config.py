@@ -11,7 +11,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-TASKS = ("pickplace",)
+TASKS = ("pickplace", "johansson")     # Sec. 1.2 / 4 (two arms, objects appear) and Sec. 5 (one arm, the bar)
 STRATEGIES = ("unc", "ru", "rug", "random", "roundrobin", "oracle")
 # "oracle" is not in the paper: an upper bound in which memory holds the true positions (Dirac
 # beliefs) and the gaze is not needed; only its trials carry ground truth (PROTOCOL.md, event.truth)
@@ -110,6 +110,11 @@ class TrialConfig:
         for name, allowed in SWITCHES.items():
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"{name} must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
+        if self.task == "johansson":
+            if self.visual_search != "off":
+                raise ConfigError("--visual-search is for pickplace: Johansson's task (Sec. 5) has no search")
+            if self.learning_rule != SWITCHES["learning_rule"][0]:
+                raise ConfigError("learning_rule is for pickplace: Johansson's task has one Q-table (single-bar episodes)")
         _in("imagined_observations", self.imagined_observations, 1, 1000, integer=True)
         if not isinstance(self.experiment, str) or len(self.experiment) > 200:
             raise ConfigError("experiment must be a name of at most 200 characters")

@@ -15,11 +15,20 @@ import numpy as np
 SCHEMA_VERSION = 2
 
 ARMS = ("left", "right")
-ACTIONS = ("moveToObject", "moveToTable", "moveToContainer", "graspObject", "releaseObject", "noAction")
-ARM_POSITIONS = ("onObject", "onTable", "onContainer", "outsideTable")
-HAND_STATUS = ("grasping", "empty")
+ACTIONS = ("moveToObject", "moveToTable", "moveToContainer", "graspObject", "releaseObject", "noAction",
+           # Johansson's task (Sec. 5.1)
+           "moveToBar", "moveToTarget", "moveToPos1", "moveToPos2", "moveToPos3", "moveToPos4", "moveToPos5",
+           "moveToPos6", "graspBar", "releaseBar")
+ARM_POSITIONS = ("onObject", "onTable", "onContainer", "outsideTable",
+                 "onBar", "onTarget", "onPos1", "onPos2", "onPos3", "onPos4", "onPos5", "onPos6", "onSupport")
+HAND_STATUS = ("grasping", "empty", "graspingBar", "handEmpty")
 TABLE_STATUS = ("objectsOnTable", "empty")
-KINDS = ("object", "container")
+TARGET_STATUS = ("targetTouched", "targetUntouched")
+# landmark kinds: pick & place's, and the five landmarks of Johansson's task (Sec. 5), each its own kind
+KINDS = ("object", "container", "grasp_site", "bar_tip", "obstacle", "target", "support")
+# world events: pick & place's objects placed, fallen, spawned; Johansson's bar lifted off its
+# rest, set down again, and replaced (the task done)
+WORLD_KINDS = ("placed", "fallen", "spawned", "lifted", "set_down", "replaced")
 
 
 class InvalidMessage(ValueError):
@@ -156,7 +165,7 @@ ARM_RESULT = mapping({
     "arm_position": text(ARM_POSITIONS), "hand_status": text(HAND_STATUS),
     "landmark": optional(text()), "offset_m": optional(number(0.0)),
 })
-WORLD_EVENT = mapping({"t": number(0.0), "kind": text(("placed", "fallen", "spawned")),
+WORLD_EVENT = mapping({"t": number(0.0), "kind": text(WORLD_KINDS),
                        "landmark": text(), "container": optional(text())})
 DETECTION = mapping({"landmark": text(), "kind": text(KINDS), "u": number(), "v": number()})
 OBSERVATION = mapping({"landmark": text(), "kind": text(KINDS), "omega": vector(2),
@@ -204,8 +213,10 @@ SCHEMAS: dict[str, Check] = {
                         **{k: EVENT_FIELDS[k] for k in BELIEF_ECHO}, "landmarks": listof(BELIEF)}),
     "arm_command": mapping({**_HEAD, "seq": integer(), "arm": text(ARMS), "action": text(ACTIONS),
                             "landmark": optional(text()), "target": optional(vector(2)),
+                            # the arm's SMDP state: pick & place's tableStatus or Johansson's targetStatus
                             "state": mapping({"armPosition": text(ARM_POSITIONS), "handStatus": text(HAND_STATUS),
-                                              "tableStatus": text(TABLE_STATUS)}),
+                                              "tableStatus": optional(text(TABLE_STATUS)),
+                                              "targetStatus": optional(text(TARGET_STATUS))}),
                             "values": anymap, "hand_target": optional(vector(2)), "at_object": optional(text()),
                             "held": optional(text()), "p_success": optional(number(0.0))}),
     "gaze_command": mapping({**_HEAD, "seq": integer(), "target": vector(3), "landmark": optional(text()),

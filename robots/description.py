@@ -124,8 +124,17 @@ class Robot:
         return self.container_catch_radius if kind == "container" and container_reach == "physics" else threshold_m
 
     def landmark_height(self, kind: str) -> float:
-        """Height of a landmark's centre above the table top (objects stand, containers rest)."""
-        return self.objects.length / 2 if kind == "object" else self.containers.size[2] / 2
+        """Height of a landmark's centre above the table top (objects stand, containers rest); a
+        task's own landmark kinds (Johansson's g, b, o, t, s) from its task description (robots/tasks)."""
+        if kind == "object":
+            return self.objects.length / 2
+        if kind == "container":
+            return self.containers.size[2] / 2
+        from robots.tasks import landmark_height
+        h = landmark_height(kind)
+        if h is None:
+            raise KeyError(f"no landmark kind {kind!r}: object, container or a task's landmark")
+        return h
 
 
 def _pair(d: dict, key: str, where: str) -> tuple[float, float]:

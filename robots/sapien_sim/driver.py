@@ -17,6 +17,7 @@ updated by that frame. With "on_action_end" it selects at once, on the memory as
 """
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -29,6 +30,17 @@ from services.runtime.service import Service
 
 
 LOG_BATCH = 64
+
+
+def make_world(config, robot):
+    """The world of the trial's task: the one place the task chooses it. Pick & place: the table
+    with its spawning objects and two arms (world.World); Johansson's task (Sec. 5): one arm, the
+    bar, the obstacle, the target switch and the support (johansson_world.JohanssonTaskWorld), which
+    spawns nothing and whose task ends (`task_done`) when the bar is replaced."""
+    if config.task == "johansson":
+        from robots.sapien_sim.johansson_world import JohanssonTaskWorld
+        return JohanssonTaskWorld(robot, config.threshold_m, config.rng("sim.world"))
+    return World(robot, config.threshold_m, config.rng("sim.world"), config.container_reach)
 
 
 class SimService(Service):
@@ -53,6 +65,7 @@ class SimService(Service):
         self.log_seq = 0
         self.log_buffer: list[dict] = []
         self.done = False
+        self.end_at: float | None = None                # the task is done: the trial ends then
         self.started_wall = None
         self.waiting_since = None
         self.stats = {a: {"actions": 0, "failures": 0} for a in ARMS}
@@ -77,13 +90,16 @@ class SimService(Service):
 
     def start(self):
         self.started_wall = time.perf_counter()
-        self.world = World(self.robot, self.config.threshold_m, self.config.rng("sim.world"), self.config.container_reach)
-        for _ in range(self.config.initial_objects):
-            self.spawn()
+        self.world = make_world(self.config, self.robot)
+        if self.world.spawns:
+            for _ in range(self.config.initial_objects):
+                self.spawn()
+        else:
+            self.next_spawn = math.inf
         x, y = self.robot.head.home_fixation
         self.fixation = self.aim(None, [x, y, self.robot.landmark_height("object")])
         self.log("trial", "start", {"config": self.config.to_dict()})
-        self.emit("start", acting=list(ARMS), frame=True)
+        self.emit("start", acting=list(self.world.ARMS), frame=True)
 
     # -- answers -------------------------------------------------------------------------
     def on_arm(self, msg):
@@ -114,7 +130,7 @@ class SimService(Service):
             self.idle.add(arm)
             return
         self.idle.discard(arm)
-        mean, sd = self.robot.actions[action]
+        mean, sd = self.world.duration_params(action)
         k = max(self.robot.min_duration, float(self.rng.normal(mean, sd)))
         target = None if msg["target"] is None else np.asarray(msg["target"], dtype=float)
         self.world.start_action(arm, action, k, target, msg["landmark"])
@@ -151,7 +167,9 @@ class SimService(Service):
                 due.append((self.fixation_due, 1, "gaze"))
             due.append((self.next_spawn, 2, "spawn"))
             t_next, _, what = min(due)
-            if t_next > end:
+            if self.end_at is not None and t_next >= self.end_at:
+                end = t_next = self.end_at   # the task is done: the trial ends with the fixation under way
+            if t_next > end or t_next == self.end_at:
                 self.step_world(end)
                 self.finish()
                 return
@@ -170,6 +188,8 @@ class SimService(Service):
             if res["outcome"] == "failure":
                 self.stats[what]["failures"] += 1
             self.log(what, "outcome", res)
+            if self.world.task_done and self.end_at is None:
+                self.end_at = min(end, self.t if self.fixation_due is None else self.fixation_due)
             result = {"arm": what, "action": res["action"], "outcome": res["outcome"],
                       "arm_position": res["arm_position"], "hand_status": res["hand_status"],
                       "landmark": res.get("landmark"),
@@ -193,7 +213,8 @@ class SimService(Service):
                 self.fallen += 1
             self.world_events.append({"t": float(ev["t"]), "kind": ev["kind"], "landmark": ev["landmark"],
                                       "container": ev.get("container")})
-            self.spawn()        # Sec. 1.2: a new object whenever one is placed or falls
+            if self.world.spawns and ev["kind"] in ("placed", "fallen"):
+                self.spawn()        # Sec. 1.2: a new object whenever one is placed or falls
         self.t = t
 
     def spawn(self):
@@ -274,6 +295,8 @@ class SimService(Service):
             "sim_time_s": round(self.t, 6), "events": self.seq + 1,
             "wall_s": round(time.perf_counter() - (self.started_wall or time.perf_counter()), 4),
             "status": status, "error": error,
+            # a task with an end of its own (Johansson's): whether it was done within the trial
+            **({} if self.world is None or self.world.spawns else {"task_done": bool(self.world.task_done)}),
         }
 
     def finish(self, status="completed", error=None):

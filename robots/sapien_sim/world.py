@@ -75,6 +75,10 @@ class _Object:
 class World:
     """The table-top world of one trial; see the module docstring."""
 
+    ARMS = ("left", "right")    # the arms that act
+    spawns = True               # new objects appear (Sec. 1.2)
+    task_done = False           # pick & place has no end but the trial's duration
+
     def __init__(self, robot: Robot, threshold_m: float, rng: np.random.Generator, container_reach: str = "threshold"):
         self.robot = robot
         self.threshold = max(float(threshold_m), robot.hand.threshold_floor)   # Sec. 3.1: floor 0.5 cm
@@ -154,6 +158,10 @@ class World:
         e.set_pose(sapien.Pose(list(home)))
         body = e.find_component_by_type(physx.PhysxRigidDynamicComponent)
         return _Arm(side, e, body, MinJerkPath.still(home, 0.0))
+
+    def duration_params(self, action: str) -> tuple[float, float]:
+        """(mean, sd) s of an action's completion time (Sec. 3.1, the robot description)."""
+        return self.robot.actions[action]
 
     # ---- objects and landmarks --------------------------------------------------------------
 

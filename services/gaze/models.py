@@ -58,6 +58,10 @@ class ArmView:
     hand_xy: np.ndarray | None        # where its hand is (was sent)
     grasp_target: str | None          # the object under its hand
 
+    def uses(self, landmark: str) -> bool:
+        """Whether the arm can use the landmark: one of its objects, or its container."""
+        return landmark in self.objects or landmark == self.container
+
 
 def arm_view(robot, side: str, cmd: dict | None, means: dict[str, np.ndarray], kinds: dict[str, str],
              project: bool = True) -> ArmView:
@@ -205,7 +209,8 @@ class LookAhead(Strategy):
         self.container_radius = robot.reach_radius("container", config.threshold_m, config.container_reach)
         self.noise = config.noise
         self.om = om or default_model(config.range_mode)
-        self.qtable = qtable or default_qtable("pickplace", config.learning_rule)
+        self.task = config.task
+        self.qtable = qtable or default_qtable(config.task, config.learning_rule)
         self.jitter_scale = pf.jitter_scale(config.jitter, config.particles)
         self.n_obs = config.imagined_observations
         self.cached = config.current_value == "cached"
@@ -256,10 +261,26 @@ class LookAhead(Strategy):
         ids = list(clouds)
         return ids, clouds, np.stack([clouds[i] for i in ids])
 
-    def views(self, inp: GazeInput) -> list[ArmView]:
+    def views(self, inp: GazeInput) -> list:
+        if self.task == "johansson":          # one arm (Sec. 5.1): services/gaze/johansson_view.py
+            from services.gaze.johansson_view import johansson_view
+            side = self.robot_task_arm
+            return [johansson_view(side, inp.arms.get(side), self.project)]
         means = {i: pf.mean(p) for i, p in inp.landmarks.items()}
         return [arm_view(self.robot, side, inp.arms.get(side), means, inp.kinds, self.project)
                 for side in ("left", "right")]
+
+    @property
+    def robot_task_arm(self) -> str:
+        from robots.tasks import johansson_layout
+        return johansson_layout().arm
+
+    def arm_value(self, view, clouds: dict[str, np.ndarray], p_now: dict[str, float]):
+        """Eq. (2)'s value of the arm in `view` (`ArmValue`; Johansson's task: `JohanssonArmValue`)."""
+        if self.task == "johansson":
+            from services.gaze.johansson_view import JohanssonArmValue
+            return JohanssonArmValue(self.qtable, view, self.threshold, clouds, p_now)
+        return ArmValue(self.qtable, view, self.threshold, self.container_radius, clouds, p_now)
 
     @staticmethod
     def allocate(candidates: dict[str, tuple[str, float] | None]) -> Choice:
@@ -285,7 +306,7 @@ class Unc(LookAhead):
         reduction = pf.spread(prior) - post.spread().mean(axis=1)                         # (L,)  Eq. (3)
         candidates = {}
         for v in self.views(inp):
-            mine = [k for k, i in enumerate(ids) if i in v.objects or i == v.container]
+            mine = [k for k, i in enumerate(ids) if v.uses(i)]
             k = max(mine, key=lambda k: reduction[k]) if mine else None
             candidates[v.arm] = None if k is None else (ids[k], float(reduction[k]))
         choice = self.allocate(candidates)
@@ -310,7 +331,7 @@ class RU(LookAhead):
         p_now = success_now(ids, stacked, radius)
         candidates = {}
         for v in self.views(inp):
-            av = ArmValue(self.qtable, v, self.threshold, self.container_radius, clouds, p_now)
+            av = self.arm_value(v, clouds, p_now)
             ks = [k for k, i in enumerate(ids) if av.relevant(i)]
             if not ks:
                 candidates[v.arm] = None

@@ -15,6 +15,7 @@ import numpy as np
 from protocol import keys
 from protocol.codec import encode
 from protocol.messages import BELIEF_ECHO, make
+from robots.tasks import MOVING as CARRIED
 from services.memory.visual_memory import VisualMemory
 from services.perception.observation_model import default_model
 from services.runtime.service import SeqBuffer, Service
@@ -107,6 +108,11 @@ class MemoryService(Service):
             for w in ev["world"]:
                 if w["kind"] in ("placed", "fallen"):
                     self.vm.remove(w["landmark"])
+                elif w["kind"] == "lifted":
+                    # Johansson's task: the bar leaves its rest and its grasp site and tip go with the
+                    # hand; a belief on the table plane no longer says where they are (docs/choices.md)
+                    for lid in CARRIED:
+                        self.vm.remove(lid)
             if ob is not None:
                 self.vm.observe(t, ob["observations"])
         self.last = make("beliefs", seq=ev["seq"], t=t, **{k: ev[k] for k in BELIEF_ECHO}, landmarks=[
