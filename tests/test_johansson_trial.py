@@ -132,3 +132,42 @@ def test_every_strategy_runs_a_short_trial(strategy):
     s = res.summary
     assert s["status"] == "completed", s["error"]
     assert not res.errors and s["fixations"] > 5 and s["actions"]["right"] > 0 and s["actions"]["left"] == 0
+
+
+# -- over Zenoh (slow: a router and a process per role) ---------------------------------------
+
+def _comparable(res):
+    s = {k: v for k, v in res.summary.items() if k not in ("wall_s", "trial_id", "rejected")}
+    ev = [{k: e[k] for k in ("seq", "t", "source", "kind", "data")} for e in res.events
+          if not (e["source"] == "trial" and e["kind"] in ("start", "end"))]
+    return s, ev
+
+
+@pytest.mark.slow
+def test_zenoh_gives_the_same_johansson_trial_as_one_process():
+    from orchestrator.trial import run_zenoh
+    cfg = TrialConfig(task="johansson", strategy="rug", seed=3, duration_s=60)
+    a, b = run_local(cfg), run_zenoh(cfg)
+    assert b.transport == "zenoh" and b.summary["status"] == "completed", b.summary
+    assert _comparable(a) == _comparable(b)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("strategy", STRATEGIES)
+def test_every_strategy_over_zenoh_stores_its_sequence_and_distance(strategy, tmp_path):
+    import subprocess
+    import sys
+    db = tmp_path / "z.db"
+    p = subprocess.run([sys.executable, "-m", "orchestrator.cli", "trial", "--task", "johansson", "--strategy", strategy,
+                        "--seed", "4", "--duration", "90", "--transport", "zenoh", "--db", str(db)],
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "Levenshtein distance to the human gbotos" in p.stdout and "[zenoh]" in p.stdout
+    con = sqlite3.connect(db)
+    (tid, transport, status), = con.execute("SELECT trial_id, transport, status FROM trials").fetchall()
+    seq, raw, dist, fixations = con.execute("SELECT sequence, sequence_raw, distance, fixations FROM johansson "
+                                            "WHERE trial_id=?", (tid,)).fetchone()
+    con.close()
+    from rapidfuzz.distance import Levenshtein
+    assert transport == "zenoh" and status == "completed"
+    assert raw and set(raw) <= set("gbots") and fixations == len(raw) and dist == Levenshtein.distance(seq, HUMAN_SEQUENCE)
