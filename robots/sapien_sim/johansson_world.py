@@ -36,6 +36,7 @@ import warnings
 
 import numpy as np
 
+from robots.camera import project
 from robots.description import Robot
 from robots.tasks import MOVING, JohanssonLayout, johansson_layout
 from services.arm.smdp import JOHANSSON, JOHANSSON_ACTIONS, JOHANSSON_START, JohanssonWorld as SMDPWorld, johansson_effect
@@ -54,14 +55,17 @@ REST_SPIN = 0.2
 
 
 class JohanssonTaskWorld:
-    """The one-arm world of Johansson's task; see the module docstring."""
+    """The one-arm world of Johansson's task; see the module docstring. It implements the robot
+    interface (`robots.interface.SimulatedRobot`) but for `spawn_object`: nothing spawns."""
 
     ARMS = ("right",)           # the arms that act (Sec. 5.1: S_right.arm)
     spawns = False              # no new objects appear
 
     def __init__(self, robot: Robot, threshold_m: float, rng: np.random.Generator,
-                 layout: JohanssonLayout | None = None):
+                 fov: tuple[float, float] | None = None, layout: JohanssonLayout | None = None):
         self.robot = robot
+        self.fov = tuple(float(v) for v in (robot.camera.fov if fov is None else fov))   # the trial's zoom
+        self.head = (0.0, 0.0)      # pan, tilt (degrees): where move_head last pointed the camera
         self.layout = layout or johansson_layout()
         self.arm = self.layout.arm
         self.ARMS = (self.arm,)
@@ -166,6 +170,24 @@ class JohanssonTaskWorld:
     def _check_arm(self, arm: str):
         if arm != self.arm:
             raise KeyError(f"Johansson's task has one arm, {self.arm!r}; got {arm!r}")
+
+    # ---- the head and its camera (robots/interface.py) ----------------------------------------------
+
+    def move_head(self, pan: float, tilt: float) -> None:
+        """Point the camera; the simulated head gets there exactly (as world.World)."""
+        self.head = (float(pan), float(tilt))
+
+    def frame(self) -> dict:
+        """The detection camera: every landmark of `landmarks()` whose point projects into the image
+        at the head's pose, as a pixel centroid (robots/camera.py's pinhole model)."""
+        pan, tilt = self.head
+        cam = self.robot.camera
+        lms = self.landmarks()
+        pts = np.array([p for _, _, p in lms], dtype=float)
+        uv, vis = project(np.asarray(self.robot.head.position), pan, tilt, pts, cam.width, cam.height, self.fov)
+        dets = [{"landmark": lid, "kind": kind, "u": float(uv[i, 0]), "v": float(uv[i, 1])}
+                for i, (lid, kind, _) in enumerate(lms) if vis[i]]
+        return {"pan": pan, "tilt": tilt, "fov": list(self.fov), "detections": dets}
 
     # ---- actions ---------------------------------------------------------------------------------
 
