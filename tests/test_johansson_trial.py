@@ -171,3 +171,20 @@ def test_every_strategy_over_zenoh_stores_its_sequence_and_distance(strategy, tm
     from rapidfuzz.distance import Levenshtein
     assert transport == "zenoh" and status == "completed"
     assert raw and set(raw) <= set("gbots") and fixations == len(raw) and dist == Levenshtein.distance(seq, HUMAN_SEQUENCE)
+
+
+def test_cli_trial_prints_the_measures_and_refuses_bad_input(tmp_path):
+    import subprocess
+    import sys
+
+    def gazelab(*args):
+        return subprocess.run([sys.executable, "-m", "orchestrator.cli", *args], capture_output=True, text=True,
+                              timeout=300)
+    db = tmp_path / "c.db"
+    p = gazelab("trial", "--task", "johansson", "--strategy", "roundrobin", "--seed", "1", "--db", str(db))
+    assert p.returncode == 0, p.stderr
+    assert "task done" in p.stdout and "fixation sequence gbots" in p.stdout
+    assert "Levenshtein distance to the human gbotos" in p.stdout and "phase reach" in p.stdout
+    for bad in (["--task", "bogus"], ["--task", "johansson", "--visual-search", "on"]):
+        p = gazelab("trial", *bad, "--db", str(tmp_path / "x.db"))
+        assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
