@@ -188,3 +188,16 @@ def test_cli_trial_prints_the_measures_and_refuses_bad_input(tmp_path):
     for bad in (["--task", "bogus"], ["--task", "johansson", "--visual-search", "on"]):
         p = gazelab("trial", *bad, "--db", str(tmp_path / "x.db"))
         assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
+
+
+def test_under_full_observability_the_trial_follows_the_learnt_path():
+    """The oracle bound (memory holds the true positions): the arm's Q-MDP runs the learnt policy
+    through the simulator: reach, grasp, lift, round the obstacle, touch, back, replace."""
+    res = run_local(TrialConfig(task="johansson", strategy="oracle", seed=1, duration_s=300))
+    s = res.summary
+    assert s["status"] == "completed" and s["task_done"] is True and s["failures"]["right"] == 0
+    acts = [e["data"]["action"] for e in res.events if e["source"] == "right" and e["kind"] == "action"]
+    assert acts == ["moveToBar", "graspBar", "moveToPos1", "moveToPos2", "moveToPos3", "moveToTarget",
+                    "moveToPos4", "moveToPos5", "moveToPos6", "moveToBar", "releaseBar"]
+    world = [e["kind"] for e in res.events if e["source"] == "world"]
+    assert world == ["lifted", "set_down", "replaced"]

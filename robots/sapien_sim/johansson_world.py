@@ -50,8 +50,6 @@ from .minjerk import MinJerkPath  # noqa: E402
 DESCENT_FRACTION = 0.4       # grasp: share of the duration spent coming down to the grasp site
 RELEASE_RISE = 0.03          # release: the hand rises this far after letting go, m
 FRICTION = (0.6, 0.5)
-REST_SPEED = 0.01            # the bar slower than this (m/s) and spinning slower than REST_SPIN (rad/s) rests
-REST_SPIN = 0.2
 
 
 class JohanssonTaskWorld:
