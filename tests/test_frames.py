@@ -45,6 +45,8 @@ def test_frames_default_is_detections_and_images_is_accepted():
 def test_a_bad_frames_value_is_refused():
     with pytest.raises(ConfigError, match="frames"):
         TrialConfig(frames="video")
+    with pytest.raises(ConfigError, match="pick & place"):
+        TrialConfig(task="johansson", frames="images")
 
 
 def test_a_bad_frames_argument_exits_2_with_one_line(capsys):
