@@ -8,6 +8,8 @@ project, and the detector must find every landmark in view within 2 px of its pr
 """
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 import cv2
@@ -53,6 +55,18 @@ def test_a_bad_frames_argument_exits_2_with_one_line(capsys):
     rc = cli.main(["trial", "--frames", "video", "--db", "/nonexistent/never.db"])
     out, err = capsys.readouterr()
     assert rc == 2 and out == "" and len(err.strip().splitlines()) == 1 and "frames" in err
+
+
+def test_the_imported_cv2_is_the_headless_build():
+    """sapien asks for opencv-python, whose cv2/ would shadow opencv-python-headless's; the lock
+    installs without dependencies (Makefile), so only the headless build is there."""
+    import importlib.metadata as md
+    from pathlib import Path
+    with pytest.raises(md.PackageNotFoundError):
+        md.distribution("opencv-python")
+    dist = md.distribution("opencv-python-headless")
+    assert Path(cv2.__file__).resolve() == Path(dist.locate_file("cv2/__init__.py")).resolve()
+    assert re.search(r"GUI:\s+NONE", cv2.getBuildInformation())
 
 
 # ---- the detector on drawn pictures -----------------------------------------------------------
