@@ -178,6 +178,7 @@ def test_perception_finds_a_drawn_landmark_and_counts_an_undecodable_picture():
     assert (lid, kind) == ("obj-1", "object") and abs(u - 320.0) < 3 and abs(v - 240.0) < 3
     assert p.detections({**cam, "image": {**cam["image"], "data": b"\x89PNG broken"}}) == []
     assert p.rejected == 1 and sent[-1][0] == "error" and "image frame" in sent[-1][1]["error"]
+    assert p.detections({**cam, "legend": None}) == [] and p.rejected == 2 and "legend" in sent[-1][1]["error"]
 
 
 # ---- rendered pictures against projected detections (needs Vulkan) ------------------------------

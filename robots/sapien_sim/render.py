@@ -181,7 +181,9 @@ class Renderer:
             self.scene.remove_entity(self.objects.pop(oid))
             del self.slots[oid]
         for oid, (p, q) in poses.items():
-            e = self.objects.get(oid) or self.objects.setdefault(oid, self._object(oid))
+            e = self.objects.get(oid)
+            if e is None:
+                e = self.objects[oid] = self._object(oid)
             e.pose = sapien.Pose(list(map(float, p)), list(map(float, q)))
         for side, e in self.hands.items():
             e.pose = sapien.Pose([float(v) for v in world.hand_position(side)])

@@ -1,6 +1,7 @@
 """Perception service: turns each camera frame into observations (Sec. 3.4.1).
 
-reads:  sim/event of the events that end a fixation (seq n, with the camera frame); with
+reads:  sim/event of the events that end a fixation (seq n, with the camera frame: detections, or
+        a picture in which services/perception/detect.py finds the landmarks); with
         range_mode "belief" also memory/beliefs (seq n-1: the belief means give the range
         estimate). The default range, the support plane, needs no belief, so perception then
         receives no belief traffic at all.
@@ -83,6 +84,9 @@ class PerceptionService(Service):
         cannot be decoded is counted as rejected and sees nothing, so the trial goes on."""
         if frame.get("image") is None:
             return [(d["landmark"], d["kind"], d["u"], d["v"]) for d in frame.get("detections") or ()]
+        if frame.get("legend") is None:
+            self.reject("image frame without a legend: no landmark can be named")
+            return []
         try:
             rgb = detect.decode(frame["image"])
         except detect.ImageError as e:
