@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # Install lavapipe, Mesa's Vulkan software rasteriser, so that SAPIEN renders camera images on
-# the CPU (`gazelab trial --frames images`). SAPIEN 3 needs a newer Mesa than Debian bookworm's
-# own 22.3: the script adds bookworm-backports (if no apt source names it yet) and installs
-# mesa-vulkan-drivers (and the Vulkan loader, libvulkan1) from it.
+# the CPU (`gazelab trial --frames images`). SAPIEN 3's renderer wants a newer Mesa than Debian
+# bookworm's own 22.3; Mesa 25's lavapipe from bookworm-backports works (tested). The script adds
+# bookworm-backports (if no apt source names it yet) and installs mesa-vulkan-drivers (and the
+# Vulkan loader, libvulkan1) from it.
 #
 # Usage: deploy/install-lavapipe.sh [--check]
 #   --check   install nothing: exit 0 if a Vulkan device is there for SAPIEN, 1 if not
@@ -24,7 +25,7 @@ check() {
 
 case "${1:-}" in
     --check) check; exit $? ;;
-    -h|--help) sed -n '2,11p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h|--help) sed -n '2,12p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
     "") ;;
     *) echo "install-lavapipe.sh: unknown argument '$1' (try --help)" >&2; exit 2 ;;
 esac
