@@ -25,7 +25,7 @@ check() {
 
 case "${1:-}" in
     --check) check; exit $? ;;
-    -h|--help) sed -n '2,12p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h|--help) sed -n '2,11p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
     "") ;;
     *) echo "install-lavapipe.sh: unknown argument '$1' (try --help)" >&2; exit 2 ;;
 esac
