@@ -144,11 +144,16 @@ def _comparable(res):
 
 
 @pytest.mark.slow
-def test_zenoh_gives_the_same_johansson_trial_as_one_process():
+@pytest.mark.parametrize("strategy, seed, duration", [
+    ("rug", 3, 60),              # the models read the arm's commands; ends at the duration
+    ("roundrobin", 1, 300),      # ends when the bar is replaced (about 90 s)
+])
+def test_zenoh_gives_the_same_johansson_trial_as_one_process(strategy, seed, duration):
     from orchestrator.trial import run_zenoh
-    cfg = TrialConfig(task="johansson", strategy="rug", seed=3, duration_s=60)
+    cfg = TrialConfig(task="johansson", strategy=strategy, seed=seed, duration_s=duration)
     a, b = run_local(cfg), run_zenoh(cfg)
     assert b.transport == "zenoh" and b.summary["status"] == "completed", b.summary
+    assert a.summary["task_done"] == (strategy == "roundrobin")
     assert _comparable(a) == _comparable(b)
 
 
@@ -201,3 +206,16 @@ def test_under_full_observability_the_trial_follows_the_learnt_path():
                     "moveToPos4", "moveToPos5", "moveToPos6", "moveToBar", "releaseBar"]
     world = [e["kind"] for e in res.events if e["source"] == "world"]
     assert world == ["lifted", "set_down", "replaced"]
+
+
+def test_while_the_bar_is_carried_its_landmarks_are_neither_seen_nor_in_memory(trial):
+    _, res = trial
+    t_lift = next(e["t"] for e in res.events if e["source"] == "world" and e["kind"] == "lifted")
+    t_down = next(e["t"] for e in res.events if e["source"] == "world" and e["kind"] == "set_down")
+    fx = [e for e in res.events if e["source"] == "gaze" and e["kind"] == "fixation"]
+    carried = [e for e in fx if t_lift < e["t"] <= t_down]
+    assert carried and not any({"grasp_site", "bar_tip"} & set(e["data"]["seen"]) for e in carried)
+    # memory dropped them at the lift: from the second frame on (the first was chosen before it
+    # knew), the gaze (Round Robin over memory) never picks them
+    assert {e["data"]["landmark"] for e in carried[2:]} <= {"obstacle", "target", "support"}
+    assert {e["data"]["landmark"] for e in fx if e["t"] <= t_lift} >= {"grasp_site", "bar_tip"}
