@@ -169,8 +169,10 @@ class SimService(Service):
             due.append((self.next_spawn, 2, "spawn"))
             t_next, _, what = min(due)
             if self.end_at is not None and t_next >= self.end_at:
-                end = t_next = self.end_at   # the task is done: the trial ends with the fixation under way
-            if t_next > end or t_next == self.end_at:
+                self.step_world(self.end_at)     # the task is done: the trial ends with the fixation under way
+                self.finish()
+                return
+            if t_next > end:
                 self.step_world(end)
                 self.finish()
                 return
