@@ -331,6 +331,15 @@ def cmd_results(args) -> int:
             print(json.dumps(json.loads(row[0]), indent=2, sort_keys=True))
             n = con.execute("SELECT kind, count(*) FROM events WHERE trial_id=? GROUP BY kind", (args.arg,)).fetchall()
             print("events: " + ", ".join(f"{k} {c}" for k, c in n))
+            try:                                     # a Johansson trial's measures (a store from before has no table)
+                cur = con.execute("SELECT * FROM johansson WHERE trial_id=?", (args.arg,))
+                j = cur.fetchone()
+            except sqlite3.OperationalError:
+                j = None
+            if j is not None:
+                j = dict(zip([c[0] for c in cur.description], j))
+                j.update(phases=json.loads(j["phases"]), fixation_log=json.loads(j["fixation_log"]))
+                print("johansson: " + json.dumps(j, sort_keys=True))
         elif args.action == "export":
             from orchestrator.export import export
             try:

@@ -190,6 +190,9 @@ def test_cli_trial_prints_the_measures_and_refuses_bad_input(tmp_path):
     assert p.returncode == 0, p.stderr
     assert "task done" in p.stdout and "fixation sequence gbots" in p.stdout
     assert "Levenshtein distance to the human gbotos" in p.stdout and "phase reach" in p.stdout
+    tid = p.stdout.split()[1]
+    shown = gazelab("results", "show", tid, "--db", str(db))
+    assert shown.returncode == 0 and '"sequence": "gbots' in shown.stdout and '"completed": 1' in shown.stdout
     for bad in (["--task", "bogus"], ["--task", "johansson", "--visual-search", "on"]):
         p = gazelab("trial", *bad, "--db", str(tmp_path / "x.db"))
         assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
