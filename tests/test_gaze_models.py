@@ -226,3 +226,22 @@ def test_the_look_ahead_forgets_as_memory_will_before_the_fixation_ends():
         assert added_gaze == pytest.approx(added_mem, rel=0.1, abs=1e-9)
     off = Unc(np.random.default_rng(0), robot=ROBOT, config=TrialConfig(particles=4000, lookahead_forgetting="off"))
     assert all(off.clouds_then(GazeInput(lms, {k: "object" for k in lms}, {}, t, seen))[k] is lms[k] for k in lms)
+
+
+def test_imagined_observations_come_from_where_the_landmark_is_believed_to_be_not_the_forgotten_cloud():
+    """Forgetting widens memory's cloud (Sec. 3.4.1) but does not move the landmark: an imagined
+    fixation of a landmark known to 1 mm, forgotten by 1 cm before the fixation ends, must be
+    imagined to see it within the OM's noise of where it is known to be (issue 12: drawing the
+    true position from the forgotten cloud made a fixation of the bar's grasp site look as if it
+    would reveal the bar 1 cm from the hand)."""
+    rng = np.random.default_rng(3)
+    xy = np.array([0.45, -0.1])
+    lms = {"obj-1": cloud(rng, xy, 0.001, n=2000)}
+    inp = GazeInput(lms, {"obj-1": "object"}, {}, 10.0, {"obj-1": 9.0})    # forgotten once by 11.65 s
+    g = RU(np.random.default_rng(0), robot=ROBOT,
+           config=TrialConfig(particles=2000, imagined_observations=200, lookahead_forgetting="on"))
+    ids, _, prior = g.clouds_stacked(inp)
+    assert np.std(prior[0] - lms["obj-1"]) > 0.008                         # the prior is forgotten
+    means = g.imagine(inp, ids, prior).mean()[0]                            # (O, 2) posterior means
+    # the OM's central bin has sd ~0.3-0.4 cm; from the forgotten cloud they would scatter ~1 cm
+    assert np.sqrt(np.mean(np.sum((means - xy) ** 2, axis=1))) < 0.006

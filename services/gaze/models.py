@@ -26,7 +26,10 @@ Readings kept as switches (TrialConfig, docs/choices.md):
 * lookahead_forgetting: the imagined fixation ends `robot.fixation_cost` seconds later; by then
   memory will have applied its forgetting (Sec. 3.4.1: N(0, 1 cm) per 1.5 s unseen) to every
   landmark, before the fixated one is updated. "on" applies that forgetting to the clouds the
-  look-ahead starts from (and to the recomputed current value); "off" starts from the clouds as they are.
+  look-ahead starts from (the prior of each imagined update, and the recomputed current value); the
+  imagined observations are drawn about the clouds as they are either way, since forgetting is
+  memory's decline and not the landmark's motion (`LookAhead.imagine`); "off" starts from the
+  clouds as they are.
 * plan_state: "next_decision" plans for each arm in the state its running action leads to (the
   decision the fixation will inform); "last_selection" in the state of its last selection, the
   state its cached value (Eq. 7) belongs to.
@@ -237,15 +240,22 @@ class LookAhead(Strategy):
 
     def imagine(self, inp: GazeInput, ids: list[str], clouds: np.ndarray) -> Imagined:
         """Each landmark's posterior after each of O imagined observations, from the clouds
-        (L, J, 2) of landmarks `ids`: Imagined (L, O)."""
+        (L, J, 2) of landmarks `ids` (the prior of the update: `clouds_then`): Imagined (L, O).
+
+        The hypothetical true position of each observation is drawn from the landmark's cloud as
+        memory holds it now (`inp.landmarks`), not from the forgotten prior: forgetting (Sec.
+        3.4.1) is memory's decline, the landmark does not move, so the observation perception
+        will make is the OM's noise about where the landmark is believed to be now. Without
+        lookahead_forgetting the two clouds are the same."""
         # float32, as the particles travel: the batch (L, O, J, 2) is the gaze's hot path
         prior = clouds.astype(np.float32)                                                 # (L, J, 2)
+        now = np.stack([np.asarray(inp.landmarks[i], dtype=np.float32) for i in ids])     # (L, J, 2)
         L, J = prior.shape[:2]
         O = self.n_obs
         head = np.asarray(self.robot.head.position)
         centre = np.column_stack([pf.mean(prior), [self.robot.landmark_height(inp.kinds[i]) for i in ids]])
         bins = self.om.bins(geometry(head, centre, centre))                               # (L,) looking at it
-        truth = prior[np.arange(L)[:, None], self.rng.integers(J, size=(L, O))]          # (L, O, 2)
+        truth = now[np.arange(L)[:, None], self.rng.integers(J, size=(L, O))]            # (L, O, 2)
         ob_bins = np.repeat(bins[:, None], O, 1)                                          # (L, O)
         omega = self.om.sample(self.rng, truth, ob_bins, 1, self.noise)[..., 0, :]       # (L, O, 2)
         loglik = self.om.log_likelihood(omega, prior[:, None], ob_bins, self.noise)       # (L, O, J)
