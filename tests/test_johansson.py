@@ -323,3 +323,36 @@ def test_learn_qtable_for_johansson_and_a_bogus_task(tmp_path):
     assert back.task == "johansson" and back.meta["episodes"] == 300 and back.meta["env_rule"] == "single-bar"
     p = gazelab("learn", "qtable", "--task", "bogus")
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "johansson" in p.stderr
+
+
+def test_after_a_missed_move_the_arm_judges_the_grasp_where_its_hand_is_again():
+    """A missed move is aborted and the hand returns to where it started (docs/choices.md "moving
+    to a landmark"), so the arm's aim for the grasp must be the one it had before the move (issue
+    12: it kept the missed move's aim, 15 cm away, and could not grasp the bar it was on)."""
+    from protocol.config import TrialConfig
+    from services.arm.johansson_service import JohanssonArmService
+    from services.runtime.bus import LocalBus
+    arm = JohanssonArmService("t-test", TrialConfig(task="johansson"), LocalBus(), side="right")
+    rng = np.random.default_rng(0)
+    g, o = np.array([0.42, -0.23]), np.array([0.42, -0.08])
+    sharp = {"grasp_site": g + rng.normal(0, 0.002, (300, 2)), "obstacle": o + rng.normal(0, 0.002, (300, 2)),
+             "target": np.array([0.42, 0.06]) + rng.normal(0, 0.002, (300, 2))}
+    beliefs = [{"id": k, "particles": v} for k, v in sharp.items()]
+    arm.world = JohanssonWorld("onTable", EMPTY, UNTOUCHED)
+    arm.decide(0, {"landmarks": beliefs})                      # moveToBar, aimed at the grasp site
+    assert arm.at == "grasp_site" and np.allclose(arm.hand_xy, g, atol=0.001)
+    arm.record({"action": "moveToBar", "outcome": "success", "arm_position": "onBar",
+                "hand_status": EMPTY, "target_status": UNTOUCHED})
+    aim = arm.hand_xy.copy()
+    wide = [{"id": k, "particles": v if k != "grasp_site" else g + rng.normal(0, 0.02, (300, 2))}
+            for k, v in sharp.items()]
+    sent = []
+    arm.send = lambda key, typ, **m: sent.append(m)
+    arm.decide(1, {"landmarks": wide})                         # the grasp looks unlikely: a move away
+    away = sent[-1]["action"]
+    assert away.startswith("moveTo") and away != "moveToBar" and arm.at != "grasp_site"
+    arm.record({"action": away, "outcome": "failure", "arm_position": "onBar",          # ... missed
+                "hand_status": EMPTY, "target_status": UNTOUCHED})
+    assert arm.at == "grasp_site" and np.array_equal(arm.hand_xy, aim)
+    arm.decide(2, {"landmarks": beliefs})
+    assert sent[-1]["action"] == "graspBar" and sent[-1]["p_success"] > 0.95

@@ -3,8 +3,10 @@
 The same wiring as the pick & place arm (`service.ArmService`): it reads the beliefs of the events
 it acts at and answers each with its arm_command; what differs is the state (armPosition,
 handStatus, targetStatus), the Q-table (`qtable-johansson-v1.json`) and the selection
-(`johansson_qmdp.select`). Proprioception: its own results (armPosition, handStatus), and the
-switch's touch, a successful moveToTarget carrying the bar (targetTouched).
+(`johansson_qmdp.select`). Proprioception: its own results (armPosition, handStatus), the
+switch's touch, a successful moveToTarget carrying the bar (targetTouched), and where its hand was
+aimed: a move's aim, or after a missed move (aborted, the hand back where it started) the aim it
+had before.
 
 reads:  memory/beliefs tagged for this arm
 writes: arm/<side>/command (its action, the landmark it depends on, the aim, its state, Eq. 2's
@@ -30,6 +32,7 @@ class JohanssonArmService(Service):
         self.world = JohanssonWorld(*JOHANSSON_START)
         self.hand_xy: np.ndarray | None = None       # where the hand was last aimed (its own command)
         self.at: str | None = None                   # the landmark that aim was for
+        self.before_move: tuple = (None, None)       # (hand_xy, at) before the move under way
 
     def inputs(self):
         return {keys.beliefs(self.trial, keys.arm_tags(self.side)): ("beliefs", self.on_beliefs)}
@@ -48,6 +51,10 @@ class JohanssonArmService(Service):
                 and r["arm_position"] == "onTarget"):
             target = "targetTouched"
         self.world = JohanssonWorld(r["arm_position"], r["hand_status"], target)
+        if r["action"].startswith("moveTo") and r["outcome"] == "failure":
+            # a missed move is aborted: the hand is back where it started, so is its aim (and the
+            # grasp is judged there again, docs/choices.md "moving to a landmark")
+            self.hand_xy, self.at = self.before_move
 
     def decide(self, seq: int, bel: dict):
         clouds = {b["id"]: b["particles"] for b in bel["landmarks"]}
@@ -58,6 +65,7 @@ class JohanssonArmService(Service):
             action = "noAction"          # it would change nothing: wait for the next frame instead
         target = None if sel.target_xy is None or action == "noAction" else [float(v) for v in sel.target_xy]
         if action.startswith("moveTo") and target is not None:
+            self.before_move = (self.hand_xy, self.at)
             self.hand_xy, self.at = np.asarray(target, dtype=float), sel.landmark
         self.send(keys.arm_command(self.trial, self.side), "arm_command", seq=seq, arm=self.side,
                   action=action, landmark=None if action == "noAction" else sel.landmark, target=target,
