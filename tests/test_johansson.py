@@ -356,3 +356,18 @@ def test_after_a_missed_move_the_arm_judges_the_grasp_where_its_hand_is_again():
     assert arm.at == "grasp_site" and np.array_equal(arm.hand_xy, aim)
     arm.decide(2, {"landmarks": beliefs})
     assert sent[-1]["action"] == "graspBar" and sent[-1]["p_success"] > 0.95
+
+
+def test_each_move_depends_on_the_landmark_the_world_places_its_goal_from():
+    """The arm aims a move at the belief mean of its landmark (`johansson_landmarks`) and the world
+    adds the via-point's offset from its landmark (robots/tasks/johansson.toml [moves]) and judges
+    the move against that landmark's true position: the two must be the same landmark (issue 12:
+    the empty hand's moveToPos1 was aimed at the obstacle and judged against the bar's tip)."""
+    from robots.tasks import johansson_layout
+    moves = johansson_layout().moves
+    for s in JOHANSSON.states():
+        w = JohanssonWorld(*s)
+        for a in JOHANSSON.actions:
+            new, event = johansson_effect(w, a)
+            if a.startswith("moveTo") and event != "blocked" and new.armPosition != w.armPosition:
+                assert johansson_landmarks(s, a)[0] == moves[new.armPosition][0], (s, a)

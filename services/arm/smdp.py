@@ -331,7 +331,8 @@ def johansson_landmarks(state, action: str) -> tuple[str, ...]:
     directed at; () for one that needs none. `state` is (armPosition, handStatus, targetStatus).
 
     moveToBar: the grasp site (empty hand) or the support (bringing the bar back). graspBar: the
-    grasp site. moveToPos1, the lift: the bar's tip, which must clear the support. moveToPos2..6:
+    grasp site. moveToPos1, the lift: the bar's tip, which must clear the support (with an empty
+    hand too: Pos1 is placed from the tip, robots/tasks/johansson.toml [moves]). moveToPos2..6:
     the obstacle (the via-points are placed around it). moveToTarget: the target, and the bar's
     tip when it carries the bar (the tip touches the switch). releaseBar: the support surface.
     """
@@ -342,7 +343,7 @@ def johansson_landmarks(state, action: str) -> tuple[str, ...]:
     if action == "graspBar":
         return ("grasp_site",)
     if action == "moveToPos1":
-        return ("bar_tip",) if carrying else ("obstacle",)
+        return ("bar_tip",)              # the via-point is placed from the tip, hand empty or not
     if action.startswith("moveToPos"):
         return ("obstacle",)
     if action == "moveToTarget":
