@@ -272,10 +272,13 @@ def mechanism_block(exp: Experiment) -> list:
             ("table", analyze.format_table({NAMES.get(s, s): f for s, f in exp.mechanisms.items()}))]
 
 
-def build(exps: list[Experiment], header: dict) -> list:
+def build(exps: list[Experiment], header: dict, johansson=None) -> list:
     """The document: a header, then per experiment its figure, tables, tests and claims, then
-    the paper's claims whose experiment is not in the selection."""
-    doc: list = [("h", 1, "gazelab report: Nunez-Varela & Wyatt (2013), Sec. 4")]
+    the paper's claims whose experiment is not in the selection, then Johansson's task (Sec. 5,
+    orchestrator.johansson_report) if the selection holds its trials."""
+    doc: list = [("h", 1, "gazelab report: Nunez-Varela & Wyatt (2013), Sec. 4"
+                  + (" and 5" if johansson is not None and exps else "") if exps or johansson is None
+                  else "gazelab report: Nunez-Varela & Wyatt (2013), Sec. 5")]
     doc.append(("p", f"Store {header['db']}; sweep {header['sweep']}; generated {header['date']}. "
                      f"{header['trials']} trials selected: {header['completed']} completed, {header['failed']} failed "
                      f"(failed trials are listed and not used); stored {header['stored_from']} to {header['stored_to']}."))
@@ -327,7 +330,7 @@ def build(exps: list[Experiment], header: dict) -> list:
                     ("table", claims_rows((c, claims.evaluate(c, d)) for c in cl))]
     names = {e.name for e in exps}
     missing = [c for c in claims.CLAIMS if c.experiment not in names]
-    if missing:
+    if missing and (exps or johansson is None):
         doc += [("h", 2, "The paper's claims without an experiment in this selection"),
                 ("table", claims_rows((c, claims.evaluate(c, None)) for c in missing))]
     doc.append(("p", "Verdicts: holds = every comparison the claim makes goes its way, significant at its level "
@@ -336,6 +339,9 @@ def build(exps: list[Experiment], header: dict) -> list:
                      "trials) it needs is not in the store. Robustness = the mean over values of a strategy's "
                      "mean over its best mean; its differences are tested by a bootstrap (2000 resamples of the "
                      "trials in every cell)."))
+    if johansson is not None:
+        from orchestrator import johansson_report
+        doc += johansson_report.section(johansson)
     return doc
 
 

@@ -21,7 +21,7 @@ from orchestrator.store import StoreError
 class SelectionError(StoreError):
     """The store or the selection of trials cannot be read as asked; one line for the user."""
 
-TRIAL_COLUMNS = ("trial_id", "sweep", "experiment", "strategy", "threshold_cm", "noise", "fov_h", "fov_v", "seed",
+TRIAL_COLUMNS = ("trial_id", "sweep", "experiment", "task", "strategy", "threshold_cm", "noise", "fov_h", "fov_v", "seed",
                  "duration_s", "status", "objects_placed", "error", "config", "created")
 
 
@@ -77,6 +77,36 @@ def load_events(con: sqlite3.Connection, trial_ids) -> dict[str, list[dict]]:
     return out
 
 
+JOHANSSON_COLUMNS = ("sequence", "sequence_raw", "distance", "distance_raw", "fixations", "duration_s", "completed",
+                     "phases", "fixation_log")
+
+
+def load_johansson(con: sqlite3.Connection, trials: pd.DataFrame):
+    """The Johansson measures of the selected Johansson trials (orchestrator.johansson_report.frame),
+    NULL measures where the store has no `johansson` table or row."""
+    from orchestrator import johansson_report as jr
+
+    t = trials[trials.task == jr.TASK][["trial_id", "strategy", "seed", "status", "duration_s", "error", "threshold_cm",
+                                        "noise", "fov_h", "fov_v"]]
+    t = t.rename(columns={"duration_s": "limit_s"}).reset_index(drop=True)
+    have = {r[1] for r in con.execute("PRAGMA table_info(johansson)")}
+    rows = []
+    if have:
+        cols = [c for c in JOHANSSON_COLUMNS if c in have]
+        ids = list(t.trial_id)
+        for i in range(0, len(ids), 500):
+            chunk = ids[i:i + 500]
+            rows += con.execute(f"SELECT trial_id, {', '.join(cols)} FROM johansson WHERE trial_id IN "
+                                f"({','.join('?' * len(chunk))})", chunk).fetchall()
+        m = pd.DataFrame(rows, columns=["trial_id", *cols])
+    else:
+        m = pd.DataFrame(columns=["trial_id"])
+    for c in JOHANSSON_COLUMNS:
+        if c not in m:
+            m[c] = None
+    return jr.Johansson(jr.frame(t.merge(m, on="trial_id", how="left")))
+
+
 def mechanisms(con, trials: pd.DataFrame) -> dict[str, dict]:
     """analyze's figures per strategy for the completed trials of `trials`."""
     from orchestrator import analyze
@@ -125,7 +155,9 @@ def cmd_report(args) -> int:
     con = connect_ro(args.db)
     try:
         trials = select_trials(con, args.sweep)
-        exps = report.experiments(trials)
+        joh = trials.task == "johansson"
+        johansson = load_johansson(con, trials) if joh.any() else None
+        exps = report.experiments(trials[~joh]) if (~joh).any() else []
         for e in exps:
             e.mechanisms = mechanisms(con, e.trials)
     finally:
@@ -137,9 +169,10 @@ def cmd_report(args) -> int:
               "failed": len(trials) - done, "stored_from": created[0] if created else "-",
               "stored_to": created[-1] if created else "-"}
     try:
-        written = report.write(report.build(exps, header), out)
+        written = report.write(report.build(exps, header, johansson), out)
     except OSError as e:
         raise SelectionError(f"--out {args.out}: cannot write the report ({e.strerror})") from None
-    print(f"report of {len(trials)} trials ({done} completed) in {len(exps)} experiment(s): "
+    print(f"report of {len(trials)} trials ({done} completed) in {len(exps)} experiment(s)"
+          + (f" and Johansson's task ({len(johansson.trials)} trials)" if johansson is not None else "") + ": "
           f"{written[0]} (self-contained), {written[1]} with {len(written) - 2} PNG figure(s)", file=sys.stdout)
     return 0

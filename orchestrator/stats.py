@@ -13,6 +13,8 @@ scipy and statsmodels; this module only selects the data and names the results.
   bootstrap p-value (cells resampled independently, scipy.stats.bootstrap);
 * the two-way ANOVA (strategy x value, statsmodels ols + anova_lm, type II sums of squares),
   as Sec. 4.1.1, 4.2.1, 4.3.1 use it;
+* the one-way ANOVA of any measure across strategies (statsmodels, as Sec. 5.2 tests the
+  Levenshtein distances of Johansson's task);
 * two-tailed unpaired (Student's) t-tests of one strategy against another at one value
   (scipy.stats.ttest_ind), as the paper compares RUG with each strategy;
 * a monotone trend of a strategy's score over the values: Spearman's rank correlation of
@@ -147,6 +149,35 @@ def anova_two_way(df: pd.DataFrame) -> pd.DataFrame:
         table.loc[:, ["F", "p"]] = np.nan
     table = table[["sum_sq", "df", "F", "p"]]
     table.attrs["model"] = formula
+    return table
+
+
+def anova_one_way(df: pd.DataFrame, measure: str, factor: str = "strategy") -> pd.DataFrame:
+    """The one-way ANOVA of column `measure` across the levels of `factor` (statsmodels ols +
+    anova_lm, typ=2; Sec. 5.2). Rows `factor`, residual; columns sum_sq, df, F, p;
+    `.attrs["model"]` is the formula. F and p are nan when there is no residual variance or
+    no residual degrees of freedom. ValueError with fewer than two levels."""
+    import statsmodels.formula.api as smf
+    from statsmodels.stats.anova import anova_lm
+
+    d = df[[factor, measure]].dropna()
+    if d[factor].nunique() < 2:
+        raise ValueError(f"a one-way ANOVA needs at least two levels of {factor}")
+    formula = f"y ~ C({factor})"
+    d = pd.DataFrame({factor: d[factor].astype(str), "y": d[measure].astype(float)})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        fit = smf.ols(formula, data=d).fit()
+        if fit.df_resid > 0:
+            table = anova_lm(fit, typ=2)
+        else:
+            table = pd.DataFrame({"sum_sq": [np.nan, float(fit.ssr)], "df": [np.nan, 0.0], "F": np.nan,
+                                  "PR(>F)": np.nan}, index=[f"C({factor})", "Residual"])
+    table = table.rename(index={f"C({factor})": factor, "Residual": "residual"}, columns={"PR(>F)": "p"})
+    if table.loc["residual", "df"] <= 0 or not table.loc["residual", "sum_sq"] > 1e-12:
+        table.loc[:, ["F", "p"]] = np.nan
+    table = table[["sum_sq", "df", "F", "p"]]
+    table.attrs["model"] = f"{measure} ~ C({factor})"
     return table
 
 

@@ -14,6 +14,8 @@ The named sweeps follow Sec. 4, every strategy plus the oracle bound, 15 trials 
   quick        3 trials of each strategy at the default condition (a few minutes on 2 cores)
   ablation     the readings kept as switches (docs/choices.md): the defaults and each alternative
                alone, at threshold 1.0 / 0.5 cm x noise 1.0 / 2.0, 10 trials, the paper's five strategies
+  johansson    Johansson's task (Sec. 5.2): the paper's five strategies, 20 trials each, threshold
+               1.0 cm, noise 1.0, FoV 60x40, trials of JOHANSSON_DURATION_S (180 s)
 A sweep file (TOML) names its own; `load_toml` reports a wrong key or value with its line.
 """
 from __future__ import annotations
@@ -102,16 +104,28 @@ NAMED = {"sensitivity": ("sensitivity",), "noise": ("noise",), "fov": ("fov",), 
          "quick": ("quick",), "ablation": tuple(e for e in EXPERIMENTS if e.startswith("ablation-"))}
 ABLATION_TRIALS = 10
 QUICK_TRIALS = 3
+# Sec. 5.2: "A total of 20 trials were performed for each of our gaze control schemes, where the
+# reach/grasp sensitivity was set to 1.0cm, the observation noise to 1.0, and the FoV to 60x40";
+# the five strategies of the paper (Fig. 8b-f), no oracle.
+JOHANSSON_TRIALS = 20
+# The trial's limit: three times the slowest median task duration the paper reports (Unc, 59.5 s),
+# so that a strategy whose actions fail and are retried still has time to finish; a trial that has
+# not replaced the bar by then counts as not completed (its duration: at least the limit).
+JOHANSSON_DURATION_S = 180.0
+EXPERIMENTS["johansson"] = Experiment("johansson", {}, {"task": "johansson", **DEFAULT_CONDITION}, PAPER_STRATEGIES)
+NAMED["johansson"] = ("johansson",)
 
 
 def named(name: str, trials: int | None = None, duration_s: float | None = None,
           seed_base: int | None = None) -> Sweep:
     if name not in NAMED:
         raise ConfigError(f"unknown sweep {name!r}; choose one of: {', '.join(NAMED)}, or a sweep file NAME.toml")
-    default_trials = {"quick": QUICK_TRIALS, "ablation": ABLATION_TRIALS}.get(name, DEFAULT_TRIALS)
+    default_trials = {"quick": QUICK_TRIALS, "ablation": ABLATION_TRIALS,
+                      "johansson": JOHANSSON_TRIALS}.get(name, DEFAULT_TRIALS)
+    default_duration = JOHANSSON_DURATION_S if name == "johansson" else DEFAULT_DURATION_S
     return _checked(Sweep(name, tuple(EXPERIMENTS[e] for e in NAMED[name]),
                           default_trials if trials is None else trials,
-                          DEFAULT_DURATION_S if duration_s is None else duration_s,
+                          default_duration if duration_s is None else duration_s,
                           DEFAULT_SEED_BASE if seed_base is None else seed_base))
 
 
