@@ -240,3 +240,16 @@ def test_fixation_profile_scales_phases_to_their_medians():
 def test_phase_names_in_either_spelling():
     assert jr.phase_key("load & lift") == "load_lift" and jr.phase_key("replace & unload") == "replace_unload"
     assert jr.phase_key("target switch") == "target_switch" and jr.phase_key("reset") == "reset"
+
+
+def test_the_sweeps_summary_table_for_johansson(tmp_path):
+    from orchestrator.runner import table
+    from orchestrator.store import open_readonly
+    db = tmp_path / "t.db"
+    johansson_store(db, trials=3)
+    con = open_readonly(db)
+    lines = table(con, named("johansson", trials=3))
+    con.close()
+    assert lines[0] == "experiment johansson (Johansson's task, Sec. 5.2); 1 failed"
+    rug = next(line for line in lines if line.startswith("rug"))
+    assert rug.split() == ["rug", "3", "3", "6", "40.2", "0.00"]
