@@ -213,7 +213,11 @@ def build_parser() -> Parser:
     rp = sub.add_parser("report", formatter_class=_fmt, help="the paper's figures, statistics and claims for stored trials",
                         description="Write report.html (self-contained) and report.md with PNG figures: per experiment "
                                     "the Fig. 4b/5b/6b panels, means and 95% CIs, the two-way ANOVA, RUG's t-tests, "
-                                    "the mechanism figures and the verdicts on the paper's claims (Sec. 4).")
+                                    "the mechanism figures and the verdicts on the paper's claims (Sec. 4); for trials of "
+                                    "Johansson's task (gazelab sweep johansson) its own section: the fixation "
+                                    "probabilities over the action phases (Fig. 8b-f), the Levenshtein distances "
+                                    "(Fig. 8g), the one-way ANOVA, medians beside the paper's and the claims of "
+                                    "Sec. 5.2-5.3.")
     _selection_args(rp)
     rp.add_argument("--out", required=True, help="folder for report.html, report.md and the figures")
 
