@@ -22,6 +22,13 @@ A simulator also implements `SimulatedRobot`: it can make objects appear (the ta
 Sec. 1.2) and knows the ground truth, which the oracle bound (not in the paper) and the tests use.
 A real robot implements only `Robot`.
 
+A task's world also says what the driver needs of the task (robots/sapien_sim/driver.make_world
+chooses it by task): `ARMS`, the arms that act (pick & place both, Johansson's task its one,
+Sec. 5.1); `spawns`, whether objects appear; `task_done`, whether a task with an end of its own
+is done (the trial then ends); `duration_params(action)`, the (mean, sd) the runtime draws an
+action's duration from. Johansson's world (`johansson_world.py`) has the eleven actions of Sec.
+5.1, its own arm positions and landmark kinds, and world events `lifted`, `set_down`, `replaced`.
+
 Units: metres, degrees, seconds; the robot frame of `robots/description.py`.
 """
 from __future__ import annotations
