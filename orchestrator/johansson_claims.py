@@ -79,6 +79,14 @@ def gaze_leads(phases: dict, fixation_log: list) -> bool | None:
     return True
 
 
+def _verdict(comps, alpha, what) -> Verdict:
+    """claims._combine, with the comparisons named also when the claim holds."""
+    v = _combine(comps, alpha, what)
+    if v.verdict == HOLDS:
+        return Verdict(HOLDS, v.p, v.detail + ": " + "; ".join(lbl for lbl, _, _ in comps))
+    return v
+
+
 def _missing(d: pd.DataFrame, strategies, n=2) -> Verdict | None:
     gone = [_name(s) for s in strategies if s not in set(d.strategy)]
     if gone:
@@ -112,7 +120,7 @@ def _share_test(d, strategies, predicate, majority: bool, what: str) -> Verdict:
         p = sps.binomtest(k, n, 0.5).pvalue
         eff = (k / n - 0.5) * (1 if majority else -1)
         comps.append((f"{_name(s)} {k}/{n} (p={fmt_p(p)})", eff, p))
-    return _combine(comps, ALPHA, what)
+    return _verdict(comps, ALPHA, what)
 
 
 def human_order(strategies, majority: bool) -> Callable[[pd.DataFrame], Verdict]:
@@ -154,9 +162,11 @@ def lower(measure: str, winners, others) -> Callable[[pd.DataFrame], Verdict]:
                     label = f"{_name(w)} {a.mean():.2f} vs {_name(o)} {b.mean():.2f} (p={fmt_p(p)})"
                 else:
                     eff, p = _mwu(a, b)
-                    label = f"{_name(w)} {np.median(a):g} vs {_name(o)} {np.median(b):g} (p={fmt_p(p)})"
+                    f = "{:.1f} s" if measure == "duration" else "{:g}"
+                    label = (f"{_name(w)} {f.format(np.median(a))} vs {_name(o)} {f.format(np.median(b))} "
+                             f"(p={fmt_p(p)})")
                 comps.append((label, eff if np.isfinite(eff) else 0.0, p))
-        return _combine(comps, ALPHA, "lower at p<0.05")
+        return _verdict(comps, ALPHA, "lower at p<0.05")
     return evaluate
 
 
@@ -212,8 +222,8 @@ def against_humans(measure: str, strategies, direction: int, human: float) -> Ca
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
                     p = float(sps.wilcoxon(x).pvalue)
-            comps.append((f"{_name(s)} median {med + human:g} vs {human:g} (p={fmt_p(p)})", direction * med, p))
-        return _combine(comps, ALPHA, ("above" if direction > 0 else "below") + " the humans' at p<0.05")
+            comps.append((f"{_name(s)} median {med + human:.3g} vs {human:g} (p={fmt_p(p)})", direction * med, p))
+        return _verdict(comps, ALPHA, ("above" if direction > 0 else "below") + " the humans' at p<0.05")
     return evaluate
 
 
@@ -242,7 +252,8 @@ def landmark_share(strategy: str, letter: str, below: float) -> Callable[[pd.Dat
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             p = float(sps.ttest_1samp(share, below).pvalue) if share.std() > 0 else (0.0 if share[0] != below else 1.0)
-        return _combine([(f"{_name(strategy)} mean share {share.mean():.2f} vs {below:.2f} (p={fmt_p(p)})",
+        same = "" if share.std() > 0 else f", the same in all {len(share)} trials (no variance: p taken as 0)"
+        return _verdict([(f"{_name(strategy)} mean share {share.mean():.2f} vs {below:.2f} (p={fmt_p(p)}){same}",
                           below - share.mean(), p)], ALPHA, f"below {below:.2f} at p<0.05")
     return evaluate
 

@@ -36,6 +36,8 @@ LANDMARK_NAMES = {"g": "grasp site", "b": "bar tip", "o": "obstacle", "t": "targ
 LANDMARK_COLOURS = {"g": "tab:red", "b": "tab:orange", "o": "tab:green", "t": "tab:blue", "s": "tab:purple"}
 PHASE_KEYS = ("reach", "load_lift", "target_switch", "replace_unload", "reset")   # the stored keys (TEAM contract)
 PHASE_NAMES = dict(zip(PHASE_KEYS, PHASES))                                       # reach, load & lift, ...
+SHORT_NAMES = {"reach": "reach", "load_lift": "lift", "target_switch": "switch", "replace_unload": "replace",
+               "reset": "reset"}
 BIN_S = 2.5                   # Fig. 8: bins of 2 to 3 s
 SAMPLES_PER_BIN = 25          # time points per bin and trial at which the fixated landmark is read
 ORDER = ("rug", "ru", "unc", "random", "roundrobin")                              # Fig. 8b-f
@@ -174,12 +176,14 @@ def profile_figure(jd: Johansson) -> bytes:
         for x in prof.bounds[1:-1]:
             ax.axvline(x, color="0.4", lw=0.8, ls=":")
         for j, k in enumerate(prof.phases):
-            ax.text((prof.bounds[j] + prof.bounds[j + 1]) / 2, 1.02, PHASE_NAMES[k], ha="center", va="bottom",
-                    fontsize=7, transform=ax.get_xaxis_transform())
+            narrow = (prof.bounds[j + 1] - prof.bounds[j]) < 0.12 * prof.bounds[-1]
+            ax.text((prof.bounds[j] + prof.bounds[j + 1]) / 2, 1.02, SHORT_NAMES[k] if narrow else PHASE_NAMES[k],
+                    ha="center", va="bottom", fontsize=7, transform=ax.get_xaxis_transform())
         ax.set_ylim(0, 1.0)
         ax.set_xlim(0, prof.bounds[-1] if len(prof.bounds) > 1 else 1)
         ax.set_ylabel("P(fixation)", fontsize=8)
-        ax.set_title(f"({panel}) {NAMES.get(s, s)}: {len(g)} trials", fontsize=9, loc="left", pad=12)
+        ax.set_title(f"({panel}) {NAMES.get(s, s)}: {len(g)} trials, {sum('reach' in p for p in g.phases)} grasped, "
+                     f"{int(g.completed.sum())} replaced the bar", fontsize=9, loc="left", pad=12)
         ax.grid(alpha=0.25)
     axes[-1].set_xlabel("time (s): each phase at its median duration for the strategy")
     axes[0].legend(fontsize=7, ncol=5, loc="upper center", bbox_to_anchor=(0.5, 1.55 if len(axes) > 1 else 1.4))
@@ -307,7 +311,8 @@ def section(jd: Johansson, slug: str = "johansson") -> list:
         doc.append(("fig", f"fig-{slug}-fixations.png", profile_figure(jd),
                     "Fig. 8b-f: probability of fixating each landmark across the action phases, per strategy; "
                     f"phases at the strategy's median durations, bins of about {BIN_S:g} s within each phase; "
-                    "dotted lines: phase boundaries."))
+                    "dotted lines: phase boundaries. A trial contributes to the phases it finished (a reach "
+                    "that never grasped is in none)."))
         doc.append(("fig", f"fig-{slug}-distance.png", distance_figure(jd),
                     f"Fig. 8g: Levenshtein distance of the merged fixation sequence to {HUMAN_SEQUENCE}, mean and "
                     "t-based 95% CI per strategy."))
