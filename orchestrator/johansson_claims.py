@@ -8,9 +8,12 @@ the same rules: a claim of several comparisons holds only if every one goes its 
 (p = the largest), does not hold if one goes the other way at p < .05 (p = the smallest of those).
 
 What the tests measure (docs/choices.md, "Johansson's task"):
-* the human order: the order in which a trial's fixations first reach the five landmarks
-  ("gbotos" first visits g, b, o, t, s); a strategy "reproduces" it when more than half of its
-  trials have it (two-sided binomial test against 1/2); one "does not" when fewer than half do;
+* the human order of gaze and actions: in a trial that finished the task, each of g, b, t, s has
+  its highest fixation probability in the phase whose action is directed at it (reach, load &
+  lift, target switch, replace & unload); a strategy "reproduces" it when more than half of its
+  finished trials do (two-sided binomial test against 1/2), one "does not" when fewer than half;
+* the human sequence order: the order in which a trial's fixations first reach the five
+  landmarks is that of gbotos (g, b, o, t, s), in more than half of the trials (binomial);
 * distances: two-tailed unpaired Student t-tests of the Levenshtein distances, one per pair;
 * fixations and task durations: two-sided Mann-Whitney U tests (the paper gives medians), the
   direction by the common-language effect (P(a < b) - 1/2); a trial that did not finish the task
@@ -38,6 +41,11 @@ HUMAN_MEDIAN_DURATION_S = 7.8  # ... and median task duration
 # which landmark each action phase's closing contact is directed to (Fig. 7a: grasp contact at
 # the end of reach, target contact at the end of target switch, release on the support)
 CONTACT_LANDMARK = {"reach": "g", "target_switch": "t", "replace_unload": "s"}
+# the phase in which the human sequence gbotos fixates each landmark once (the obstacle twice, so
+# it is left out): the grasp site for the reach, the tip for the lift, the target for the switch,
+# the support for the replace (Sec. 5, Johansson et al. 2001: gaze leads each action to its landmark)
+HUMAN_PHASE = {"g": "reach", "b": "load_lift", "t": "target_switch", "s": "replace_unload"}
+TASK_PHASES = ("reach", "load_lift", "target_switch", "replace_unload")
 MODELS, BASELINES = ("rug", "ru"), ("unc", "random", "roundrobin")
 
 
@@ -75,6 +83,24 @@ def gaze_leads(phases: dict, fixation_log: list) -> bool | None:
             return None
         start, end = span
         if not any(lm == letter and t0 < end and t1 > start for t0, t1, lm in fixation_log or []):
+            return False
+    return True
+
+
+def phase_ordering(phases: dict, fixation_log: list) -> bool | None:
+    """Gaze and actions in the human order: each of g, b, t, s has its highest fixation probability
+    (the share of the phase's time spent fixating it) in its phase of HUMAN_PHASE, strictly above
+    the other task phases (reset is not one); None if the trial did not finish the four."""
+    phases = phases or {}
+    if not all(k in phases for k in TASK_PHASES):
+        return None
+    for letter, want in HUMAN_PHASE.items():
+        prob = {}
+        for k in TASK_PHASES:
+            a, b = phases[k]
+            covered = sum(max(0.0, min(t1, b) - max(t0, a)) for t0, t1, lm in fixation_log or [] if lm == letter)
+            prob[k] = covered / (b - a) if b > a else 0.0
+        if not prob[want] > max(v for k, v in prob.items() if k != want):
             return False
     return True
 
@@ -127,6 +153,13 @@ def human_order(strategies, majority: bool) -> Callable[[pd.DataFrame], Verdict]
     """More (majority) or fewer than half of each strategy's trials first fixate the landmarks in the human order."""
     return lambda d: _share_test(d, strategies, lambda r: in_human_order(r.sequence), majority,
                                  "in the human order in " + ("most" if majority else "few") + " trials at p<0.05")
+
+
+def ordering(strategies, majority: bool) -> Callable[[pd.DataFrame], Verdict]:
+    """More (majority) or fewer than half of each strategy's finished trials have gaze and actions in the human order."""
+    return lambda d: _share_test(d, strategies, lambda r: phase_ordering(r.phases, r.fixation_log), majority,
+                                 "in the human order of gaze and actions in " + ("most" if majority else "few")
+                                 + " finished trials at p<0.05")
 
 
 def leads(strategies) -> Callable[[pd.DataFrame], Verdict]:
@@ -277,11 +310,15 @@ def uniform(strategy: str) -> Callable[[pd.DataFrame], Verdict]:
 
 _MW = "two-sided Mann-Whitney U per pair (6 pairs), all must hold (IUT: p = max)"
 CLAIMS: tuple[Claim, ...] = (
-    Claim("5.2", "RUG and RU produce the same relative ordering of gaze as the human data (gbotos)",
-          "share of trials whose fixations first reach the landmarks in the order g, b, o, t, s > 1/2, "
-          "two-sided binomial test, both strategies", human_order(MODELS, True)),
+    Claim("5.2", "RUG and RU produce the same relative ordering of gaze and actions as the human data",
+          "share of finished trials in which g, b, t, s are each fixated most (share of the phase's time) in reach, "
+          "load & lift, target switch, replace & unload respectively > 1/2, two-sided binomial test, both strategies",
+          ordering(MODELS, True)),
     Claim("5.2", "The rest of the gaze schemes (Unc, Random, Round Robin) do not reproduce the human data",
-          "share of trials in the human first-visit order < 1/2, two-sided binomial test, each", human_order(BASELINES, False)),
+          "the same share < 1/2, two-sided binomial test, each", ordering(BASELINES, False)),
+    Claim("5.2", "RUG and RU fixate the landmarks in the human order gbotos",
+          "share of trials whose fixations first reach the landmarks in the order g, b, o, t, s (as gbotos) > 1/2, "
+          "two-sided binomial test, both strategies", human_order(MODELS, True)),
     Claim("5.2", "Levenshtein distance to gbotos close to zero for RUG and RU: lower than Unc, Random, Round Robin",
           "two-tailed unpaired t-test per pair (6 pairs), IUT", lower("distance", MODELS, BASELINES)),
     Claim("5.2", "The differences in Levenshtein distance are statistically significant at p < .0001 (one-way ANOVA)",

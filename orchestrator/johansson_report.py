@@ -229,7 +229,8 @@ def _short(seq: str, most: int = 16) -> str:
 
 def summary_table(jd: Johansson) -> list[list[str]]:
     rows = [["strategy", "trials (task done / measured)", "median fixations (paper)", "median task duration s (paper)",
-             "mean distance [95% CI]", "mean raw distance", "human first-visit order", "most common sequence"]]
+             "mean distance [95% CI]", "mean raw distance", "gaze-action order (finished)", "first-visit order",
+             "most common sequence"]]
     d = jd.data
     for s in jd.strategies:
         g = d[d.strategy == s]
@@ -239,11 +240,14 @@ def summary_table(jd: Johansson) -> list[list[str]]:
         top = g.sequence.value_counts()
         common = f"{_short(top.index[0]) or '(none)'} ({top.iloc[0]}/{len(g)})" if len(top) else "-"
         order = sum(jc.in_human_order(q) for q in g.sequence)
+        po = [jc.phase_ordering(p, f) for p, f in zip(g.phases, g.fixation_log)]
+        po = [x for x in po if x is not None]
         rows.append([NAMES.get(s, s), f"{int(g.completed.sum())} / {len(g)}",
                      f"{np.median(g.fixations):g} ({pf:g})" if pf is not None else f"{np.median(g.fixations):g}",
                      f"{_median_duration(g)} ({pd_:g})" if pd_ is not None else _median_duration(g),
-                     ci, f"{g.distance_raw.astype(float).mean():.2f}", f"{order}/{len(g)}", common])
-    rows.append(["humans (Johansson et al. 2001)", "-", f"({HUMANS[0]:g})", f"({HUMANS[1]:g})", "-", "-", "-",
+                     ci, f"{g.distance_raw.astype(float).mean():.2f}", f"{sum(po)}/{len(po)}", f"{order}/{len(g)}",
+                     common])
+    rows.append(["humans (Johansson et al. 2001)", "-", f"({HUMANS[0]:g})", f"({HUMANS[1]:g})", "-", "-", "-", "-",
                  f"({HUMAN_SEQUENCE})"])
     return rows
 
@@ -317,8 +321,11 @@ def section(jd: Johansson, slug: str = "johansson") -> list:
                     f"Fig. 8g: Levenshtein distance of the merged fixation sequence to {HUMAN_SEQUENCE}, mean and "
                     "t-based 95% CI per strategy."))
         doc += [("h", 3, "Fixations, task durations and distances, beside the paper's"), ("table", summary_table(jd)),
-                ("p", "Paper's values in parentheses (Sec. 5.2). 'human first-visit order': trials whose fixations "
-                      "first reach the landmarks in the order g, b, o, t, s, as gbotos does.")]
+                ("p", "Paper's values in parentheses (Sec. 5.2). 'gaze-action order': of the trials that finished "
+                      "the task, those in which the grasp site, bar tip, target and support are each fixated most "
+                      "(share of the phase's time) in reach, load & lift, target switch and replace & unload "
+                      "respectively, the phases whose actions are directed at them. 'first-visit order': trials "
+                      "whose fixations first reach the landmarks in the order g, b, o, t, s, as gbotos does.")]
         doc += [("h", 3, "Median phase durations (s; trials reaching the phase)"), ("table", phase_table(jd))]
         doc += [("h", 3, "ANOVA")] + anova_rows(jd)
     doc += [("h", 3, "The paper's claims (Sec. 5.2-5.3)"), ("table", claims_table(d if len(d) else None))]

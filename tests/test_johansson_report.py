@@ -82,6 +82,12 @@ def test_first_visits_and_gaze_leading():
     assert jc.gaze_leads(phases, log) is True
     assert jc.gaze_leads(phases, [(1.0, 3.0, "g"), (11.0, 13.0, "t"), (26.0, 28.0, "s")]) is False  # t too early
     assert jc.gaze_leads({"reach": (1.0, 10.0)}, log) is None
+    # gaze and actions in the human order: g most in reach, b in load & lift, t in target switch, s in replace
+    ordered = [(1.0, 9.0, "g"), (10.0, 14.0, "b"), (16.0, 24.0, "t"), (26.0, 34.0, "s")]
+    assert jc.phase_ordering(phases, ordered) is True
+    assert jc.phase_ordering(phases, [*ordered[:3], (26.0, 27.0, "s"), (2.0, 4.0, "s")]) is False   # s most in reach
+    assert jc.phase_ordering(phases, ordered[:3]) is False                                         # s never fixated
+    assert jc.phase_ordering({k: v for k, v in phases.items() if k != "replace_unload"}, ordered) is None
 
 
 # -- a constructed store ----------------------------------------------------------------------
@@ -89,6 +95,11 @@ def _log(seq, start=1.0, end=40.0):
     """Fixations of `seq` spread evenly over [start, end], each 80% of its slot."""
     slot = (end - start) / len(seq)
     return [[start + i * slot, start + (i + 0.8) * slot, c] for i, c in enumerate(seq)]
+
+
+# a model's fixations, each in the phase whose action it leads (gbotos; a second s in the reset)
+MODEL_LOG = [[1.0, 9.0, "g"], [10.0, 13.0, "b"], [13.0, 15.0, "o"], [16.0, 24.0, "t"], [25.0, 28.0, "o"],
+             [28.0, 34.0, "s"], [35.0, 39.0, "s"]]
 
 
 def _sequences(strategy, seed, ru_like_baseline=False):
@@ -117,7 +128,8 @@ def johansson_store(path, ru_like_baseline=False, trials=8, failed=True):
             phases = dict(PHASES) if done else {k: v for k, v in PHASES.items() if k in ("reach", "load_lift")}
             con.execute("INSERT INTO johansson VALUES (?,?,?,?,?,?,?,?,?,?)",
                         (tid, raw, merged, levenshtein(merged, "gbotos"), levenshtein(raw, "gbotos"), len(raw),
-                         dur if done else None, int(done), json.dumps(phases), json.dumps(_log(raw))))
+                         dur if done else None, int(done), json.dumps(phases),
+                         json.dumps(MODEL_LOG[:len(raw)] if model else _log(raw))))
     if failed:
         cfg = TrialConfig(strategy="rug", seed=99, duration_s=180.0, sweep="johansson")
         store_trial(con, cfg.to_dict(), {"trial_id": "jfailed", "status": "failed",
@@ -136,7 +148,8 @@ def _verdicts(md: str) -> dict:
     return out
 
 
-ORDERING = "RUG and RU produce the same relative ordering of gaze as the human data (gbotos)"
+ORDERING = "RUG and RU produce the same relative ordering of gaze and actions as the human data"
+FIRST_VISITS = "RUG and RU fixate the landmarks in the human order gbotos"
 SAME = "RUG and RU necessarily behave the same in this task (one arm: no gaze allocation problem)"
 
 
@@ -157,13 +170,14 @@ def test_report_of_a_constructed_johansson_store(tmp_path, capsys):
     # the summary table: RUG's median fixations beside the paper's, the humans' row, the most common sequence
     rug = next(line for line in md.splitlines() if line.startswith("| RUG |"))
     assert "| 8 / 8 |" in rug and "| 6 (8) |" in rug and "(42.7)" in rug and "gbotos (8/8)" in rug and "| 0.12 |" in rug
+    assert "| 8/8 | 8/8 |" in rug                                       # gaze-action and first-visit order
     unc = next(line for line in md.splitlines() if line.startswith("| Unc |"))
     assert "6 / 8" in unc and "(22)" in unc
     assert "| humans (Johansson et al. 2001) | - | (16) | (7.8) |" in md
     assert re.search(r"\| strategy \| [0-9.]+ \| 4 \| [0-9.]+ \| ", md)                     # the one-way ANOVA: 5 strategies
     v = _verdicts(md)
     assert len(v) == len(jc.CLAIMS)
-    assert v[ORDERING] == "holds" and v[SAME] == "holds"
+    assert v[ORDERING] == "holds" and v[FIRST_VISITS] == "holds" and v[SAME] == "holds"
     assert v["The rest of the gaze schemes (Unc, Random, Round Robin) do not reproduce the human data"] == "holds"
     assert v["Levenshtein distance to gbotos close to zero for RUG and RU: lower than Unc, Random, Round Robin"] == "holds"
     assert v["The differences in Levenshtein distance are statistically significant at p < .0001 (one-way ANOVA)"] == "holds"
@@ -181,7 +195,7 @@ def test_a_claims_verdict_flips_when_the_data_do(tmp_path):
     johansson_store(db, ru_like_baseline=True, failed=False)      # RU now gazes like a baseline
     assert main(["report", "--db", str(db), "--out", str(tmp_path / "rep")]) == 0
     v = _verdicts((tmp_path / "rep" / "report.md").read_text())
-    assert v[ORDERING] == "does not hold"
+    assert v[ORDERING] == "does not hold" and v[FIRST_VISITS] == "does not hold"
     assert v[SAME] == "does not hold"
     assert v["RUG and RU make fewer fixations per trial (medians 8, 8.5) than Unc, Random, Round Robin "
              "(22, 24, 23.5)"] != "holds"
