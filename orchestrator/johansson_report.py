@@ -176,7 +176,10 @@ def profile_figure(jd: Johansson) -> bytes:
         for x in prof.bounds[1:-1]:
             ax.axvline(x, color="0.4", lw=0.8, ls=":")
         for j, k in enumerate(prof.phases):
-            narrow = (prof.bounds[j + 1] - prof.bounds[j]) < 0.12 * prof.bounds[-1]
+            share = (prof.bounds[j + 1] - prof.bounds[j]) / prof.bounds[-1]
+            if share < 0.04:             # too narrow for a label (the reset, a second or two)
+                continue
+            narrow = share < 0.12
             ax.text((prof.bounds[j] + prof.bounds[j + 1]) / 2, 1.02, SHORT_NAMES[k] if narrow else PHASE_NAMES[k],
                     ha="center", va="bottom", fontsize=7, transform=ax.get_xaxis_transform())
         ax.set_ylim(0, 1.0)
@@ -315,7 +318,7 @@ def section(jd: Johansson, slug: str = "johansson") -> list:
         doc.append(("fig", f"fig-{slug}-fixations.png", profile_figure(jd),
                     "Fig. 8b-f: probability of fixating each landmark across the action phases, per strategy; "
                     f"phases at the strategy's median durations, bins of about {BIN_S:g} s within each phase; "
-                    "dotted lines: phase boundaries. A trial contributes to the phases it finished (a reach "
+                    "dotted lines: phase boundaries (the last, unlabelled when narrow, is the reset). A trial contributes to the phases it finished (a reach "
                     "that never grasped is in none)."))
         doc.append(("fig", f"fig-{slug}-distance.png", distance_figure(jd),
                     f"Fig. 8g: Levenshtein distance of the merged fixation sequence to {HUMAN_SEQUENCE}, mean and "

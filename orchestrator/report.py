@@ -336,9 +336,10 @@ def build(exps: list[Experiment], header: dict, johansson=None) -> list:
     doc.append(("p", "Verdicts: holds = every comparison the claim makes goes its way, significant at its level "
                      "(p = the largest of theirs); does not hold = one goes the other way at p < .05 (p = the "
                      "smallest of those); not significant = neither; no data = a strategy, value or cell (>= 2 "
-                     "trials) it needs is not in the store. Robustness = the mean over values of a strategy's "
-                     "mean over its best mean; its differences are tested by a bootstrap (2000 resamples of the "
-                     "trials in every cell)."))
+                     "trials) it needs is not in the store."
+                     + (" Robustness = the mean over values of a strategy's "
+                        "mean over its best mean; its differences are tested by a bootstrap (2000 resamples of the "
+                        "trials in every cell)." if exps or johansson is None else "")))
     if johansson is not None:
         from orchestrator import johansson_report
         doc += johansson_report.section(johansson)

@@ -15,7 +15,7 @@ The named sweeps follow Sec. 4, every strategy plus the oracle bound, 15 trials 
   ablation     the readings kept as switches (docs/choices.md): the defaults and each alternative
                alone, at threshold 1.0 / 0.5 cm x noise 1.0 / 2.0, 10 trials, the paper's five strategies
   johansson    Johansson's task (Sec. 5.2): the paper's five strategies, 20 trials each, threshold
-               1.0 cm, noise 1.0, FoV 60x40, trials of JOHANSSON_DURATION_S (180 s)
+               1.0 cm, noise 1.0, FoV 60x40, trials of at most JOHANSSON_DURATION_S (300 s)
 A sweep file (TOML) names its own; `load_toml` reports a wrong key or value with its line.
 """
 from __future__ import annotations
@@ -108,10 +108,11 @@ QUICK_TRIALS = 3
 # reach/grasp sensitivity was set to 1.0cm, the observation noise to 1.0, and the FoV to 60x40";
 # the five strategies of the paper (Fig. 8b-f), no oracle.
 JOHANSSON_TRIALS = 20
-# The trial's limit: three times the slowest median task duration the paper reports (Unc, 59.5 s),
-# so that a strategy whose actions fail and are retried still has time to finish; a trial that has
-# not replaced the bar by then counts as not completed (its duration: at least the limit).
-JOHANSSON_DURATION_S = 180.0
+# The trial's limit: the trials of Sec. 1.2 (5 minutes), five times the slowest median task duration
+# the paper reports (Unc, 59.5 s), so that a strategy whose actions fail and are retried still has
+# time to finish; the trial ends when the bar is replaced, and one that has not replaced it by then
+# counts as not completed (its duration: at least the limit).
+JOHANSSON_DURATION_S = 300.0
 EXPERIMENTS["johansson"] = Experiment("johansson", {}, {"task": "johansson", **DEFAULT_CONDITION}, PAPER_STRATEGIES)
 NAMED["johansson"] = ("johansson",)
 

@@ -29,7 +29,7 @@ JOHANSSON_TABLE = """CREATE TABLE IF NOT EXISTS johansson (
 # -- the sweep ------------------------------------------------------------------------------
 def test_the_johansson_sweep_is_sec_5_2s():
     sw = named("johansson")
-    assert sw.trials == 20 and sw.duration_s == JOHANSSON_DURATION_S == 180.0
+    assert sw.trials == 20 and sw.duration_s == JOHANSSON_DURATION_S == 300.0
     (exp,) = sw.experiments
     assert exp.name == "johansson" and exp.vary == {}
     assert exp.strategies == ("unc", "ru", "rug", "random", "roundrobin")          # no oracle
@@ -43,7 +43,7 @@ def test_the_johansson_sweeps_trials():
     configs = named("johansson").configs()
     assert len(configs) == 100
     assert {c.task for c in configs} == {"johansson"} and {c.sweep for c in configs} == {"johansson"}
-    assert {(c.threshold_cm, c.noise, c.fov, c.duration_s) for c in configs} == {(1.0, 1.0, (60.0, 40.0), 180.0)}
+    assert {(c.threshold_cm, c.noise, c.fov, c.duration_s) for c in configs} == {(1.0, 1.0, (60.0, 40.0), 300.0)}
     for s in ("unc", "ru", "rug", "random", "roundrobin"):
         assert sorted(c.seed for c in configs if c.strategy == s) == list(range(1, 21))       # paired seeds
 
