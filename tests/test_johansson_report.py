@@ -267,3 +267,22 @@ def test_the_sweeps_summary_table_for_johansson(tmp_path):
     assert lines[0] == "experiment johansson (Johansson's task, Sec. 5.2); 1 failed"
     rug = next(line for line in lines if line.startswith("rug"))
     assert rug.split() == ["rug", "3", "3", "6", "40.2", "0.00"]
+
+
+@pytest.mark.slow
+def test_a_small_real_johansson_sweep_and_its_report(tmp_path):
+    """Two trials per strategy of the real task, stored by the sweep, read back by the report."""
+    from orchestrator.runner import run_sweep
+    db = tmp_path / "real.db"
+    sw = named("johansson", trials=2, duration_s=120.0)
+    out = run_sweep(sw, str(db), 2, "local", False, progress=False)
+    assert out.ran == 10 and out.failed == 0
+    con = open_store(db)
+    assert con.execute("SELECT count(*) FROM johansson").fetchone()[0] == 10
+    con.close()
+    assert main(["report", "--db", str(db), "--sweep", "johansson", "--out", str(tmp_path / "rep")]) == 0
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert "## Johansson's task (Sec. 5.2-5.3, Fig. 8)" in md and "10 Johansson trials: 10 measured" in md
+    v = _verdicts(md)
+    assert len(v) == len(jc.CLAIMS) and set(v.values()) <= {"holds", "does not hold", "not significant", "no data"}
+    assert len(list((tmp_path / "rep").glob("fig-johansson-*.png"))) == 2
