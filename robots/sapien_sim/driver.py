@@ -40,7 +40,8 @@ def make_world(config, robot):
     if config.task == "johansson":
         from robots.sapien_sim.johansson_world import JohanssonTaskWorld
         return JohanssonTaskWorld(robot, config.threshold_m, config.rng("sim.world"), fov=tuple(config.fov))
-    return World(robot, config.threshold_m, config.rng("sim.world"), config.container_reach, fov=tuple(config.fov))
+    return World(robot, config.threshold_m, config.rng("sim.world"), config.container_reach, fov=tuple(config.fov),
+                 frames=config.frames)
 
 
 class SimService(Service):
@@ -169,8 +170,10 @@ class SimService(Service):
             due.append((self.next_spawn, 2, "spawn"))
             t_next, _, what = min(due)
             if self.end_at is not None and t_next >= self.end_at:
-                end = t_next = self.end_at   # the task is done: the trial ends with the fixation under way
-            if t_next > end or t_next == self.end_at:
+                self.step_world(self.end_at)     # the task is done: the trial ends with the fixation under way
+                self.finish()
+                return
+            if t_next > end:
                 self.step_world(end)
                 self.finish()
                 return
@@ -260,12 +263,13 @@ class SimService(Service):
         """The frame the camera takes as the fixation ends: the landmarks in view."""
         fx = self.fixation
         frame = self.world.frame()
-        dets = frame["detections"]
-        self.log("gaze", "fixation", {"landmark": fx["landmark"], "target": fx["target"],
-                                      "seen": [d["landmark"] for d in dets],
+        # "seen": the landmarks in view; an image frame's are the simulator's ground truth, whatever
+        # perception will make of the picture
+        seen = ([d["landmark"] for d in frame["detections"]] if "detections" in frame
+                else [lid for lid, *_ in self.world.in_view()])
+        self.log("gaze", "fixation", {"landmark": fx["landmark"], "target": fx["target"], "seen": seen,
                                       **({"search": True} if fx.get("search") else {})})
-        return {"pan": frame["pan"], "tilt": frame["tilt"], "fixation": fx["target"], "fov": frame["fov"],
-                "detections": dets}
+        return {**frame, "fixation": fx["target"]}
 
     # -- end ------------------------------------------------------------------------------
     def check_timeout(self) -> bool:
