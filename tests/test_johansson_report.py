@@ -286,3 +286,17 @@ def test_a_small_real_johansson_sweep_and_its_report(tmp_path):
     v = _verdicts(md)
     assert len(v) == len(jc.CLAIMS) and set(v.values()) <= {"holds", "does not hold", "not significant", "no data"}
     assert len(list((tmp_path / "rep").glob("fig-johansson-*.png"))) == 2
+
+
+def test_trials_without_measures_are_counted_not_used(tmp_path):
+    import sqlite3
+    db = tmp_path / "old.db"
+    johansson_store(db, trials=3, failed=False)
+    con = sqlite3.connect(db)
+    con.execute("DELETE FROM johansson WHERE trial_id IN (SELECT trial_id FROM trials WHERE strategy='rug')")
+    con.commit()
+    con.close()
+    assert main(["report", "--db", str(db), "--out", str(tmp_path / "rep")]) == 0
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert "15 Johansson trials: 12 measured" in md and "3 completed trial(s) have no row" in md
+    assert _verdicts(md)[SAME] == "no data"
