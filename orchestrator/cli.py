@@ -314,7 +314,8 @@ def _run(args) -> int:
     except Exception as e:     # noqa: BLE001 - only Zenoh's own errors (a bad or busy endpoint) are the user's
         if type(e).__name__ != "ZError":
             raise
-        where = f"--listen {args.listen}" if args.verb == "router" else f"--connect {getattr(args, 'connect', '')}"
+        where = (f"--listen {args.listen}" if args.verb == "router" else f"--router {args.router}"
+                 if getattr(args, "router", None) else f"--connect {getattr(args, 'connect', '')}")
         msg = str(e).split(" at /")[0].replace("\n", " ")
         print(f"gazelab {args.verb}: Zenoh cannot open {where}: {msg}", file=sys.stderr)
         return 2

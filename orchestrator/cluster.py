@@ -117,7 +117,23 @@ class LocalCluster:
                 self.commands[name] = _cmd("serve", kind, "--connect", self.endpoint, "--id", wid,
                                            "--lease-ms", str(self.lease_ms), *common)
                 self.start(name)
+        self._wait_router()
         return self
+
+    def _wait_router(self, timeout_s: float = 120.0):
+        """Until the router accepts connections (its start-up takes seconds on a loaded machine)."""
+        port = int(self.endpoint.rsplit(":", 1)[1])
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=1.0).close()
+                return
+            except OSError:
+                if self.procs["router"].poll() is not None:
+                    raise RuntimeError(f"the router exited at start-up: {self.stderr_tail('router') or 'no output'}")
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f"the router did not listen on {self.endpoint} within {timeout_s:.0f} s")
+                time.sleep(0.1)
 
     def start(self, name: str):
         """(Re)start worker process `name` with its command line (a restarted worker rejoins the pool)."""

@@ -35,6 +35,7 @@ from orchestrator.services import KIND_OF_ROLE, KINDS, ROLES
 
 NEEDED = {k: sum(1 for r in ROLES if KIND_OF_ROLE[r] == k) for k in KINDS}   # workers of each kind per trial
 POOL_LEASE_MS = 1000          # the orchestrator's and the local pool's lease: a frozen worker is seen within ~1 s
+CONNECT_TIMEOUT_MS = 10_000  # how long the sweep waits for its router at the start
 ROUTER_POLL_S = 0.05          # how often the orchestrator looks whether it is connected to its router
 
 
@@ -202,6 +203,9 @@ def run_pool_sweep(sweep, db: str, connect: str, auth=None, concurrency: int | N
         (pool.left if sample.kind == zenoh.SampleKind.DELETE else pool.joined)(kind, wid)
 
     conf = zenoh_config(connect=connect, lease_ms=lease_ms, auth=auth, mode="client" if auth else "peer")
+    # a router that is not there at the start is an error (exit 2, one line); once joined, the
+    # session reconnects to a router that went away for as long as it takes
+    conf.insert_json5("connect/timeout_ms", str(CONNECT_TIMEOUT_MS))
     bar = None
     t0 = time.perf_counter()
     with zenoh.open(conf) as session:

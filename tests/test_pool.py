@@ -303,9 +303,12 @@ def test_a_router_restart_mid_sweep_loses_nothing(cluster, tmp_path):
     finally:
         if sweep.poll() is None:
             sweep.kill()
-    # --retries 0: an attempt lost to the outage must not have counted as a retry
+    # --retries 0: the attempt lost to the outage must not have counted as a retry
     assert sweep.returncode == 0, err
     check_each_trial_once(db, 12)
+    lost = rows(db, "SELECT reason FROM attempts WHERE outcome='retried'")
+    assert lost and all(r.startswith("router outage: ") for (r,) in lost), (lost, err)
+    assert "waiting for the router" in err
 
 
 @pytest.mark.slow
