@@ -141,7 +141,7 @@ def build_parser() -> Parser:
                                    "it one after the other, storing each trial as it ends, and say where the "
                                    "results are. The pool ends with the command. Same as `gazelab sweep NAME "
                                    "--transport zenoh` for each NAME, on one pool.")
-    u.add_argument("sweeps", nargs="*", default=[], metavar="SWEEP", help="sweeps to run (default: quick): "
+    u.add_argument("sweeps", nargs="*", default=argparse.SUPPRESS, metavar="SWEEP", help="sweeps to run (default: quick): "
                    "sensitivity | noise | fov | paper | quick | ablation | FILE.toml")
     u.add_argument("--trials", type=ranged(int, 1, 10_000), default=argparse.SUPPRESS, help="trials per strategy and value (default 15; quick 3)")
     u.add_argument("--duration", type=float, default=argparse.SUPPRESS, help="simulated seconds per trial (default 300, Sec. 1.2)")

@@ -152,7 +152,7 @@ def cmd_sweep(args) -> int:
         if args.router:
             out = _sweep_on_router(sweep, args, args.router)
         else:
-            with _local_pool(args) as pool:
+            with _local_pool(args, len(sweep.configs())) as pool:
                 out = _sweep_on_router(sweep, args, pool.endpoint, pool)
         return _report_sweep(sweep, args, out)
     try:
@@ -163,18 +163,33 @@ def cmd_sweep(args) -> int:
     return _report_sweep(sweep, args, out)
 
 
-def _local_pool(args):
+def _local_pool(args, most: int | None = None):
     """A router and a local pool of workers (one set of six per trial at once), with per-run secrets."""
     from orchestrator.cluster import LocalCluster
     from orchestrator.pool import POOL_LEASE_MS
     from orchestrator.runner import default_workers
 
     sets = getattr(args, "workers", None) or default_workers()
-    cluster = LocalCluster(lease_ms=POOL_LEASE_MS, cpu=None, sets=sets)
-    if not args.quiet:
-        print(f"gazelab: a local pool: a router on loopback and {sets} set(s) of {6} workers "
-              f"({sets} trial(s) at once)", file=sys.stderr)
-    return cluster
+    if most is not None:
+        sets = min(sets, most)             # no more sets than trials
+    return _Announced(LocalCluster(lease_ms=POOL_LEASE_MS, cpu=None, sets=sets), sets)
+
+
+class _Announced:
+    """A LocalCluster that says, once started, where its router is and how to follow the sweep."""
+
+    def __init__(self, cluster, sets):
+        self.cluster, self.sets = cluster, sets
+
+    def __enter__(self):
+        c = self.cluster.__enter__()
+        print(f"gazelab: a local pool of {self.sets} set(s) of six workers ({self.sets} trial(s) at once), router "
+              f"{c.endpoint}; follow it with `gazelab results fetch gazelab/@results/sweep/NAME/summary "
+              f"--connect {c.endpoint} --secrets {c.secrets}`", file=sys.stderr, flush=True)
+        return c
+
+    def __exit__(self, *exc):
+        return self.cluster.__exit__(*exc)
 
 
 def _sweep_on_router(sweep, args, endpoint, local=None):
@@ -195,7 +210,7 @@ def cmd_up(args) -> int:
     """`gazelab up [SWEEP ...]`: a router and a local pool on this machine, then each sweep on it."""
     from orchestrator.store import check_writable
 
-    sweeps = [_resolve_sweep(name, args) for name in (args.sweeps or ["quick"])]
+    sweeps = [_resolve_sweep(name, args) for name in (getattr(args, "sweeps", None) or ["quick"])]
     _pool_args_check(args)
     check_writable(args.db)
     rc = 0

@@ -68,13 +68,15 @@ class Pool:
                 self.idle[kind].pop(wid, None)
         self.changed.set()
 
-    def form(self, trial_id: str) -> dict[str, tuple[str, str]] | None:
-        """role -> (kind, id) of idle workers, now busy with `trial_id`; None if no full set is idle."""
+    def form(self, trial_id: str, roles=ROLES) -> dict[str, tuple[str, str]] | None:
+        """role -> (kind, id) of idle workers for `roles` (a task's: services.roles), now busy with
+        `trial_id`; None if no full set is idle."""
+        need = {k: sum(1 for r in roles if KIND_OF_ROLE[r] == k) for k in KINDS}
         with self._lock:
-            if any(len(self.idle[k]) < n for k, n in NEEDED.items()):
+            if any(len(self.idle[k]) < n for k, n in need.items()):
                 return None
             out = {}
-            for role in ROLES:
+            for role in roles:
                 kind = KIND_OF_ROLE[role]
                 wid, _ = self.idle[kind].popitem(last=False)
                 self.busy[(kind, wid)] = trial_id
@@ -176,6 +178,7 @@ def run_pool_sweep(sweep, db: str, connect: str, auth=None, concurrency: int | N
 
     from orchestrator import results_server
     from orchestrator.runner import Outcome, plan
+    from orchestrator.services import roles as task_roles
     from orchestrator.store import config_hash, open_readonly, open_store, record_attempt, store_trial
     from orchestrator.trial import new_trial_id
     from protocol import keys
@@ -223,7 +226,7 @@ def run_pool_sweep(sweep, db: str, connect: str, auth=None, concurrency: int | N
 
         def launch(cfg, chash):
             tid = new_trial_id()
-            workers = pool.form(tid)
+            workers = pool.form(tid, task_roles(cfg.get("task", "pickplace")))
             if workers is None:
                 return False
             a = Attempt(cfg, chash, tid, workers, watch.outages, time.perf_counter())

@@ -10,8 +10,9 @@ sweep by `config_hash` (its full configuration: settings, seed, sweep and experi
     one sweep name, one grid, so the report never mixes two runs by accident.
 A trial that raises is stored as failed with the error; the sweep goes on. Ctrl-C stops the
 workers (their trials under way are dropped, and rerun by --resume) and keeps what is stored.
-With `--transport zenoh` each trial runs on its own local cluster of processes, the clusters of
-the N workers each pinned to a core of its own.
+With transport "zenoh" each trial runs on its own local cluster of processes, the clusters of
+the N workers each pinned to a core of its own (benchmarks/sweep.py); `gazelab sweep --transport
+zenoh` runs on a worker pool instead (orchestrator/pool.py, which reuses `plan` and `Outcome`).
 """
 from __future__ import annotations
 

@@ -42,6 +42,15 @@ def test_a_trial_is_formed_from_one_idle_worker_per_role_and_only_from_a_full_se
     assert pool.form("t2") is None
 
 
+def test_a_one_arm_task_takes_one_arm_worker():
+    from orchestrator.services import roles
+    pool = Pool()
+    join_sets(pool, 1)
+    ws = pool.form("tj", roles("johansson"))
+    assert set(ws) == set(roles("johansson")) and "arm-left" not in ws
+    assert len(pool.idle["arm"]) == 1 and pool.form("tp") is None
+
+
 def test_as_many_trials_at_once_as_full_sets_and_no_worker_twice():
     pool = Pool()
     join_sets(pool, 3)
