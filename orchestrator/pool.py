@@ -48,7 +48,6 @@ class Pool:
         self.alive: set[tuple[str, str]] = set()
         self.idle: dict[str, OrderedDict] = {k: OrderedDict() for k in KINDS}   # kind -> ids, longest idle first
         self.busy: dict[tuple[str, str], str] = {}                              # (kind, id) -> trial id
-        self.changed = threading.Event()        # set on every change, cleared by whoever waits on it
 
     def joined(self, kind: str, wid: str):
         """A worker's token appeared (a new worker, a restarted one, or one back from a cut)."""
@@ -58,7 +57,6 @@ class Pool:
             self.alive.add((kind, wid))
             if (kind, wid) not in self.busy:
                 self.idle[kind][wid] = None
-        self.changed.set()
 
     def left(self, kind: str, wid: str):
         """A worker's token went: it is not used again until it declares its token again."""
@@ -66,7 +64,6 @@ class Pool:
             self.alive.discard((kind, wid))
             if kind in self.idle:
                 self.idle[kind].pop(wid, None)
-        self.changed.set()
 
     def form(self, trial_id: str, roles=ROLES) -> dict[str, tuple[str, str]] | None:
         """role -> (kind, id) of idle workers for `roles` (a task's: services.roles), now busy with
@@ -90,7 +87,6 @@ class Pool:
                 self.busy.pop((kind, wid), None)
                 if (kind, wid) in self.alive:
                     self.idle[kind][wid] = None
-        self.changed.set()
 
     def sets_idle(self) -> int:
         with self._lock:
@@ -256,7 +252,6 @@ def run_pool_sweep(sweep, db: str, connect: str, auth=None, concurrency: int | N
                     _say(f"gazelab sweep {sweep.name}: waiting for {why} ({pool.describe()}; a trial needs "
                          + ", ".join(f"{n} {k}" for k, n in NEEDED.items()) + ")", bar)
                     waiting_said = True
-                pool.changed.clear()
                 try:
                     ev = events.get(timeout=0.1)
                 except queue.Empty:

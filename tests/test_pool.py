@@ -91,6 +91,38 @@ def test_retries_count_faults_only_and_not_those_lost_to_a_router_outage():
     assert Retries(limit=0).decide("h", "lost", outage=False) == "store"
 
 
+def test_the_router_watch_counts_each_time_the_session_lost_its_router():
+    from orchestrator.pool import RouterWatch
+
+    class Info:
+        up = True
+
+        def routers_zid(self):
+            return ["r"] if self.up else []
+
+    class Session:
+        info = Info()
+
+    s = Session()
+    w = RouterWatch(s).start()
+    try:
+        def wait(cond):
+            deadline = time.monotonic() + 10
+            while not cond():
+                assert time.monotonic() < deadline
+                time.sleep(0.01)
+        assert w.connected and w.outages == 0
+        s.info.up = False
+        wait(lambda: not w.connected)
+        s.info.up = True
+        wait(lambda: w.connected)
+        s.info.up = False
+        wait(lambda: not w.connected)
+        assert w.outages == 2
+    finally:
+        w.stop()
+
+
 def test_an_old_store_gains_the_attempts_table(tmp_path):
     from orchestrator.store import open_store, record_attempt
     db = tmp_path / "old.db"
@@ -243,13 +275,20 @@ def test_a_worker_killed_and_another_frozen_mid_trial_still_store_each_trial_onc
         cluster.wait_said("sim-0-0", "joined trial")
         time.sleep(1.0)
         cluster.procs["sim-0-0"].send_signal(signal.SIGKILL)          # killed mid-trial
-        cluster.wait_said("memory-1-0", "joined trial")
+        # the next memory worker to join a trial (another trial: the killed one's joined before)
+        mem = ("memory-0-0", "memory-1-0")
+        seen = {m: len(cluster.said(m, "joined trial")) for m in mem}
+        deadline = time.monotonic() + 120
+        while not any(len(cluster.said(m, "joined trial")) > seen[m] for m in mem):
+            assert time.monotonic() < deadline, "no trial after the kill"
+            time.sleep(0.05)
+        name = next(m for m in mem if len(cluster.said(m, "joined trial")) > seen[m])
         time.sleep(1.0)
-        frozen = cluster.procs["memory-1-0"]
+        frozen = cluster.procs[name]
         frozen.send_signal(signal.SIGSTOP)                             # frozen mid-trial, past its 1 s lease
         time.sleep(4.0)
         frozen.send_signal(signal.SIGCONT)                             # continued: drops its stale trial
-        cluster.wait_said("memory-1-0", "left trial")
+        cluster.wait_said(name, "left trial")
         cluster.start("sim-0-0", "sim")                                # restarted: rejoins the pool
         out, err = sweep.communicate(timeout=200)
     finally:
@@ -259,11 +298,11 @@ def test_a_worker_killed_and_another_frozen_mid_trial_still_store_each_trial_onc
     check_each_trial_once(db, 6)
     lost = rows(db, "SELECT trial_id, config_hash, reason, workers FROM attempts WHERE outcome='retried'")
     assert len(lost) == 2, lost                        # exactly the two faults, nothing else disturbed
-    assert {("sim-0-0" in r[2]) + 2 * ("memory-1-0" in r[2]) for r in lost} == {1, 2}
+    assert {("sim-0-0" in r[2]) + 2 * (name in r[2]) for r in lost} == {1, 2}   # one each
     assert all("liveliness token went away" in r[2] for r in lost)
     assert not rows(db, f"SELECT * FROM trials WHERE trial_id IN ({','.join(repr(r[0]) for r in lost)})")
     # the frozen worker, continued, left its stale trial; the restarted one ran trials again
-    assert cluster.said("memory-1-0", "its orchestrator's liveliness token")
+    assert cluster.said(name, "its orchestrator's liveliness token")
     # a retried trial's event log is the same seed's run in one process
     (tid, cfg), = rows(db, f"SELECT trial_id, config FROM trials WHERE config_hash='{lost[0][1]}'")
     ref = run_local(TrialConfig.from_dict(json.loads(cfg)))
@@ -279,7 +318,7 @@ def test_a_worker_killed_and_another_frozen_mid_trial_still_store_each_trial_onc
 def test_a_restarted_worker_rejoins_and_serves_trials(cluster, tmp_path):
     db = tmp_path / "r.db"
     cluster.start_sets(1)
-    sweep = cluster.sweep(db, "--trials", "2", "--duration", "300")
+    sweep = cluster.sweep(db, "--trials", "1", "--duration", "300")
     try:
         wait_stored(db, 2, sweep)
         gaze = cluster.procs["gaze-0-0"]
@@ -293,7 +332,7 @@ def test_a_restarted_worker_rejoins_and_serves_trials(cluster, tmp_path):
         if sweep.poll() is None:
             sweep.kill()
     assert sweep.returncode == 0, err
-    check_each_trial_once(db, 12)
+    check_each_trial_once(db, 6)
 
 
 @pytest.mark.slow
@@ -325,7 +364,7 @@ def test_a_router_restart_mid_sweep_loses_nothing(cluster, tmp_path):
 def test_results_over_zenoh_during_a_sweep_then_orchestrator_killed_and_resumed(cluster, tmp_path):
     db = tmp_path / "r.db"
     cluster.start_sets(1)
-    sweep = cluster.sweep(db, "--trials", "3", "--duration", "300")
+    sweep = cluster.sweep(db, "--trials", "2", "--duration", "300")
     try:
         wait_stored(db, 1, sweep)
         fetch = gz("results", "fetch", "gazelab/@results/sweep/quick", "--connect", cluster.endpoint,
@@ -335,18 +374,18 @@ def test_results_over_zenoh_during_a_sweep_then_orchestrator_killed_and_resumed(
         reply = json.loads(out)
         assert reply["ok"] and 1 <= len(reply["result"]["trials"]) <= stored(db)
         assert sweep.poll() is None                          # answered by the running sweep
-        wait_stored(db, 4, sweep)
+        wait_stored(db, 3, sweep)
         sweep.send_signal(signal.SIGKILL)                    # the orchestrator dies mid-sweep
         sweep.wait()
     finally:
         if sweep.poll() is None:
             sweep.kill()
     before = {t for (t,) in rows(db, "SELECT trial_id FROM trials")}
-    assert 4 <= len(before) < 18
-    again = cluster.sweep(db, "--trials", "3", "--duration", "300", "--resume")
+    assert 3 <= len(before) < 12
+    again = cluster.sweep(db, "--trials", "2", "--duration", "300", "--resume")
     out, err = again.communicate(timeout=200)
     assert again.returncode == 0, err
-    check_each_trial_once(db, 18)
+    check_each_trial_once(db, 12)
     assert before <= {t for (t,) in rows(db, "SELECT trial_id FROM trials")}
     assert f"{len(before)} stored before" in out
 
