@@ -5,7 +5,7 @@ its ratio to the local pool (target >= 0.8x), is `measure_containers` (deploy/co
 
 The same short sweep (default: `quick` with 4 trials per strategy, every strategy and the oracle,
 300 s trials) runs into a fresh temporary store once per concurrency. Two rates: `overall` over
-the whole run (the pool's start-up included) and `steady`, from the moment each of the trials at
+the whole run (from when the pool's router listens: most of the workers' start-up included) and `steady`, from the moment each of the trials at
 once has stored its first to the last trial (start-up excluded: what a long sweep sees). The
 machine is shared: other processes on its cores slow the runs with more trials at once most.
 Run: .venv/bin/python benchmarks/scale.py [--sweep quick] [--trials 4] [--duration 300] [--concurrency 1 2 4]

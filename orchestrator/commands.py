@@ -138,6 +138,8 @@ def _pool_args_check(args):
         raise ConfigError(f"--workers must be >= 1, got {workers}")
     if getattr(args, "router", None) and getattr(args, "transport", "zenoh") != "zenoh":
         raise ConfigError("--router is for --transport zenoh (a pool of workers joined to that router)")
+    if getattr(args, "insecure", False) and not getattr(args, "router", None):
+        raise ConfigError("--insecure is for --router: a sweep's own local pool always logs in with secrets of its own")
 
 
 def cmd_sweep(args) -> int:

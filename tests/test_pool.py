@@ -145,6 +145,7 @@ def test_an_old_store_gains_the_attempts_table(tmp_path):
     (["sweep", "quick", "--router", "tcp/127.0.0.1:7447"], "--router is for --transport zenoh"),
     (["sweep", "quick", "--transport", "zenoh", "--router", "nowhere"], "is not an endpoint"),
     (["sweep", "quick", "--transport", "zenoh", "--retries", "-1"], "outside [0, 100]"),
+    (["sweep", "quick", "--transport", "zenoh", "--insecure"], "--insecure is for --router"),
     (["up", "nosuchsweep"], "nosuchsweep"),
     (["up", "--workers", "0"], "outside [1, 256]"),
 ])
