@@ -35,6 +35,7 @@ from orchestrator.services import KIND_OF_ROLE, KINDS, ROLES
 
 NEEDED = {k: sum(1 for r in ROLES if KIND_OF_ROLE[r] == k) for k in KINDS}   # workers of each kind per trial
 POOL_LEASE_MS = 1000          # the orchestrator's and the local pool's lease: a frozen worker is seen within ~1 s
+CONNECT_TIMEOUT_MS = 10_000  # how long the sweep waits for its router at the start
 ROUTER_POLL_S = 0.05          # how often the orchestrator looks whether it is connected to its router
 
 
@@ -47,7 +48,6 @@ class Pool:
         self.alive: set[tuple[str, str]] = set()
         self.idle: dict[str, OrderedDict] = {k: OrderedDict() for k in KINDS}   # kind -> ids, longest idle first
         self.busy: dict[tuple[str, str], str] = {}                              # (kind, id) -> trial id
-        self.changed = threading.Event()        # set on every change, cleared by whoever waits on it
 
     def joined(self, kind: str, wid: str):
         """A worker's token appeared (a new worker, a restarted one, or one back from a cut)."""
@@ -57,7 +57,6 @@ class Pool:
             self.alive.add((kind, wid))
             if (kind, wid) not in self.busy:
                 self.idle[kind][wid] = None
-        self.changed.set()
 
     def left(self, kind: str, wid: str):
         """A worker's token went: it is not used again until it declares its token again."""
@@ -65,15 +64,16 @@ class Pool:
             self.alive.discard((kind, wid))
             if kind in self.idle:
                 self.idle[kind].pop(wid, None)
-        self.changed.set()
 
-    def form(self, trial_id: str) -> dict[str, tuple[str, str]] | None:
-        """role -> (kind, id) of idle workers, now busy with `trial_id`; None if no full set is idle."""
+    def form(self, trial_id: str, roles=ROLES) -> dict[str, tuple[str, str]] | None:
+        """role -> (kind, id) of idle workers for `roles` (a task's: services.roles), now busy with
+        `trial_id`; None if no full set is idle."""
+        need = {k: sum(1 for r in roles if KIND_OF_ROLE[r] == k) for k in KINDS}
         with self._lock:
-            if any(len(self.idle[k]) < n for k, n in NEEDED.items()):
+            if any(len(self.idle[k]) < n for k, n in need.items()):
                 return None
             out = {}
-            for role in ROLES:
+            for role in roles:
                 kind = KIND_OF_ROLE[role]
                 wid, _ = self.idle[kind].popitem(last=False)
                 self.busy[(kind, wid)] = trial_id
@@ -87,7 +87,6 @@ class Pool:
                 self.busy.pop((kind, wid), None)
                 if (kind, wid) in self.alive:
                     self.idle[kind][wid] = None
-        self.changed.set()
 
     def sets_idle(self) -> int:
         with self._lock:
@@ -175,6 +174,7 @@ def run_pool_sweep(sweep, db: str, connect: str, auth=None, concurrency: int | N
 
     from orchestrator import results_server
     from orchestrator.runner import Outcome, plan
+    from orchestrator.services import roles as task_roles
     from orchestrator.store import config_hash, open_readonly, open_store, record_attempt, store_trial
     from orchestrator.trial import new_trial_id
     from protocol import keys
@@ -202,6 +202,9 @@ def run_pool_sweep(sweep, db: str, connect: str, auth=None, concurrency: int | N
         (pool.left if sample.kind == zenoh.SampleKind.DELETE else pool.joined)(kind, wid)
 
     conf = zenoh_config(connect=connect, lease_ms=lease_ms, auth=auth, mode="client" if auth else "peer")
+    # a router that is not there at the start is an error (exit 2, one line); once joined, the
+    # session reconnects to a router that went away for as long as it takes
+    conf.insert_json5("connect/timeout_ms", str(CONNECT_TIMEOUT_MS))
     bar = None
     t0 = time.perf_counter()
     with zenoh.open(conf) as session:
@@ -219,7 +222,7 @@ def run_pool_sweep(sweep, db: str, connect: str, auth=None, concurrency: int | N
 
         def launch(cfg, chash):
             tid = new_trial_id()
-            workers = pool.form(tid)
+            workers = pool.form(tid, task_roles(cfg.get("task", "pickplace")))
             if workers is None:
                 return False
             a = Attempt(cfg, chash, tid, workers, watch.outages, time.perf_counter())
@@ -249,7 +252,6 @@ def run_pool_sweep(sweep, db: str, connect: str, auth=None, concurrency: int | N
                     _say(f"gazelab sweep {sweep.name}: waiting for {why} ({pool.describe()}; a trial needs "
                          + ", ".join(f"{n} {k}" for k, n in NEEDED.items()) + ")", bar)
                     waiting_said = True
-                pool.changed.clear()
                 try:
                     ev = events.get(timeout=0.1)
                 except queue.Empty:
