@@ -7,7 +7,10 @@
 # Plain Dockerfile syntax: the legacy builder and BuildKit both build it.
 ARG BASE=python:3.11-slim
 
-FROM ${BASE} AS install
+# Three stages, so that a change to the sources rebuilds only a small layer: `deps` installs the
+# lock (cached while the lock and the wheelhouse stay the same), `wheel` builds gazelab's own
+# wheel from the sources, and the image copies the venv and installs that one wheel into it.
+FROM ${BASE} AS deps
 ENV PIP_NO_INDEX=1 PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_CACHE_DIR=1 PYTHONDONTWRITEBYTECODE=1
 RUN python3 -m venv /opt/gazelab
 COPY wheels /wheels
@@ -15,13 +18,11 @@ COPY requirements.lock /wheels/
 # --no-deps: the lock is complete, and it has opencv-python-headless where sapien asks for
 # opencv-python (the GUI build, which needs libGL); both provide cv2, only the headless one is in.
 RUN /opt/gazelab/bin/pip install --no-index --find-links /wheels --no-deps -r /wheels/requirements.lock
+
+FROM deps AS wheel
 COPY src /src
 # Build isolation takes setuptools and wheel from the wheelhouse as well.
-RUN /opt/gazelab/bin/pip install --no-index --find-links /wheels --no-deps /src \
- && /opt/gazelab/bin/python -c "import importlib.metadata as m, cv2; \
-from orchestrator import cli; \
-m.distribution('opencv-python-headless'); \
-assert not any(d.metadata['Name'] == 'opencv-python' for d in m.distributions()), 'opencv-python is installed'"
+RUN /opt/gazelab/bin/pip wheel --no-index --find-links /wheels --no-deps -w /dist /src
 
 FROM ${BASE}
 # pysapien links libX11 even for CPU physics: debootstrap's base has it; the stock slim image not.
@@ -29,7 +30,14 @@ RUN if ! ldconfig -p | grep -q 'libX11\.so\.6'; then \
         apt-get update && apt-get install -y --no-install-recommends libx11-6 \
         && rm -rf /var/lib/apt/lists/*; \
     fi
-COPY --from=install /opt/gazelab /opt/gazelab
+ENV PIP_NO_INDEX=1 PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_CACHE_DIR=1 PYTHONDONTWRITEBYTECODE=1
+COPY --from=deps /opt/gazelab /opt/gazelab
+COPY --from=wheel /dist /dist
+RUN /opt/gazelab/bin/pip install --no-index --no-deps /dist/*.whl && rm -rf /dist \
+ && /opt/gazelab/bin/python -c "import importlib.metadata as m, cv2; \
+from orchestrator import cli; \
+m.distribution('opencv-python-headless'); \
+assert not any(d.metadata['Name'] == 'opencv-python' for d in m.distributions()), 'opencv-python is installed'"
 ENV PATH=/opt/gazelab/bin:$PATH VIRTUAL_ENV=/opt/gazelab PYTHONDONTWRITEBYTECODE=1 \
     PYTHONUNBUFFERED=1 MPLCONFIGDIR=/tmp/matplotlib
 # The results store and reports go here: bind-mount a host folder on /data to keep them.

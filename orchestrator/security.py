@@ -3,7 +3,9 @@
 Every router requires Zenoh's user/password authentication. The secrets are made per run (the
 local cluster) or per deployment (`gazelab router --secrets DIR`) into a folder only its owner
 may enter (0700): `users.txt`, the router's dictionary (one `user:password` per line), and one
-`<user>.cred` per user (the same line), each 0600. A worker reads only its kind's file.
+`<user>.cred` per user (the same line), each 0600. A worker reads only its kind's file. In a
+container the files are mounted one by one into /run/secrets, a folder root owns and only root
+may change: that folder is accepted too, and the files must still be this user's, 0600 or 0400.
 
 The router's access control denies by default and allows each user exactly the keys of
 PROTOCOL.md it publishes or reads: a worker kind publishes only its own keys, only the
@@ -34,6 +36,11 @@ class SecurityError(RuntimeError):
 
 def _private(path: Path, mode: int):
     st = path.stat()
+    if mode == 0o700 and st.st_uid == 0 and not stat.S_IMODE(st.st_mode) & 0o022:
+        # a folder only root may change, such as the /run/secrets a container engine makes for
+        # the secrets it mounts (deploy/compose.yaml): others may list the names in it, never
+        # replace a file; each file is still checked to be this user's own, 0600 or stricter
+        return
     if st.st_uid != os.getuid():
         raise SecurityError(f"{path} belongs to another user; the secrets must be this user's own")
     if stat.S_IMODE(st.st_mode) & 0o077:

@@ -157,3 +157,25 @@ def test_without_access_control_the_same_attack_changes_the_trial(tmp_path):
     summary, events, said = attacked_trial(tmp_path, False, [["-"]])
     assert said == ["joined\nsent"], said
     assert comparable(summary, events) != comparable(undisturbed.summary, undisturbed.events)
+
+
+def test_a_root_owned_folder_only_root_may_change_holds_secrets_like_a_private_one(tmp_path):
+    """Container engines mount secrets one by one into /run/secrets, a folder root owns (0755):
+    deploy/compose.yaml's containers log in from there. The files are checked as ever."""
+    d = make_secrets(tmp_path / "s")
+    os.chmod(d, 0o755)
+    if os.getuid() == 0:           # the folder is root's, as /run/secrets is
+        assert client_auth(d, "arm")["transport/auth/usrpwd/user"] == "arm"
+        assert router_auth(d)["access_control"]["enabled"]
+    else:                          # a user's own folder must still be 0700
+        with pytest.raises(SecurityError, match="other users"):
+            client_auth(d, "arm")
+    os.chmod(d, 0o775)             # others of the group could replace a file: refused
+    with pytest.raises(SecurityError, match="other users"):
+        client_auth(d, "arm")
+    os.chmod(d, 0o755)
+    os.chmod(d / "arm.cred", 0o640)
+    with pytest.raises(SecurityError, match="other users"):
+        client_auth(d, "arm")
+    os.chmod(d / "arm.cred", 0o400)          # read-only for its owner, as a swarm secret with mode 0400
+    assert client_auth(d, "arm")["transport/auth/usrpwd/user"] == "arm"
