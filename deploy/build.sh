@@ -125,10 +125,10 @@ fi
 echo "build.sh: building $TAG from $BASE"
 if ! docker build --build-arg BASE="$BASE" \
         --build-arg LOCK_SHA="$(sha256sum "$LOCK" | cut -c1-16)" \
-        -t "$TAG" "$CTX" 2>&1 | while IFS= read -r l; do echo "$(date +%T) $l"; done >"$CTX.log"; then
+        -t "$TAG" "$CTX" >"$CTX.log" 2>&1; then
     tail -n 30 "$CTX.log" >&2
     rm -f "$CTX.log"
     die "docker build failed (the end of its log above)"
 fi
-cp "$CTX.log" /tmp/compose-lastbuild.log; rm -f "$CTX.log"
+rm -f "$CTX.log"
 echo "build.sh: built $TAG ($(docker image inspect -f '{{.Size}}' "$TAG" | awk '{printf "%.0f MB", $1/1e6}'))"

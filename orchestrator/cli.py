@@ -169,6 +169,9 @@ def build_parser() -> Parser:
     r = sub.add_parser("router", formatter_class=_fmt, help="run a Zenoh router",
                        description="A Zenoh router (the same Zenoh runtime in router mode).")
     r.add_argument("--listen", type=endpoint, default="tcp/127.0.0.1:7447", help="endpoint to listen on")
+    r.add_argument("--connect", type=endpoint, action="append", default=[], metavar="ENDPOINT",
+                   help="another router to link to (repeatable): workers and sweeps on either then reach each other; "
+                        "only with --insecure, as Zenoh's access rules cannot follow a link between routers (docs/deploy.md)")
     r.add_argument("--cpu", type=int, default=None, help="run on this CPU only")
     r.add_argument("--parent", type=int, default=None, help="exit once process PARENT is no longer this one's parent")
     r.add_argument("--secrets", default=DEFAULT_SECRETS, help="folder (0700) of the users' secrets and the router's dictionary; made if missing (docs/security.md)")
@@ -297,8 +300,11 @@ def _run(args) -> int:
         if args.verb == "router":
             from orchestrator.security import make_secrets, router_auth
             from orchestrator.worker import run_router
+            if args.connect and not args.insecure:
+                raise UsageError("--connect links routers that check no logins: add --insecure, on a "
+                                 "network only you can reach (docs/deploy.md, 'Several hosts', says why)")
             auth = None if args.insecure else router_auth(make_secrets(os.path.expanduser(args.secrets)))
-            return run_router(args.listen, parent=args.parent, auth=auth)
+            return run_router(args.listen, parent=args.parent, auth=auth, connect=args.connect)
         if args.verb == "learn":
             from orchestrator.commands import cmd_learn
             return cmd_learn(args)

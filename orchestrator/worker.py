@@ -212,14 +212,21 @@ def _stop_on_signals() -> dict:
     return stop
 
 
-def run_router(listen: str, seconds: float | None = None, parent: int | None = None, auth=None):
+def run_router(listen: str, seconds: float | None = None, parent: int | None = None, auth=None,
+               connect: list[str] | tuple = ()):
     """A Zenoh router on `listen`, until SIGTERM/SIGINT/SIGHUP (or `seconds`, or until process
-    `parent` is no longer this one's parent)."""
+    `parent` is no longer this one's parent), linked to the routers at `connect` (Zenoh retries
+    a link that is down; docs/deploy.md)."""
+    import json
+
     import zenoh
 
     stop = _stop_on_signals()
     runtime_default()
-    with zenoh.open(zenoh_config(listen=listen, mode="router", auth=auth)):
+    conf = zenoh_config(listen=listen, mode="router", auth=auth)
+    if connect:
+        conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    with zenoh.open(conf):
         t0 = time.monotonic()
         while not stop["flag"] and (seconds is None or time.monotonic() - t0 < seconds):
             if parent is not None and os.getppid() != parent:
