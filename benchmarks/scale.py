@@ -1,7 +1,8 @@
 """Scale of a sweep on a worker pool: trials per minute with 1, 2 and 4 trials at once in a local
 pool (`gazelab up`'s: a loopback router and six `gazelab serve` processes per trial at once, not
 pinned), and the ratio of 2 to 1 (issue 10 target: >= 1.8x). The same sweep in containers, and
-its ratio to the local pool (target >= 0.8x), is `measure_containers` (deploy/compose.yaml).
+its ratio to the local pool (target >= 0.8x), is `run_containers` (deploy/compose.yaml: the
+same sweep, N replicas of each worker kind and 2N arms, each in its own container).
 
 The same short sweep (default: `quick` with 4 trials per strategy, every strategy and the oracle,
 300 s trials) runs into a fresh temporary store once per concurrency. Two rates: `overall` over
@@ -9,6 +10,7 @@ the whole run (the pool's start-up included) and `steady`, from the moment each 
 once has stored its first to the last trial (start-up excluded: what a long sweep sees). The
 machine is shared: other processes on its cores slow the runs with more trials at once most.
 Run: .venv/bin/python benchmarks/scale.py [--sweep quick] [--trials 4] [--duration 300] [--concurrency 1 2 4]
+     [--no-containers]
 """
 from __future__ import annotations
 
@@ -67,11 +69,88 @@ def measure_local(concurrency: int, sweep=None, trials: int = 4, duration_s: flo
 
 
 # -- containers ---------------------------------------------------------------------------------
-# measure_containers(concurrency, sweep=None, trials=4, duration_s=300.0) -> steady trials per
-# minute of the same sweep on deploy/compose.yaml with `concurrency` replicas of each worker kind
-# (two of arm). Written with the compose file (deploy/, docs/deploy.md); until then None, and
-# main() prints the local pool only.
-measure_containers = None
+def run_containers(concurrency: int, sweep, image: str = "gazelab:latest") -> Rate:
+    """The same sweep on deploy/compose.yaml: a router, `concurrency` replicas of each worker kind
+    (2x of arm) and the orchestrator, each in its own container (the image must exist:
+    deploy/build.sh). Timed from `compose up` to the orchestrator's exit, so `overall` holds the
+    containers' start-up; the stored times come from polling the store on the host (0.1 s)."""
+    import os
+    import shutil
+    import sqlite3
+    import subprocess
+    import time
+    import uuid
+    from types import SimpleNamespace
+
+    from orchestrator.security import make_secrets
+
+    repo = Path(__file__).resolve().parents[1]
+    compose = ["docker-compose"] if shutil.which("docker-compose") else ["docker", "compose"]
+    project = f"gazelabbench{uuid.uuid4().hex[:8]}"
+    with tempfile.TemporaryDirectory() as d:
+        out = Path(d) / "out"
+        out.mkdir()
+        env = dict(os.environ, GAZELAB_UID=str(os.getuid()), GAZELAB_GID=str(os.getgid()), GAZELAB_IMAGE=image,
+                   GAZELAB_SECRETS=str(make_secrets(Path(d) / "secrets")), GAZELAB_OUT=str(out),
+                   GAZELAB_SWEEP=sweep.name, GAZELAB_SWEEP_ARGS=f"--trials {sweep.trials} --duration {sweep.duration_s:g} "
+                                                            f"--seed-base {sweep.seed_base} --workers {concurrency}")
+
+        def dc(*args, check=True):
+            return subprocess.run([*compose, "-f", str(repo / "deploy" / "compose.yaml"), "-p", project, *args], env=env,
+                                  capture_output=True, text=True, check=check)
+
+        db, stored_at, seen = out / f"{sweep.name}.db", [], 0
+        try:
+            t0 = time.monotonic()
+            dc("up", "-d", *(f"--scale={k}={concurrency}" for k in ("sim", "perception", "memory", "gaze")),
+               f"--scale=arm={2 * concurrency}")
+            orch = dc("ps", "-q", "orchestrator").stdout.strip()
+            waiter = subprocess.Popen(["docker", "wait", orch], stdout=subprocess.PIPE, text=True)
+            while waiter.poll() is None:
+                time.sleep(0.1)
+                if db.exists():
+                    try:
+                        with sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=1) as c:
+                            n = c.execute("SELECT count(*) FROM trials").fetchone()[0]
+                    except sqlite3.OperationalError:
+                        continue
+                    now = time.monotonic() - t0
+                    stored_at += [now] * (n - seen)
+                    seen = n
+            wall = time.monotonic() - t0
+            rc = waiter.stdout.read().strip()
+            if rc != "0":
+                raise RuntimeError(f"the orchestrator's container exited {rc}: {dc('logs', '--tail', '20', 'orchestrator').stdout}")
+            with sqlite3.connect(db) as c:
+                n = c.execute("SELECT count(*) FROM trials").fetchone()[0]
+                failed = c.execute("SELECT count(*) FROM trials WHERE status != 'completed'").fetchone()[0]
+                retried = c.execute("SELECT count(*) FROM attempts WHERE outcome = 'retried'").fetchone()[0]
+            stored_at += [wall] * (n - seen)
+        finally:
+            dc("down", "-v", "--remove-orphans", "--timeout", "5", check=False)
+    return rate_of(SimpleNamespace(ran=n, failed=failed, retried=retried, wall_s=wall, stored_at=stored_at), concurrency)
+
+
+def measure_containers(concurrency: int, sweep=None, trials: int = 4, duration_s: float = 300.0) -> float:
+    """Steady trials per minute of `sweep` (default: quick, `trials` per cell) with `concurrency`
+    trials at once in containers (deploy/compose.yaml)."""
+    sweep = sweep or named("quick", trials=trials, duration_s=duration_s)
+    return run_containers(concurrency, sweep).steady_tpm
+
+
+def docker_missing() -> str | None:
+    """Why containers cannot be measured here, or None."""
+    import shutil
+    import subprocess
+
+    if shutil.which("docker") is None or subprocess.run(["docker", "info"], capture_output=True).returncode != 0:
+        return "no Docker engine answers"
+    if shutil.which("docker-compose") is None and subprocess.run(["docker", "compose", "version"],
+                                                                 capture_output=True).returncode != 0:
+        return "no docker-compose and no compose v2 plugin"
+    if subprocess.run(["docker", "image", "inspect", "gazelab:latest"], capture_output=True).returncode != 0:
+        return "no image gazelab:latest (deploy/build.sh makes it)"
+    return None
 
 
 def main():
@@ -80,6 +159,8 @@ def main():
     ap.add_argument("--trials", type=int, default=4, help="trials per cell")
     ap.add_argument("--duration", type=float, default=300.0, help="simulated seconds per trial")
     ap.add_argument("--concurrency", type=int, nargs="+", default=[1, 2, 4], help="trials at once to measure")
+    ap.add_argument("--no-containers", action="store_true", help="the local pool only (containers need a Docker "
+                    "engine, compose and the image gazelab:latest: deploy/build.sh)")
     a = ap.parse_args()
     sweep = named(a.sweep, trials=a.trials, duration_s=a.duration)
     n = len(sweep.configs())
@@ -93,13 +174,18 @@ def main():
         one, two = rows[1], rows[2]
         print(f"scaling 2 vs 1 trial at once: overall {two.overall_tpm / one.overall_tpm:.2f}x, "
               f"steady {two.steady_tpm / one.steady_tpm:.2f}x (target >= 1.8x)")
-    if measure_containers is not None:
-        for c in a.concurrency:
-            tpm = measure_containers(c, sweep)
-            print(f"containers, {c} at once: {tpm:.1f} steady trials/min, {tpm / rows[c].steady_tpm:.2f}x the local "
-                  "pool (target >= 0.8x)")
-    else:
-        print("containers: not measured here (measure_containers is not written yet)")
+    why = "--no-containers" if a.no_containers else docker_missing()
+    if why:
+        print(f"containers: not measured ({why})")
+        return
+    print(f"the same sweep in containers (deploy/compose.yaml: N replicas of each worker kind, 2N of arm)")
+    print(f"{'at once':>7}{'wall s':>9}{'failed':>8}{'retried':>9}{'trials/min':>12}{'steady trials/min':>19}"
+          f"{'vs local':>10}")
+    for c in a.concurrency:
+        r = run_containers(c, sweep)
+        print(f"{c:>7}{r.wall_s:>9.1f}{r.failed:>8}{r.retried:>9}{r.overall_tpm:>12.1f}{r.steady_tpm:>19.1f}"
+              f"{r.steady_tpm / rows[c].steady_tpm:>9.2f}x", flush=True)
+    print("containers vs local processes: the steady rates' ratio, per row (target >= 0.8x)")
 
 
 if __name__ == "__main__":

@@ -25,6 +25,8 @@
 #                       GAZELAB_OUT (default 0:0); the secrets' files are refused under another user
 #   GAZELAB_IMAGE       the project image (gazelab:latest, deploy/build.sh)
 #   GAZELAB_LEASE_MS    the workers' Zenoh lease: how soon a frozen worker is seen gone (1000)
+#   GAZELAB_ROUTER      the router the workers and the orchestrator join (tcp/router:7447, this
+#                       file's); another host's, for workers there (docs/deploy.md, several hosts)
 #
 # Security (docs/security.md): the router asks every process for its login and its access rules
 # let each worker kind publish only its own keys. Each container gets only its own credential, a
@@ -72,48 +74,62 @@ services:
       <<: *environment
       GAZELAB_SWEEP: ${GAZELAB_SWEEP:-paper}
       GAZELAB_SWEEP_ARGS: ${GAZELAB_SWEEP_ARGS:-}
+      GAZELAB_ROUTER: ${GAZELAB_ROUTER:-tcp/router:7447}
     volumes: ["${GAZELAB_OUT:-./out}:/data"]
     secrets: [orchestrator.cred]
-    # the store is NAME.db (a sweep file's stem); run again, the same command resumes it
+    # the store is NAME.db (a sweep file's stem); run again, the same command resumes it. The
+    # sweep gives up on a router that does not answer within 10 s, so it first waits for the
+    # router's port (a container started is not yet a router listening, on a busy host)
     entrypoint: ["/bin/sh", "-c"]
     command:
       - |
         set -e
+        python - <<'WAIT'
+        import os, socket, sys, time
+        host, port = os.environ["GAZELAB_ROUTER"].split("/", 1)[1].rsplit(":", 1)
+        for _ in range(600):
+            try:
+                socket.create_connection((host.strip("[]"), int(port)), 1).close()
+                sys.exit(0)
+            except OSError:
+                time.sleep(0.5)
+        sys.exit("no router answers at " + os.environ["GAZELAB_ROUTER"])
+        WAIT
         name=$$(basename "$$GAZELAB_SWEEP" .toml)
         db=/data/$$name.db
         resume=
         [ -f "$$db" ] && resume=--resume
         gazelab sweep "$$GAZELAB_SWEEP" $$GAZELAB_SWEEP_ARGS $$resume --quiet --transport zenoh \
-            --router tcp/router:7447 --secrets /run/secrets --db "$$db"
+            --router "$$GAZELAB_ROUTER" --secrets /run/secrets --db "$$db"
         gazelab report --db "$$db" --out "/data/$$name-report"
 
   sim:
     <<: *worker
-    command: ["serve", "sim", "--connect", "tcp/router:7447", "--secrets", "/run/secrets",
+    command: ["serve", "sim", "--connect", "${GAZELAB_ROUTER:-tcp/router:7447}", "--secrets", "/run/secrets",
               "--lease-ms", "${GAZELAB_LEASE_MS:-1000}"]
     secrets: [sim.cred]
 
   perception:
     <<: *worker
-    command: ["serve", "perception", "--connect", "tcp/router:7447", "--secrets", "/run/secrets",
+    command: ["serve", "perception", "--connect", "${GAZELAB_ROUTER:-tcp/router:7447}", "--secrets", "/run/secrets",
               "--lease-ms", "${GAZELAB_LEASE_MS:-1000}"]
     secrets: [perception.cred]
 
   memory:
     <<: *worker
-    command: ["serve", "memory", "--connect", "tcp/router:7447", "--secrets", "/run/secrets",
+    command: ["serve", "memory", "--connect", "${GAZELAB_ROUTER:-tcp/router:7447}", "--secrets", "/run/secrets",
               "--lease-ms", "${GAZELAB_LEASE_MS:-1000}"]
     secrets: [memory.cred]
 
   gaze:
     <<: *worker
-    command: ["serve", "gaze", "--connect", "tcp/router:7447", "--secrets", "/run/secrets",
+    command: ["serve", "gaze", "--connect", "${GAZELAB_ROUTER:-tcp/router:7447}", "--secrets", "/run/secrets",
               "--lease-ms", "${GAZELAB_LEASE_MS:-1000}"]
     secrets: [gaze.cred]
 
   arm:
     <<: *worker
-    command: ["serve", "arm", "--connect", "tcp/router:7447", "--secrets", "/run/secrets",
+    command: ["serve", "arm", "--connect", "${GAZELAB_ROUTER:-tcp/router:7447}", "--secrets", "/run/secrets",
               "--lease-ms", "${GAZELAB_LEASE_MS:-1000}"]
     secrets: [arm.cred]
     deploy:
