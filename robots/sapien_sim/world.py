@@ -1,6 +1,7 @@
 """The simulated robot's physical world in SAPIEN 3 (docs/architecture.md, 'Robots'; paper Sec. 1.2, 3.1).
 
-Owns the physics scene (CPU PhysX, collision shapes only, so no GPU or renderer is needed):
+Owns the physics scene (CPU PhysX, collision shapes only, so no GPU or renderer is needed; image
+frames are rendered from a separate visual twin, robots/sapien_sim/render.py, which only reads it):
 a static table whose top is z = 0, two static open containers (bottom plate + four walls),
 dynamic 4 cm cylinders standing on the table, and two kinematic spherical hands moved along
 minimum-jerk paths. It executes the six manipulation actions of Sec. 3.1 with their success
@@ -82,9 +83,11 @@ class World:
     task_done = False           # pick & place has no end but the trial's duration
 
     def __init__(self, robot: Robot, threshold_m: float, rng: np.random.Generator, container_reach: str = "threshold",
-                 fov: tuple[float, float] | None = None):
+                 fov: tuple[float, float] | None = None, frames: str = "detections"):
         self.robot = robot
         self.fov = tuple(float(v) for v in (robot.camera.fov if fov is None else fov))   # the trial's zoom
+        self.frames = frames        # "images": frame() renders pictures (render.py), made at the first
+        self._renderer = None
         self.head = (0.0, 0.0)      # pan, tilt (degrees): where move_head last pointed the camera
         self.threshold = max(float(threshold_m), robot.hand.threshold_floor)   # Sec. 3.1: floor 0.5 cm
         self.container_reach = container_reach    # "physics": a move over the container's footprint arrives
@@ -209,6 +212,12 @@ class World:
         """Ids of the objects still in the world (held ones included)."""
         return list(self._objects)
 
+    def object_poses(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """Every object's pose (centre xyz, wxyz quaternion), held ones included: what a camera
+        sees (robots/sapien_sim/render.py). Reads the physics state, changes nothing."""
+        return {oid: (np.asarray(o.entity.pose.p, dtype=float), np.asarray(o.entity.pose.q, dtype=float))
+                for oid, o in self._objects.items()}
+
     def _pos(self, oid: str) -> np.ndarray:
         return np.asarray(self._objects[oid].entity.pose.p, dtype=float)
 
@@ -248,18 +257,31 @@ class World:
         description's gaze.saccade seconds of trial time, which the runtime schedules)."""
         self.head = (float(pan), float(tilt))
 
-    def frame(self) -> dict:
-        """The detection camera: every landmark on the table whose true centre projects into the
-        image at the head's pose, as a pixel centroid (robots/camera.py's pinhole model)."""
+    def in_view(self) -> list[tuple[str, str, float, float]]:
+        """Ground truth: (id, kind, u, v) of every landmark on the table whose true centre projects
+        into the image at the head's pose (robots/camera.py's pinhole model)."""
         pan, tilt = self.head
         cam = self.robot.camera
         lms = self.landmarks()
-        dets = []
-        if lms:
-            pts = np.array([p for _, _, p in lms], dtype=float)
-            uv, vis = project(np.asarray(self.robot.head.position), pan, tilt, pts, cam.width, cam.height, self.fov)
-            dets = [{"landmark": lid, "kind": kind, "u": float(uv[i, 0]), "v": float(uv[i, 1])}
-                    for i, (lid, kind, _) in enumerate(lms) if vis[i]]
+        if not lms:
+            return []
+        pts = np.array([p for _, _, p in lms], dtype=float)
+        uv, vis = project(np.asarray(self.robot.head.position), pan, tilt, pts, cam.width, cam.height, self.fov)
+        return [(lid, kind, float(uv[i, 0]), float(uv[i, 1])) for i, (lid, kind, _) in enumerate(lms) if vis[i]]
+
+    def frame(self) -> dict:
+        """The camera at the head's pose. Detection frames: the landmarks `in_view`, as pixel
+        centroids. Image frames: the world rendered by SAPIEN (robots/sapien_sim/render.py) as a
+        PNG, and the legend of the landmarks' hues; the renderer is made at the first picture."""
+        pan, tilt = self.head
+        if self.frames == "images":
+            from services.perception.detect import encode   # only image trials load OpenCV and the renderer
+            from .render import Renderer
+            if self._renderer is None:
+                self._renderer = Renderer(self.robot)
+            rgb, legend = self._renderer.frame(self, pan, tilt, self.fov)
+            return {"pan": pan, "tilt": tilt, "fov": list(self.fov), "image": encode(rgb), "legend": legend}
+        dets = [{"landmark": lid, "kind": kind, "u": u, "v": v} for lid, kind, u, v in self.in_view()]
         return {"pan": pan, "tilt": tilt, "fov": list(self.fov), "detections": dets}
 
     # ---- actions -----------------------------------------------------------------------------
