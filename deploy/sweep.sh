@@ -51,6 +51,7 @@ while [ $# -gt 0 ]; do
 done
 [[ "$SETS" =~ ^[1-9][0-9]{0,2}$ ]] || usage "--trials-at-once must be a whole number in [1, 999], not '$SETS'"
 [[ "$PROJECT" =~ ^[a-z0-9][a-z0-9_-]*$ ]] || usage "--project must be lower-case letters, digits, '_' or '-', not '$PROJECT'"
+case "$SWEEP" in *.toml) [ -f "$SWEEP" ] || usage "no sweep file '$SWEEP'" ;; esac
 
 if [ -n "${COMPOSE:-}" ]; then
     read -r -a DC <<<"$COMPOSE"
@@ -85,7 +86,6 @@ SECRETS=$(cd "$SECRETS" && pwd)
 # A sweep file of the host goes into OUT, where the orchestrator's container sees it.
 case "$SWEEP" in
     *.toml)
-        [ -f "$SWEEP" ] || usage "no sweep file '$SWEEP'"
         if [ "$(cd "$(dirname "$SWEEP")" && pwd)" != "$OUT" ]; then cp "$SWEEP" "$OUT/"; fi
         SWEEP=/data/$(basename "$SWEEP") ;;
 esac

@@ -37,7 +37,13 @@ seed_base = 11
 SWEEP_TIMEOUT_S = 420
 STRIP = ("trial_id", "wall_s", "rejected")
 
-pytestmark = [pytest.mark.docker, pytest.mark.timeout(1800 + SWEEP_TIMEOUT_S)]
+DOCKER = [pytest.mark.docker, pytest.mark.timeout(1800 + SWEEP_TIMEOUT_S)]
+
+
+def docker_test(f):
+    for m in DOCKER:
+        f = m(f)
+    return f
 
 
 def compose_cmd() -> list[str] | None:
@@ -128,6 +134,7 @@ def comparable(summary: dict, events: list[dict]):
     return s, ev
 
 
+@docker_test
 def test_sweep_in_containers_survives_a_killed_worker_and_equals_the_host(project):
     """deploy/sweep.sh runs the sweep (2 trials at once); a sim container is SIGKILLed once the
     first trial is stored. Then: each trial of the grid stored once, completed, and its event log
@@ -180,6 +187,7 @@ def test_sweep_in_containers_survives_a_killed_worker_and_equals_the_host(projec
 PROBE = Path(__file__).with_name("compose_probe.py")
 
 
+@docker_test
 def test_compose_router_refuses_strangers_and_other_kinds_keys(project):
     """Only the router of the compose file is up; a probe container on its network logs in (or
     not) and publishes on keys its login may and may not publish."""
@@ -208,3 +216,22 @@ def test_compose_router_refuses_strangers_and_other_kinds_keys(project):
         ("orchestrator", "gazelab/tprobe/sim/summary", "sim"),
         ("sim", "gazelab/tprobe/@control", "orchestrator"),
         ("sim", "gazelab/tprobe/arm/left/command", "arm")]), said
+
+
+@pytest.mark.parametrize("args, says", [
+    (["--trials-at-once", "0"], "--trials-at-once must be a whole number"),
+    (["--project", "Bad Name"], "--project must be lower-case"),
+    (["--frobnicate"], "unknown option '--frobnicate'"),
+    (["quick", "noise"], "one sweep at a time"),
+    (["missing.toml"], "no sweep file 'missing.toml'"),
+])
+def test_sweep_sh_refuses_bad_arguments_with_one_line(args, says, tmp_path):
+    """Bad arguments exit 2 with one line, before anything is built or started (no engine needed)."""
+    p = subprocess.run([str(SWEEP_SH), *args], capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    assert p.returncode == 2 and p.stderr.startswith("sweep.sh: ") and says in p.stderr, p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1 and not (tmp_path / "out").exists()
+
+
+def test_sweep_sh_help_says_what_it_does():
+    p = subprocess.run([str(SWEEP_SH), "--help"], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0 and "Usage: deploy/sweep.sh" in p.stdout and "--trials-at-once" in p.stdout
