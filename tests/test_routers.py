@@ -1,0 +1,59 @@
+"""Routers linked to each other (docs/deploy.md, "Several hosts", way 2): `gazelab router
+--connect` links a second router to the first; workers that join only the second serve a sweep
+whose orchestrator joins only the first. Allowed only with --insecure (Zenoh 1.10's access rules
+find no subject for the connecting side of a router link), which is refused otherwise."""
+import json
+import sqlite3
+import subprocess
+import sys
+import time
+
+import pytest
+
+from orchestrator.cluster import free_port
+
+GAZELAB = [sys.executable, "-m", "orchestrator.cli"]
+
+
+def test_router_connect_needs_insecure_and_says_why():
+    p = subprocess.run([*GAZELAB, "router", "--connect", "tcp/127.0.0.1:1"], capture_output=True, text=True,
+                       timeout=60)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
+    assert "--insecure" in p.stderr and "docs/deploy.md" in p.stderr
+
+
+@pytest.mark.slow
+def test_a_sweep_on_one_router_runs_on_the_workers_of_a_linked_router(tmp_path):
+    from orchestrator.trial import run_local
+    from protocol.config import TrialConfig
+
+    a, b = f"tcp/127.0.0.1:{free_port()}", f"tcp/127.0.0.1:{free_port()}"
+    procs = []
+    try:
+        procs.append(subprocess.Popen([*GAZELAB, "router", "--listen", a, "--insecure"], stderr=subprocess.PIPE))
+        procs.append(subprocess.Popen([*GAZELAB, "router", "--listen", b, "--connect", a, "--insecure"],
+                                      stderr=subprocess.PIPE))
+        for kind in ("sim", "perception", "memory", "arm", "arm", "gaze"):     # every worker on router B only
+            procs.append(subprocess.Popen([*GAZELAB, "serve", kind, "--connect", b, "--insecure"],
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE))
+        time.sleep(2)
+        (tmp_path / "linked.toml").write_text('name = "linked"\nstrategies = ["rug"]\ntrials = 2\nduration_s = 60\n')
+        db = tmp_path / "linked.db"
+        sweep = subprocess.run([*GAZELAB, "sweep", str(tmp_path / "linked.toml"), "--transport", "zenoh", "--router", a,
+                                "--insecure", "--quiet", "--db", str(db)], capture_output=True, text=True, timeout=300)
+        assert sweep.returncode == 0, sweep.stderr[-2000:]
+        assert [p.poll() for p in procs] == [None] * len(procs), "a router or worker died"
+    finally:
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+    with sqlite3.connect(db) as c:
+        rows = c.execute("SELECT config, status, summary FROM trials ORDER BY seed").fetchall()
+    assert [(json.loads(cfg)["seed"], status) for cfg, status, _ in rows] == [(1, "completed"), (2, "completed")]
+    host = run_local(TrialConfig.from_dict(json.loads(rows[0][0])))
+    stored = json.loads(rows[0][2])
+    assert stored["objects_placed"] == host.summary["objects_placed"] and stored["actions"] == host.summary["actions"]
