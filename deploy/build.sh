@@ -124,7 +124,7 @@ else
 fi
 echo "build.sh: building $TAG from $BASE"
 if ! docker build --build-arg BASE="$BASE" \
-        --label org.gazelab.lock-sha256="$(sha256sum "$LOCK" | cut -c1-16)" \
+        --build-arg LOCK_SHA="$(sha256sum "$LOCK" | cut -c1-16)" \
         -t "$TAG" "$CTX" >"$CTX.log" 2>&1; then
     tail -n 30 "$CTX.log" >&2
     rm -f "$CTX.log"
