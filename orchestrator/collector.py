@@ -2,8 +2,8 @@
 from __future__ import annotations
 
 from protocol import keys
-from protocol.codec import DecodeError, decode
-from protocol.messages import InvalidMessage, validate
+from protocol.codec import DecodeError, receive
+from protocol.messages import InvalidMessage
 
 
 class Collector:
@@ -22,7 +22,7 @@ class Collector:
     def _on(self, typ, fn):
         def cb(key, payload):
             try:
-                fn(validate(decode(payload), typ))
+                fn(receive(payload, typ))
             except (DecodeError, InvalidMessage):
                 self.malformed += 1
         return cb

@@ -16,8 +16,8 @@ import statistics
 import time
 
 from protocol import keys
-from protocol.codec import DecodeError, decode, encode
-from protocol.messages import InvalidMessage, make, validate
+from protocol.codec import DecodeError, encode, receive
+from protocol.messages import InvalidMessage, make
 
 OWN = ("sweep", "experiment", "seed", "strategy")      # a trial's identity in its sweep, not a setting varied
 
@@ -140,7 +140,7 @@ def fetch(key: str, connect: str, auth=None, timeout: float = 5.0) -> dict:
         for reply in session.get(key, timeout=timeout):
             if reply.ok is not None:
                 try:
-                    return validate(decode(reply.ok.payload.to_bytes()), "results")
+                    return receive(reply.ok.payload.to_bytes(), "results")
                 except (DecodeError, InvalidMessage) as e:
                     raise ValueError(f"a malformed reply on {reply.ok.key_expr}: {e}") from None
     raise TimeoutError(f"no reply on {key} within {timeout:g} s (no results server on the router, "

@@ -8,9 +8,9 @@ import uuid
 from dataclasses import dataclass
 
 from protocol import keys
-from protocol.codec import DecodeError, decode, encode
+from protocol.codec import DecodeError, encode, receive
 from protocol.config import TrialConfig
-from protocol.messages import InvalidMessage, make, validate
+from protocol.messages import InvalidMessage, make
 from orchestrator.collector import Collector
 from orchestrator.services import ROLES, build
 from services.runtime.bus import LocalBus
@@ -68,7 +68,7 @@ def run_on_workers(session, bus, workers: dict[str, tuple[str, str]], config: Tr
 
     def on_ready(key, payload):
         try:
-            ready.add(validate(decode(payload), "ready")["service"])
+            ready.add(receive(payload, "ready")["service"])
         except (DecodeError, InvalidMessage):
             col.malformed += 1
 

@@ -1,16 +1,28 @@
-"""msgpack codec with numpy arrays as an extension type (docs/architecture.md, 'Protocol').
+"""msgpack codec with numpy arrays as an extension type, and the typed receipt path
+(docs/architecture.md, 'Protocol').
 
 Ext type 1 carries an array as msgpack([dtype str, shape list, raw bytes]); only plain numeric
-dtypes are allowed, so a payload can never make the decoder build arbitrary objects.
+dtypes are allowed, so a payload can never make the decoder build arbitrary objects, and the
+shape must fit the bytes before anything is allocated.
+
+`receive(payload, expected)` is how every service reads a message: one msgspec decode straight
+into the message's Struct (protocol/schema.py) parses and validates in one pass; the services
+then get the plain maps they read (absent optional fields stay absent). A failure raises
+DecodeError (not a gazelab payload) or InvalidMessage (saying which field and why), as before.
+`encode` writes maps with msgpack-python, `decode` reads one without a schema.
 """
 from __future__ import annotations
 
 import math
+import re
+from typing import Any
 
 import msgpack
+import msgspec
 import numpy as np
 
-from protocol.messages import show
+from protocol import schema
+from protocol.messages import SCHEMA_VERSION, InvalidMessage, show
 
 NDARRAY_EXT = 1
 _ALLOWED = {s: np.dtype(s) for s in ("<f8", "<f4", "<i8", "<i4", "<u8", "<u4", "|u1", "|i1", "|b1", "<i2", "<u2")}
@@ -32,22 +44,26 @@ def _default(obj):
 
 
 def _ext_hook(code, data):
+    """Extension type 1 -> a numpy array (both decoders call it: bytes or memoryview)."""
     if code != NDARRAY_EXT:
         raise DecodeError(f"unknown msgpack extension type {code}")
     try:
-        dtype, shape, raw = msgpack.unpackb(data)
+        dtype, shape, raw = msgspec.msgpack.decode(data)
     except Exception as e:  # noqa: BLE001 - any failure here is a malformed payload
         raise DecodeError(f"malformed array extension: {e}") from None
     dt = _ALLOWED.get(dtype) if isinstance(dtype, str) else None
     if dt is None:
         raise DecodeError(f"array dtype {show(dtype)} not allowed")
-    if not (isinstance(shape, list) and all(isinstance(s, int) and s >= 0 for s in shape)):
+    if not (isinstance(shape, list) and all(type(s) is int and s >= 0 for s in shape)):
         raise DecodeError(f"bad array shape {show(shape)}")
     if not isinstance(raw, bytes):
         raise DecodeError(f"array data must be bytes, got {type(raw).__name__}")
     if math.prod(shape) * dt.itemsize != len(raw):
         raise DecodeError(f"array of shape {shape} and dtype {dtype} does not fit {len(raw)} bytes")
-    return np.frombuffer(raw, dtype=dt).reshape(shape).copy()
+    try:
+        return np.frombuffer(raw, dtype=dt).reshape(shape).copy()
+    except ValueError as e:                                   # e.g. more axes than numpy allows
+        raise DecodeError(f"bad array shape {show(shape)}: {e}") from None
 
 
 def encode(msg: dict) -> bytes:
@@ -55,6 +71,7 @@ def encode(msg: dict) -> bytes:
 
 
 def decode(data: bytes) -> dict:
+    """Any gazelab payload as a map, without a schema (receive() is the checked path)."""
     try:
         msg = msgpack.unpackb(bytes(data), ext_hook=_ext_hook, raw=False, strict_map_key=True)
     except DecodeError:
@@ -64,3 +81,218 @@ def decode(data: bytes) -> dict:
     if not isinstance(msg, dict):
         raise DecodeError(f"payload must be a map, got {type(msg).__name__}")
     return msg
+
+
+# -- the typed path ---------------------------------------------------------------------------------
+
+def _dec_hook(typ, obj):
+    """Check a decoded array against its FloatArray type (schema.Particles, ...)."""
+    if isinstance(typ, type) and issubclass(typ, schema.FloatArray):
+        if not isinstance(obj, np.ndarray) or obj.dtype.kind != "f":
+            raise ValueError("expected a float array")
+        if obj.ndim != typ.ndim_ or (typ.last is not None and obj.shape[-1] != typ.last):
+            ending = "" if typ.last is None else f" ending in {typ.last}"
+            raise ValueError(f"expected an array of {typ.ndim_} axes{ending}, got shape {obj.shape}")
+        if not np.isfinite(obj).all():
+            raise ValueError("array holds non-finite values")
+        return obj.view(typ)
+    raise NotImplementedError(typ)
+
+
+def _plain(obj):
+    """to_builtins: a FloatArray view back to the plain ndarray the services read."""
+    if isinstance(obj, np.ndarray):
+        return obj.view(np.ndarray)
+    raise TypeError(f"cannot convert {type(obj).__name__}")
+
+
+_PASS = (np.ndarray, bytes, bytearray)      # left as they are in the maps handed over
+
+
+def _open_paths(t, path=()):
+    """Where a Struct type holds open maps (schema.Open): paths of field names, '*' for a list item."""
+    from msgspec import inspect as mi
+    if isinstance(t, mi.Metadata):
+        t = t.type
+    if isinstance(t, mi.DictType) and isinstance(t.value_type, mi.AnyType):
+        yield path
+    elif isinstance(t, mi.StructType):
+        for f in t.fields:
+            yield from _open_paths(f.type, path + (f.encode_name,))
+    elif isinstance(t, mi.ListType):
+        yield from _open_paths(t.item_type, path + ("*",))
+    elif isinstance(t, mi.UnionType):
+        for m in t.types:
+            yield from _open_paths(m, path)
+
+
+_GOOD = object()
+
+
+def _bad_key(x):
+    """The first map key that is not a string, at any depth of x (else _GOOD): one loop, no recursion."""
+    stack = [x]
+    pop, push = stack.pop, stack.extend
+    while stack:
+        x = pop()
+        if type(x) is dict:
+            for k in x:
+                if type(k) is not str:
+                    return k
+            push([v for v in x.values() if type(v) is dict or type(v) is list])
+        else:
+            push([v for v in x if type(v) is dict or type(v) is list])
+    return _GOOD
+
+
+def _check_open(node, path, i, where):
+    if node is None:
+        return
+    if i == len(path):
+        bad = _bad_key(node)
+        if bad is not _GOOD:
+            raise InvalidMessage(f"{where}: map keys must be strings, got {show(bad)}")
+        return
+    k = path[i]
+    if k == "*":
+        for j, x in enumerate(node):
+            _check_open(x, path, i + 1, f"{where}[{j}]")
+    elif k in node:
+        _check_open(node[k], path, i + 1, f"{where}.{k}")
+
+
+class _Reader:
+    """The decoder of one expected type (or several: a union tagged by `type`)."""
+
+    def __init__(self, expected: tuple[str, ...]):
+        types = [schema.MESSAGES[t] for t in expected]
+        from msgspec import inspect as mi
+        self.expected = expected
+        self.decoder = msgspec.msgpack.Decoder(types[0] if len(types) == 1 else _union(types),
+                                               ext_hook=_ext_hook, dec_hook=_dec_hook)
+        self.opens = {t: list(_open_paths(mi.type_info(schema.MESSAGES[t]))) for t in expected}
+
+    def read(self, data) -> dict:
+        try:
+            struct = self.decoder.decode(data)
+        except msgspec.ValidationError as e:
+            raise _explain(data, self.expected, str(e)) from None
+        except DecodeError:
+            raise
+        except Exception as e:  # noqa: BLE001 - truncated, not msgpack, nested too deep
+            raise DecodeError(f"not msgpack: {e}") from None
+        msg = msgspec.to_builtins(struct, builtin_types=_PASS, enc_hook=_plain)
+        typ = msg["type"]
+        if self.opens[typ] and _bad_key(msg) is not _GOOD:       # only open maps can hold one
+            for path in self.opens[typ]:
+                _check_open(msg, path, 0, typ)                  # raises, saying where
+        return msg
+
+
+def _union(types):
+    from typing import Union
+    return Union[tuple(types)]  # noqa: UP007 - built at run time
+
+
+_READERS: dict[tuple[str, ...], _Reader] = {}
+
+
+def receive(data: bytes, expected: str | tuple[str, ...]) -> dict:
+    """Decode and validate a payload of the expected type(s) in one pass; the message as a map.
+
+    Raises DecodeError (not msgpack, a bad array extension) or InvalidMessage (which field, why)."""
+    key = (expected,) if isinstance(expected, str) else tuple(expected)
+    reader = _READERS.get(key)
+    if reader is None:
+        unknown = [t for t in key if t not in schema.MESSAGES]
+        if unknown:
+            raise ValueError(f"no message type {', '.join(unknown)}")
+        reader = _READERS[key] = _Reader(key)
+    return reader.read(data)
+
+
+# -- saying what was wrong (only on failure) -------------------------------------------------------
+
+_AT = re.compile(r"^(?P<what>.*?)(?: - at `(?:key in )?\$(?P<path>[^`]*)`)?$", re.S)
+_STEP = re.compile(r"\.([^.\[]+)|\[(\d+)\]")
+_GOT = {"array": "list", "object": "map", "null": "nil", "ext": "array extension"}
+_NAMES = {"str": "a string", "int": "an integer", "float": "a number", "bool": "true/false", "null": "nil",
+          "array": "a list", "object": "a map", "ndarray": "an array"}
+
+
+def _explain(data, expected: tuple[str, ...], error: str) -> Exception:
+    """The error for a payload the typed decoder refused, worded as the services report it.
+
+    The version and the type are checked first (a message of another version or type is
+    reported as such, whatever its fields); then msgspec's error, with the field's path from the
+    message type ("beliefs.landmarks[1].last_seen") and the offending value."""
+    msg = decode(data)              # raises DecodeError for bytes that are not a map
+    v = msg.get("v")
+    if not isinstance(v, int) or isinstance(v, bool) or v != SCHEMA_VERSION:
+        return InvalidMessage(f"schema version {show(v)} not supported (this build speaks v{SCHEMA_VERSION})")
+    typ = msg.get("type")
+    if not isinstance(typ, str) or typ not in expected:
+        return InvalidMessage(f"message type {show(typ)} where {' or '.join(expected)} was expected")
+    m = _AT.match(error)
+    what, path = m["what"], m["path"] or ""
+    steps = [s[0] or int(s[1]) for s in _STEP.findall(path)]
+    where = typ + path
+    value, found = msg, True
+    for s in steps:
+        try:
+            value = value[s]
+        except (KeyError, IndexError, TypeError):
+            found = False
+            break
+    got = f", got {show(value)}" if found else ""
+    if r := re.match(r"Object missing required field `(.+)`", what):
+        return InvalidMessage(f"{where}.{r[1]}: missing")
+    if r := re.match(r"Object contains unknown field `(.+)`", what):
+        return InvalidMessage(f"{where}: unknown field(s) {show(r[1])}")
+    if r := re.match(r"Expected `int` >= (-?\d+)", what):
+        return InvalidMessage(f"{where}: must be >= {r[1]}{got}")
+    if r := re.match(r"Expected `(?:float|int \| float)` >= (\S+)", what):
+        lo = float(r[1])
+        below = found and isinstance(value, (int, float)) and math.isfinite(value) and value < lo
+        return InvalidMessage(f"{where}: " + (f"must be >= {r[1]}{got}" if below else f"expected a finite number{got}"))
+    if re.match(r"Expected `(?:float|int \| float)`", what):
+        return InvalidMessage(f"{where}: expected a finite number{got}")
+    if r := re.match(r"Expected `int`, got `(\w+)`", what):
+        return InvalidMessage(f"{where}: expected an integer, got {_GOT.get(r[1], r[1])}")
+    if r := re.match(r"Expected `str`, got `(\w+)`", what):
+        return InvalidMessage(f"{where}: expected a string, got {_GOT.get(r[1], r[1])}")
+    if re.match(r"Expected `bool`", what):
+        return InvalidMessage(f"{where}: expected true/false{got}")
+    if r := re.match(r"Expected `array` of length <= (\d+)", what):
+        return InvalidMessage(f"{where}: list longer than {r[1]}")
+    if r := re.match(r"Expected `array` of length >= (\d+)", what):
+        return InvalidMessage(f"{where}: list shorter than {r[1]}")
+    if r := re.match(r"Expected `(array|object)`, got `(\w+)`", what):
+        return InvalidMessage(f"{where}: expected a {_GOT[r[1]]}, got {_GOT.get(r[2], r[2])}")
+    if r := re.match(r"Expected `([^`]+)`, got `(\w+)`$", what):
+        wanted = " or ".join(_NAMES.get(w.strip(), w.strip()) for w in r[1].split("|"))
+        return InvalidMessage(f"{where}: expected {wanted}, got {_GOT.get(r[2], r[2])}")
+    if re.match(r"Invalid enum value", what):
+        choices = _choices(schema.MESSAGES[typ], steps)
+        return InvalidMessage(f"{where}: {show(value) if found else 'value'} is not one of {', '.join(map(str, choices))}")
+    return InvalidMessage(f"{where}: {what[:1].lower()}{what[1:]}")
+
+
+def _choices(t: Any, steps) -> tuple:
+    """The allowed values of the enum at a path of a Struct type (for the error message)."""
+    from msgspec import inspect as mi
+
+    def walk(node, steps):
+        if isinstance(node, mi.Metadata):
+            return walk(node.type, steps)
+        if isinstance(node, mi.UnionType):
+            return next((c for m in node.types if (c := walk(m, steps))), ())
+        if not steps:
+            return tuple(node.values) if isinstance(node, mi.LiteralType) else ()
+        s, rest = steps[0], steps[1:]
+        if isinstance(s, int) and isinstance(node, mi.ListType):
+            return walk(node.item_type, rest)
+        if isinstance(s, str) and isinstance(node, mi.StructType):
+            return next((walk(f.type, rest) for f in node.fields if f.encode_name == s), ())
+        return ()
+    return walk(mi.type_info(t), list(steps))

@@ -20,9 +20,9 @@ from typing import Callable
 import numpy as np
 
 from protocol import keys
-from protocol.codec import decode, encode
+from protocol.codec import decode, encode, receive
 from protocol.config import TrialConfig
-from protocol.messages import ARMS, make, validate
+from protocol.messages import ARMS, make
 from robots.description import Robot
 from services.gaze.search import MAX_COUNT, PAPER_FOVS, REGION_GRID, SearchModel, in_view, search_regions
 from services.memory import particle_filter as pf
@@ -55,7 +55,7 @@ def count_frames(config: TrialConfig, robot: Robot) -> np.ndarray:
         held[m["arm"]] = m.get("held")
 
     def on_beliefs(key, payload):
-        bel = validate(decode(payload), "beliefs")
+        bel = receive(payload, "beliefs")
         if not bel["frame"] or sim.world is None:
             return
         known = {b["id"]: pf.mean(b["particles"]) for b in bel["landmarks"] if b["kind"] == "object"}

@@ -12,9 +12,9 @@ import traceback
 from typing import Callable
 
 from protocol import keys
-from protocol.codec import DecodeError, decode, encode
+from protocol.codec import DecodeError, encode, receive
 from protocol.config import TrialConfig
-from protocol.messages import InvalidMessage, make, validate
+from protocol.messages import InvalidMessage, make
 from robots.description import Robot, robot_named
 
 Handler = Callable[[dict], None]
@@ -62,7 +62,7 @@ class Service:
             if self.failed:
                 return
             try:
-                msg = validate(decode(payload), typ)
+                msg = receive(payload, typ)
             except (DecodeError, InvalidMessage) as e:
                 self.reject(f"{key}: {e}")
                 return
