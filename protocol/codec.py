@@ -168,8 +168,8 @@ class _Reader:
         types = [schema.MESSAGES[t] for t in expected]
         from msgspec import inspect as mi
         self.expected = expected
-        self.decoder = msgspec.msgpack.Decoder(types[0] if len(types) == 1 else _union(types),
-                                               ext_hook=_ext_hook, dec_hook=_dec_hook)
+        # always a union tagged by `type`: a lone tagged Struct would take a map without `type`
+        self.decoder = msgspec.msgpack.Decoder(_union([*types, _NoMessage]), ext_hook=_ext_hook, dec_hook=_dec_hook)
         self.opens = {t: list(_open_paths(mi.type_info(schema.MESSAGES[t]))) for t in expected}
 
     def read(self, data) -> dict:
@@ -187,6 +187,10 @@ class _Reader:
             for path in self.opens[typ]:
                 _check_open(msg, path, 0, typ)                  # raises, saying where
         return msg
+
+
+class _NoMessage(schema.Message, tag="\x00", kw_only=True):
+    """A tag no payload may carry: it makes every expected type a tagged union (see _Reader)."""
 
 
 def _union(types):

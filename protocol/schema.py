@@ -95,7 +95,7 @@ HAND_STATUS: tuple[str, ...] = get_args(HandStatus)
 TABLE_STATUS: tuple[str, ...] = get_args(TableStatus)
 KINDS: tuple[str, ...] = get_args(Kind)
 
-Seq = integer(0, "event number n (0, 1, 2, ...), the one this message answers")
+Seq = integer(0, "the event's number n (0, 1, 2, ...); an answer carries the n of the event it answers")
 SimTime = number(0.0, "sim time, s")
 
 # -- parts ------------------------------------------------------------------------------------------
@@ -218,7 +218,8 @@ EVENT_SPEC = [
     ("world", listof(WorldEvent, description="changes of the world since the previous event")),
     ("frame", doc(bool, "a fixation ended: the gaze must answer")),
     ("commands", Commands),
-    ("truth", optional(listof(Truth), "oracle trials only: every landmark on the table at its true centre"), UNSET),
+    ("truth", optional(listof(Truth), "present exactly in trials of strategy oracle (the upper bound, not in the "
+                                      "paper): every landmark on the table (not held) at its true centre"), UNSET),
 ]
 EVENT_FIELDS = tuple(f[0] for f in EVENT_SPEC)
 # what beliefs repeat of the event they answer (who acts, the arms' results, their commands)

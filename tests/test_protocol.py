@@ -106,3 +106,32 @@ def test_component_generators_are_seeded_and_distinct():
     assert c.rng("memory").random() == TrialConfig(seed=5).rng("memory").random()
     assert c.rng("memory").random() != c.rng("gaze").random()
     assert TrialConfig(seed=6).rng("memory").random() != c.rng("memory").random()
+
+
+def test_a_message_without_its_type_is_rejected():
+    # found while deriving the JSON Schema: a lone tagged Struct took a map without `type`
+    m = beliefs_msg()
+    del m["type"]
+    with pytest.raises(InvalidMessage, match="message type None where beliefs was expected"):
+        validate(m, "beliefs")
+    with pytest.raises(InvalidMessage, match="schema version"):        # the version is checked first
+        validate({k: v for k, v in m.items() if k != "v"}, "beliefs")
+
+
+def test_open_maps_take_string_keys_only_at_every_depth():
+    from protocol.codec import receive
+    rec = {"seq": 0, "t": 0.0, "source": "trial", "kind": "start", "data": {"a": [{"b": 1}]}}
+    assert receive(encode(make("log", records=[rec])), "log")["records"][0]["data"] == {"a": [{"b": 1}]}
+    rec["data"] = {"a": [{1: 1}]}
+    with pytest.raises((InvalidMessage, DecodeError), match="log.records"):
+        receive(msgpack.packb(make("log", records=[rec])), "log")
+
+
+def test_received_maps_keep_absent_fields_absent_and_integers_integers():
+    from protocol.codec import receive
+    m = make("gaze_command", seq=2, target=[0, 1, 0.5], landmark=None, strategy="rug")
+    got = receive(encode(m), "gaze_command")
+    assert got == m and "search" not in got and got["landmark"] is None
+    assert [type(x) for x in got["target"]] == [int, int, float]
+    arr = decode(encode(beliefs_msg()))["landmarks"][0]["particles"]
+    assert type(receive(encode(beliefs_msg()), "beliefs")["landmarks"][0]["particles"]) is np.ndarray is type(arr)
