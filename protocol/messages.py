@@ -23,6 +23,8 @@ from protocol.schema import (  # noqa: F401 - the names the services spell
     MESSAGES,
     SCHEMA_VERSION,
     TABLE_STATUS,
+    TARGET_STATUS,
+    WORLD_KINDS,
 )
 
 # message type -> its Struct (protocol/schema.py)

@@ -82,17 +82,28 @@ Particles = float_array("Particles", 2, 2)
 # -- enumerations -----------------------------------------------------------------------------------
 
 Arm = Literal["left", "right"]
-Action = Literal["moveToObject", "moveToTable", "moveToContainer", "graspObject", "releaseObject", "noAction"]
-ArmPosition = Literal["onObject", "onTable", "onContainer", "outsideTable"]
-HandStatus = Literal["grasping", "empty"]
+Action = Literal["moveToObject", "moveToTable", "moveToContainer", "graspObject", "releaseObject", "noAction",
+                 # Johansson's task (Sec. 5.1)
+                 "moveToBar", "moveToTarget", "moveToPos1", "moveToPos2", "moveToPos3", "moveToPos4", "moveToPos5",
+                 "moveToPos6", "graspBar", "releaseBar"]
+ArmPosition = Literal["onObject", "onTable", "onContainer", "outsideTable",
+                      "onBar", "onTarget", "onPos1", "onPos2", "onPos3", "onPos4", "onPos5", "onPos6", "onSupport"]
+HandStatus = Literal["grasping", "empty", "graspingBar", "handEmpty"]
 TableStatus = Literal["objectsOnTable", "empty"]
-Kind = Literal["object", "container"]
+TargetStatus = Literal["targetTouched", "targetUntouched"]
+# landmark kinds: pick & place's, and the five landmarks of Johansson's task (Sec. 5), each its own kind
+Kind = Literal["object", "container", "grasp_site", "bar_tip", "obstacle", "target", "support"]
+# world events: pick & place's objects placed, fallen, spawned; Johansson's bar lifted off its
+# rest, set down again, and replaced (the task done)
+WorldKind = Literal["placed", "fallen", "spawned", "lifted", "set_down", "replaced"]
 
 ARMS: tuple[str, ...] = get_args(Arm)
 ACTIONS: tuple[str, ...] = get_args(Action)
 ARM_POSITIONS: tuple[str, ...] = get_args(ArmPosition)
 HAND_STATUS: tuple[str, ...] = get_args(HandStatus)
 TABLE_STATUS: tuple[str, ...] = get_args(TableStatus)
+TARGET_STATUS: tuple[str, ...] = get_args(TargetStatus)
+WORLD_KINDS: tuple[str, ...] = get_args(WorldKind)
 KINDS: tuple[str, ...] = get_args(Kind)
 
 Seq = integer(0, "the event's number n (0, 1, 2, ...); an answer carries the n of the event it answers")
@@ -119,7 +130,7 @@ class ArmResult(Part, kw_only=True):
 class WorldEvent(Part, kw_only=True):
     """A change of the world since the previous event."""
     t: SimTime
-    kind: Literal["placed", "fallen", "spawned"]
+    kind: WorldKind
     landmark: str
     container: optional(str, "where it was placed") = UNSET
 
@@ -191,10 +202,11 @@ class Decision(Part, kw_only=True):
 
 
 class ArmState(Part, kw_only=True):
-    """The arm's SMDP state."""
+    """The arm's SMDP state: pick & place's tableStatus or Johansson's targetStatus."""
     armPosition: ArmPosition
     handStatus: HandStatus
-    tableStatus: TableStatus
+    tableStatus: optional(TableStatus, "pick & place") = UNSET
+    targetStatus: optional(TargetStatus, "Johansson's task") = UNSET
 
 
 class LogRecord(Part, kw_only=True):
@@ -212,7 +224,8 @@ class LogRecord(Part, kw_only=True):
 EVENT_SPEC = [
     ("seq", Seq),
     ("t", SimTime),
-    ("kind", doc(Literal["start", "frame", "arm"], "what ended: the trial's start, a fixation, an arm's action")),
+    ("kind", doc(Literal["start", "frame", "arm", "end"],
+                 "what happened: the trial's start, a fixation ended, an arm's action ended, the trial's end")),
     ("acting", listof(Arm, 2, "the arms that must answer")),
     ("arm_results", listof(ArmResult, 2, "the results of the actions that ended")),
     ("world", listof(WorldEvent, description="changes of the world since the previous event")),
