@@ -19,6 +19,7 @@ from typing import Any
 
 import msgpack
 import msgspec
+from msgspec import inspect as mi
 import numpy as np
 
 from protocol import schema
@@ -111,7 +112,6 @@ _PASS = (np.ndarray, bytes, bytearray)      # left as they are in the maps hande
 
 def _open_paths(t, path=()):
     """Where a Struct type holds open maps (schema.Open): paths of field names, '*' for a list item."""
-    from msgspec import inspect as mi
     if isinstance(t, mi.Metadata):
         t = t.type
     if isinstance(t, mi.DictType) and isinstance(t.value_type, mi.AnyType):
@@ -166,27 +166,52 @@ class _Reader:
 
     def __init__(self, expected: tuple[str, ...]):
         types = [schema.MESSAGES[t] for t in expected]
-        from msgspec import inspect as mi
         self.expected = expected
         # always a union tagged by `type`: a lone tagged Struct would take a map without `type`
-        self.decoder = msgspec.msgpack.Decoder(_union([*types, _NoMessage]), ext_hook=_ext_hook, dec_hook=_dec_hook)
+        self.type = _union([*types, _NoMessage])
+        self.decoder = msgspec.msgpack.Decoder(self.type, ext_hook=_ext_hook, dec_hook=_dec_hook)
         self.opens = {t: list(_open_paths(mi.type_info(schema.MESSAGES[t]))) for t in expected}
 
     def read(self, data) -> dict:
         try:
             struct = self.decoder.decode(data)
         except msgspec.ValidationError as e:
-            raise _explain(data, self.expected, str(e)) from None
+            raise _explain(decode(data), self.expected, str(e)) from None      # decode: DecodeError first
         except DecodeError:
             raise
         except Exception as e:  # noqa: BLE001 - truncated, not msgpack, nested too deep
             raise DecodeError(f"not msgpack: {e}") from None
+        if type(struct) is _NoMessage:
+            raise _explain(decode(data), self.expected, "")
         msg = msgspec.to_builtins(struct, builtin_types=_PASS, enc_hook=_plain)
+        self._check_keys(msg)
+        return msg
+
+    def check(self, msg: dict) -> dict:
+        """The same checks on a map built in this process: as the receiver would see it, if it can
+        be encoded; else (an integer msgpack cannot hold, in an open map) with msgspec.convert."""
+        try:
+            data = encode(msg)
+        except (TypeError, ValueError, OverflowError):
+            try:
+                msgspec.convert(msg, self.type, dec_hook=_dec_hook)
+            except msgspec.ValidationError as e:
+                raise _explain(msg, self.expected, str(e)) from None
+            except Exception as e:  # noqa: BLE001 - convert trips on objects the wire has no form for
+                raise InvalidMessage(f"{show(msg.get('type'))}: cannot be encoded: {e}") from None
+            self._check_keys(msg)
+            return msg
+        try:
+            self.read(data)
+        except DecodeError as e:
+            raise InvalidMessage(str(e)) from None
+        return msg
+
+    def _check_keys(self, msg: dict):
         typ = msg["type"]
         if self.opens[typ] and _bad_key(msg) is not _GOOD:       # only open maps can hold one
             for path in self.opens[typ]:
                 _check_open(msg, path, 0, typ)                  # raises, saying where
-        return msg
 
 
 class _NoMessage(schema.Message, tag="\x00", kw_only=True):
@@ -201,10 +226,7 @@ def _union(types):
 _READERS: dict[tuple[str, ...], _Reader] = {}
 
 
-def receive(data: bytes, expected: str | tuple[str, ...]) -> dict:
-    """Decode and validate a payload of the expected type(s) in one pass; the message as a map.
-
-    Raises DecodeError (not msgpack, a bad array extension) or InvalidMessage (which field, why)."""
+def _reader(expected: str | tuple[str, ...]) -> _Reader:
     key = (expected,) if isinstance(expected, str) else tuple(expected)
     reader = _READERS.get(key)
     if reader is None:
@@ -212,7 +234,19 @@ def receive(data: bytes, expected: str | tuple[str, ...]) -> dict:
         if unknown:
             raise ValueError(f"no message type {', '.join(unknown)}")
         reader = _READERS[key] = _Reader(key)
-    return reader.read(data)
+    return reader
+
+
+def receive(data: bytes, expected: str | tuple[str, ...]) -> dict:
+    """Decode and validate a payload of the expected type(s) in one pass; the message as a map.
+
+    Raises DecodeError (not msgpack, a bad array extension) or InvalidMessage (which field, why)."""
+    return _reader(expected).read(data)
+
+
+def check(msg: dict, expected: str | tuple[str, ...]) -> dict:
+    """Validate a message map against the same schemas (messages.validate); returns it."""
+    return _reader(expected).check(msg)
 
 
 # -- saying what was wrong (only on failure) -------------------------------------------------------
@@ -224,13 +258,12 @@ _NAMES = {"str": "a string", "int": "an integer", "float": "a number", "bool": "
           "array": "a list", "object": "a map", "ndarray": "an array"}
 
 
-def _explain(data, expected: tuple[str, ...], error: str) -> Exception:
-    """The error for a payload the typed decoder refused, worded as the services report it.
+def _explain(msg: dict, expected: tuple[str, ...], error: str) -> Exception:
+    """The error for a message (as a map) the typed decoder refused, worded as the services report it.
 
     The version and the type are checked first (a message of another version or type is
     reported as such, whatever its fields); then msgspec's error, with the field's path from the
     message type ("beliefs.landmarks[1].last_seen") and the offending value."""
-    msg = decode(data)              # raises DecodeError for bytes that are not a map
     v = msg.get("v")
     if not isinstance(v, int) or isinstance(v, bool) or v != SCHEMA_VERSION:
         return InvalidMessage(f"schema version {show(v)} not supported (this build speaks v{SCHEMA_VERSION})")
@@ -284,7 +317,6 @@ def _explain(data, expected: tuple[str, ...], error: str) -> Exception:
 
 def _choices(t: Any, steps) -> tuple:
     """The allowed values of the enum at a path of a Struct type (for the error message)."""
-    from msgspec import inspect as mi
 
     def walk(node, steps):
         if isinstance(node, mi.Metadata):

@@ -54,17 +54,9 @@ def make(type_: str, **fields) -> dict:
 def validate(msg: Any, expected: str | tuple[str, ...]) -> dict:
     """Check a message map against its schema; returns it, or raises InvalidMessage saying what was wrong.
 
-    For a map built or decoded in this process. Received bytes go through codec.receive, which
-    decodes and checks them in one pass (this encodes the map and does the same)."""
-    from protocol.codec import DecodeError, encode, receive
+    For a map built or decoded in this process (checked as it is, with msgspec.convert). Received
+    bytes go through codec.receive, which decodes and checks them in one pass."""
+    from protocol.codec import check
     if not isinstance(msg, dict):
         raise InvalidMessage(f"payload must be a map, got {type(msg).__name__}")
-    try:
-        data = encode(msg)
-    except (TypeError, ValueError, OverflowError) as e:
-        raise InvalidMessage(f"cannot be encoded: {e}") from None
-    try:
-        receive(data, expected)
-    except DecodeError as e:
-        raise InvalidMessage(str(e)) from None
-    return msg
+    return check(msg, expected)

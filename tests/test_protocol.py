@@ -116,6 +116,9 @@ def test_a_message_without_its_type_is_rejected():
         validate(m, "beliefs")
     with pytest.raises(InvalidMessage, match="schema version"):        # the version is checked first
         validate({k: v for k, v in m.items() if k != "v"}, "beliefs")
+    from protocol.codec import receive
+    with pytest.raises(InvalidMessage, match="where beliefs was expected"):  # nor a type no message has
+        receive(encode(make("\x00")), "beliefs")
 
 
 def test_open_maps_take_string_keys_only_at_every_depth():
