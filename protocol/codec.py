@@ -126,23 +126,38 @@ def _open_paths(t, path=()):
             yield from _open_paths(m, path)
 
 
-_GOOD = object()
+def _map_ok(x: dict) -> bool:
+    """Every key of x, at any depth, is a string (recursive: the fastest walk in CPython)."""
+    for k, v in x.items():
+        if type(k) is not str:
+            return False
+        t = type(v)
+        if (t is dict and not _map_ok(v)) or (t is list and not _list_ok(v)):
+            return False
+    return True
+
+
+def _list_ok(x: list) -> bool:
+    for v in x:
+        t = type(v)
+        if (t is dict and not _map_ok(v)) or (t is list and not _list_ok(v)):
+            return False
+    return True
 
 
 def _bad_key(x):
-    """The first map key that is not a string, at any depth of x (else _GOOD): one loop, no recursion."""
-    stack = [x]
-    pop, push = stack.pop, stack.extend
-    while stack:
-        x = pop()
-        if type(x) is dict:
-            for k in x:
-                if type(k) is not str:
-                    return k
-            push([v for v in x.values() if type(v) is dict or type(v) is list])
-        else:
-            push([v for v in x if type(v) is dict or type(v) is list])
-    return _GOOD
+    """The first map key that is not a string, at any depth of x (else None); for the error message."""
+    if type(x) is dict:
+        for k, v in x.items():
+            if type(k) is not str:
+                return (k,)
+            if (bad := _bad_key(v)) is not None:
+                return bad
+    elif type(x) is list:
+        for v in x:
+            if (bad := _bad_key(v)) is not None:
+                return bad
+    return None
 
 
 def _check_open(node, path, i, where):
@@ -150,8 +165,8 @@ def _check_open(node, path, i, where):
         return
     if i == len(path):
         bad = _bad_key(node)
-        if bad is not _GOOD:
-            raise InvalidMessage(f"{where}: map keys must be strings, got {show(bad)}")
+        if bad is not None:
+            raise InvalidMessage(f"{where}: map keys must be strings, got {show(bad[0])}")
         return
     k = path[i]
     if k == "*":
@@ -209,9 +224,15 @@ class _Reader:
 
     def _check_keys(self, msg: dict):
         typ = msg["type"]
-        if self.opens[typ] and _bad_key(msg) is not _GOOD:       # only open maps can hold one
+        if not self.opens[typ]:
+            return
+        try:
+            if _map_ok(msg):                                    # only open maps can hold another key
+                return
             for path in self.opens[typ]:
                 _check_open(msg, path, 0, typ)                  # raises, saying where
+        except RecursionError:
+            raise InvalidMessage(f"{typ}: maps nested too deep") from None
 
 
 class _NoMessage(schema.Message, tag="\x00", kw_only=True):
