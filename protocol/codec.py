@@ -323,6 +323,8 @@ def _explain(msg: dict, expected: tuple[str, ...], error: str) -> Exception:
         return InvalidMessage(f"{where}: expected true/false{got}")
     if r := re.match(r"Expected `array` of length <= (\d+)", what):
         return InvalidMessage(f"{where}: list longer than {r[1]}")
+    if r := re.match(r"Expected `bytes` of length <= (\d+)", what):
+        return InvalidMessage(f"{where}: more than {r[1]} bytes")
     if r := re.match(r"Expected `array` of length >= (\d+)", what):
         return InvalidMessage(f"{where}: list shorter than {r[1]}")
     if r := re.match(r"Expected `(array|object)`, got `(\w+)`", what):

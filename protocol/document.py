@@ -100,7 +100,7 @@ def _type(node: dict, defs: dict) -> str:
     if t == "number":
         return _number(node)
     if t == "string":
-        return "string"
+        return "bytes (base64 in JSON)" if node.get("contentEncoding") == "base64" else "string"
     if t == "boolean":
         return "bool"
     if t == "array":

@@ -143,13 +143,32 @@ class Detection(Part, kw_only=True):
     v: doc(number(), "pixels")
 
 
+class Image(Part, kw_only=True):
+    """An image frame's picture: a lossless PNG of the RGB picture, height × width × 3 uint8."""
+    encoding: Literal["png"]
+    width: integer(1, "pixels")
+    height: integer(1, "pixels")
+    data: Annotated[bytes, Meta(max_length=16 << 20, description="the PNG file (msgpack bin), at most 16 MiB")]
+
+
+class LegendEntry(Part, kw_only=True):
+    """Which landmark wears which hue in an image frame (one per landmark in the world)."""
+    landmark: str
+    kind: Kind
+    hue: number(0.0, "degrees (HSV, 0-360)")
+
+
 class Camera(Part, kw_only=True):
-    """The camera frame of a fixation's end."""
+    """The camera frame of a fixation's end: the head's odometry, the commanded fixation point, and
+    either the landmarks in view as pixel centroids (detection frames, the default) or the picture
+    and its legend (image frames, `--frames images`)."""
     pan: doc(number(), "the head's odometry, degrees about +z, positive left")
     tilt: doc(number(), "degrees, positive up")
     fixation: vector(3, "[x, y, z] the commanded fixation point, m")
     fov: vector(2, "[h, v] degrees")
-    detections: listof(Detection, description="the landmarks in view")
+    detections: optional(listof(Detection), "detection frames: the landmarks in view") = UNSET
+    image: optional(Image, "image frames: the picture") = UNSET
+    legend: optional(listof(LegendEntry), "image frames: the hue each landmark wears") = UNSET
 
 
 class Truth(Part, kw_only=True):

@@ -13,7 +13,8 @@ that implements `Robot`. The runtime calls it from one thread, one call at a tim
 * `move_head(pan, tilt)`: point the camera (degrees, `robots/camera.py` conventions); the runtime
   has clipped both to the description's limits. A fixation's saccade (Sec. 5.3) starts here.
 * `frame() -> Frame`: what the camera sees at the fixation's end, as landmark detections
-  (pixel centroids) at the head's measured pan and tilt.
+  (pixel centroids) at the head's measured pan and tilt; or, for a camera that sends pictures
+  (`--frames images`), the picture and its legend, in which perception finds the landmarks.
 * `advance(t) -> list[WorldEvent]`: let the world run up to trial time t and say where it changed
   on the way (an object placed in a container, or fallen off the table), in time order.
 * `time`: the robot's trial time in seconds (the time of the last `advance`).
@@ -33,7 +34,7 @@ Units: metres, degrees, seconds; the robot frame of `robots/description.py`.
 """
 from __future__ import annotations
 
-from typing import Literal, Protocol, TypedDict, runtime_checkable
+from typing import Literal, NotRequired, Protocol, TypedDict, runtime_checkable
 
 import numpy as np
 
@@ -67,13 +68,30 @@ class Detection(TypedDict):
     v: float
 
 
+class Image(TypedDict):
+    """An image frame's picture (PROTOCOL.md, event.camera.image): lossless PNG of RGB."""
+    encoding: Literal["png"]
+    width: int
+    height: int
+    data: bytes
+
+
+class LegendEntry(TypedDict):
+    """An image frame's legend: landmark `landmark` wears hue `hue` (degrees) in the picture."""
+    landmark: str
+    kind: Literal["object", "container"]
+    hue: float
+
+
 class Frame(TypedDict):
     """The camera's frame at a fixation's end (PROTOCOL.md, event.camera, less the commanded
     fixation point, which the runtime adds)."""
     pan: float                      # the head's measured pan and tilt, degrees
     tilt: float
     fov: list[float]                # the field of view the frame was taken with, (h, v) degrees
-    detections: list[Detection]
+    detections: NotRequired[list[Detection]]   # a detection frame's; an image frame has none
+    image: NotRequired[Image]                  # an image frame's picture
+    legend: NotRequired[list[LegendEntry]]     # ... and which landmark wears which hue in it
 
 
 @runtime_checkable
