@@ -139,3 +139,18 @@ def test_schema_command_writes_one_file_per_message(tmp_path, capsys):
     assert cli.main(["protocol", "schema", "frame"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no message type frame" in err[0]
+
+
+def test_an_image_frame_validates_with_its_png_as_base64(validator):
+    from tests.test_fuzz import CAMERA, EVENT
+    from protocol.messages import make
+    cam = {k: v for k, v in CAMERA.items() if k != "detections"}
+    cam.update(image={"encoding": "png", "width": 2, "height": 1, "data": b"\x89PNG\r\n\x1a\n" + bytes(range(256))},
+               legend=[{"landmark": "obj-1", "kind": "object", "hue": 120.0}])
+    msg = receive(encode(make("event", **EVENT, camera=cam)), "event")
+    assert type(msg["camera"]["image"]["data"]) is bytes
+    doc = document.jsonable(msg)
+    assert isinstance(doc["camera"]["image"]["data"], str)             # JSON holds bin as base64 text
+    validator.validate(doc)
+    doc["camera"]["image"]["encoding"] = "jpeg"
+    assert not validator.is_valid(doc)
