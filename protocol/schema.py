@@ -273,11 +273,19 @@ class Control(Message, tag="control", kw_only=True):
     command: Literal["start", "stop"]
 
 
+class RobotDescription(Part, kw_only=True):
+    """The trial's robot description by content (robots/description.py)."""
+    name: str
+    description: doc(Open, "the parsed TOML")
+    sha256: doc(str, "the sha256 of its canonical form")
+
+
 class Assign(Message, tag="assign", kw_only=True):
     """Orchestrator -> a worker: take a role in a trial."""
     trial: doc(str, "the trial id (letters, digits, _ . -)")
     role: doc(str, "sim, perception, memory, arm-left, arm-right, gaze")
     config: doc(Open, "the trial configuration (protocol/config.py TrialConfig fields)")
+    robot: optional(RobotDescription, "the robot description by content, so that no worker needs its file") = UNSET
 
 
 class Release(Message, tag="release", kw_only=True):
