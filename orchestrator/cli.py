@@ -313,9 +313,9 @@ def _run(args) -> int:
         if args.verb == "protocol":
             from protocol.document import cmd_protocol
             if args.action == "tables" and args.messages:
-                raise UsageError("gazelab protocol tables: takes no MESSAGE (see gazelab protocol --help)")
+                raise UsageError("tables takes no MESSAGE (see gazelab protocol --help)")
             if args.action == "schema" and (args.write or args.check or args.file):
-                raise UsageError("gazelab protocol schema: --write, --check and --file are for tables")
+                raise UsageError("--write, --check and --file are for tables, not schema (see gazelab protocol --help)")
             return cmd_protocol(args)
         if args.verb == "up":
             from orchestrator.commands import cmd_up

@@ -178,7 +178,7 @@ def cmd_protocol(args) -> int:
         try:
             doc = json_schema(names)
         except KeyError as e:
-            raise UsageError(f"gazelab protocol schema: {e.args[0]}") from None
+            raise UsageError(e.args[0]) from None
         if args.out is None:
             print(json.dumps(doc, indent=2))
             return 0
@@ -191,7 +191,7 @@ def cmd_protocol(args) -> int:
             print(f"wrote {len(names or message_names()) + 1} schemas to {out}/")
         else:
             if not out.parent.is_dir():
-                raise UsageError(f"gazelab protocol schema: no folder {out.parent} for --out")
+                raise UsageError(f"no folder {out.parent} for --out")
             out.write_text(json.dumps(doc, indent=2) + "\n")
             print(f"wrote {out}")
         return 0
@@ -203,7 +203,7 @@ def cmd_protocol(args) -> int:
         text = path.read_text()
         new = rewrite(text)
     except (OSError, ValueError) as e:
-        raise UsageError(f"gazelab protocol tables: {e}") from None
+        raise UsageError(f"tables: {e}") from None
     if args.check:
         if new != text:
             print(f"{path}: the field tables differ from protocol/schema.py; run 'gazelab protocol tables --write'")
