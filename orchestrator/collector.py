@@ -1,6 +1,12 @@
-"""What the orchestrator hears of a trial: its event log, its summary, its errors."""
+"""What the orchestrator hears of a trial: its event log, its summary, its errors; and its score.
+
+The driver's summary says how the run went (status, times, events); the score (objects placed,
+fixations, ...) is the orchestrator's, computed from the event log when its end record comes
+(orchestrator/scoring.py) and written into that record and the summary.
+"""
 from __future__ import annotations
 
+from orchestrator.scoring import score, with_score
 from protocol import keys
 from protocol.codec import DecodeError, decode
 from protocol.messages import InvalidMessage, validate
@@ -10,7 +16,8 @@ class Collector:
     def __init__(self, bus, trial_id: str):
         self.trial = trial_id
         self.events: list[dict] = []
-        self.summary: dict | None = None
+        self.driver_summary: dict | None = None
+        self.score: dict | None = None
         self.errors: list[dict] = []
         self.fatal: str | None = None
         self.malformed = 0              # messages the orchestrator itself rejected
@@ -33,10 +40,20 @@ class Collector:
                 self.malformed += 1
                 continue
             self._logged.add(r["seq"])
+            if r["source"] == "trial" and r["kind"] == "end" and self.score is None:
+                self.score = score(self.events)        # the end record is the log's last
+                r = {**r, "data": with_score(r["data"], self.score)}
             self.events.append(r)
 
     def _summary(self, m):
-        self.summary = m["summary"]
+        self.driver_summary = m["summary"]
+
+    @property
+    def summary(self) -> dict | None:
+        """The trial's summary, scored; None until both the driver's summary and the log's end are in."""
+        if self.driver_summary is None or self.score is None:
+            return None
+        return with_score(self.driver_summary, self.score)
 
     def _error(self, m):
         self.errors.append(m)

@@ -12,9 +12,9 @@ KINDS = ("sim", "perception", "memory", "arm", "gaze")
 def build(role: str, trial_id: str, config, bus, robot=None):
     """The service object for a role of a trial (imports are local: a worker loads only its own)."""
     robot = robot or robot_named(config.robot)
-    if role == "sim":
-        from robots.sapien_sim.driver import SimService
-        return SimService(trial_id, config, bus, robot)
+    if role == "sim":               # the robot's driver, chosen by name (robots/registry.py)
+        from robots.registry import driver_class
+        return driver_class(config.driver)(trial_id, config, bus, robot)
     if role == "perception":
         from services.perception.service import PerceptionService
         return PerceptionService(trial_id, config, bus, robot)

@@ -30,6 +30,7 @@ SWITCHES = {
     "learning_rule": ("sequential-clear", "uniform-start"),
 }
 VISUAL_SEARCH = ("on", "off")
+CLOCKS = ("sim", "wall")           # robots/runtime.py: discrete-event sim time, or real time
 FOV_CHOICES_HINT = "e.g. 60x40, 50x35, 40x30, 35x25, 25x20"
 
 
@@ -99,6 +100,8 @@ class TrialConfig:
     imagined_observations: int = 10         # O, imagined observations per perceptual action (Sec. 3.5.1)
     response_timeout_s: float = 20.0   # wall seconds the sim waits for any answer before failing the trial
     robot: str = ""                    # a shipped robot description's name; "" = gazebot (robots/gazebot.toml)
+    driver: str = "sapien"             # the robot's driver, by its name in the gazelab.drivers registry (robots/registry.py)
+    clock: str = "sim"                 # sim: discrete-event sim time | wall: real time (robots/runtime.py)
 
     def __post_init__(self):
         if self.task not in TASKS:
@@ -129,6 +132,11 @@ class TrialConfig:
         _in("--duration", self.duration_s, MIN_DURATION_S, longest, unit=" s")
         if not isinstance(self.sweep, str) or len(self.sweep) > 200:
             raise ConfigError("sweep must be a name of at most 200 characters")
+        if self.clock not in CLOCKS:
+            raise ConfigError(f"--clock must be one of {', '.join(CLOCKS)}, got {self.clock!r}")
+        from robots.registry import driver_names
+        if self.driver not in driver_names():
+            raise ConfigError(f"unknown driver {self.driver!r}; installed drivers: {', '.join(driver_names()) or 'none'}")
         from robots.description import DescriptionError, robot_named, shipped_robots
         if not isinstance(self.robot, str) or (self.robot and self.robot not in shipped_robots()):
             raise ConfigError(f"robot must name a shipped robot description ({', '.join(shipped_robots())}), "
