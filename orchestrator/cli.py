@@ -97,6 +97,13 @@ def build_parser() -> Parser:
                         "(the readings of the paper kept as switches: docs/choices.md, 'Switches'); repeatable")
     t.add_argument("--transport", choices=("local", "zenoh"), default="local",
                    help="local: all services in this process; zenoh: each its own process via a router")
+    t.add_argument("--driver", default="sapien",
+                   help="the robot's driver, by its registered name (entry point group gazelab.drivers; "
+                        "gazelab's own: sapien)")
+    t.add_argument("--clock", choices=("sim", "wall"), default="sim",
+                   help="sim: discrete-event simulated time, deterministic (sweeps); wall: real time, services "
+                        "answer as they can and fixations and actions take the time they really take "
+                        "(a --duration of 300 takes 5 minutes)")
     t.add_argument("--db", default="results.db", help="SQLite results store")
     t.add_argument("--json", action="store_true", help="print the summary as JSON")
 

@@ -33,6 +33,9 @@ def _config(args, **over) -> TrialConfig:
               fov=parse_fov(args.fov), seed=args.seed, duration_s=args.duration,
               range_mode=getattr(args, "range_mode", "support_plane"),
               visual_search=getattr(args, "visual_search", "off"))
+    for name in ("driver", "clock"):            # trial only: a sweep runs the default driver in sim time
+        if getattr(args, name, None) is not None:
+            kw[name] = getattr(args, name)
     return TrialConfig(**{**kw, **parse_settings(getattr(args, "set", None)), **over})
 
 

@@ -44,6 +44,8 @@ def run_local(config: TrialConfig, trial_id: str | None = None) -> TrialResult:
     t0 = time.perf_counter()
     bus.publish(keys.control(trial_id), encode(make("control", command="start")))
     bus.drain(stop=lambda: col.finished)
+    if config.clock == "wall":          # real time: the driver asks to be woken (robots/runtime.py)
+        _run_in_real_time(bus, services, col)
     summary = col.summary
     if col.fatal:
         summary = _failed_summary(trial_id, config, col.fatal, time.perf_counter() - t0)
@@ -54,6 +56,16 @@ def run_local(config: TrialConfig, trial_id: str | None = None) -> TrialResult:
     for s in services:
         s.detach()
     return TrialResult({**summary, "rejected": col.rejected()}, col.events, col.errors, "local")
+
+
+def _run_in_real_time(bus, services, col):
+    """Local bus, wall clock: deliver messages, and wake each service when it asks, until the end."""
+    while not col.finished:
+        wakes = [w for w in (s.tick() for s in services) if w is not None]
+        bus.drain(stop=lambda: col.finished)
+        if col.finished or not wakes:
+            return
+        time.sleep(max(0.0, min(wakes) - time.perf_counter()))
 
 
 def run_on_workers(session, bus, workers: dict[str, tuple[str, str]], config: TrialConfig,

@@ -165,19 +165,21 @@ def serve(kind: str, connect: str, worker_id: str | None = None, lease_ms: int =
 
         bus.subscribe(keys.worker_assign(kind, wid), on_assign, direct=False)
         token = session.liveliness().declare_token(keys.worker_token(kind, wid))
+        wake = None                              # when the service asked to be woken (Service.tick)
         try:
             while not stop["flag"]:
-                bus.pump(0.1 if deferred else 0.5)   # idle wake-ups are rare: messages run on Zenoh threads
+                idle = 0.1 if deferred else 0.5      # idle wake-ups are rare: messages run on Zenoh threads
+                bus.pump(idle if wake is None else min(idle, max(0.0, wake - time.perf_counter())))
                 for payload in list(deferred):
                     with bus.lock:
                         on_assign("", payload)
                 if parent is not None and os.getppid() != parent:
                     say(f"its parent process {parent} is gone; exiting")
                     break
-                svc = current.get("service")
-                if svc is not None and hasattr(svc, "check_timeout"):
+                svc, wake = current.get("service"), None
+                if svc is not None:
                     with bus.lock:
-                        svc.check_timeout()
+                        wake = svc.tick()     # the driver's timeouts and wall clock
         finally:
             if current:
                 with bus.lock:

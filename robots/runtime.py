@@ -57,6 +57,7 @@ class DriverRuntime(Service):
         super().__init__(*a, **kw)
         self.robot_io: Robot | None = None
         self.wall = self.config.clock == "wall"
+        self.arm_rngs = {a: self.config.rng(f"sim.{a}") for a in ARMS}
         self.seq = -1
         self.t = 0.0
         self.awaiting: set[str] = set()
@@ -179,7 +180,10 @@ class DriverRuntime(Service):
             return
         self.idle.discard(arm)
         mean, sd = self.robot.actions[action]
-        k = max(self.robot.min_duration, float(self.rng.normal(mean, sd)))     # Sec. 3.1
+        # Sec. 3.1. On the wall clock the arms' commands come in any order: each arm draws from
+        # its own generator, so its durations do not depend on the other's timing
+        rng = self.arm_rngs[arm] if self.wall else self.rng
+        k = max(self.robot.min_duration, float(rng.normal(mean, sd)))
         target = None if msg["target"] is None else np.asarray(msg["target"], dtype=float)
         self.robot_io.start_action(arm, action, k, target, msg["landmark"])
         self.arm_due[arm] = self.t + k

@@ -57,6 +57,11 @@ class Service:
     def on_attach(self):
         """Called once the subscriptions exist."""
 
+    def tick(self) -> float | None:
+        """Time-driven work (the driver's timeouts and wall clock); whoever runs the service calls
+        it at the time.perf_counter() it returns. None: no wake-up wanted."""
+        return None
+
     def _dispatcher(self, typ: str, handler: Handler):
         def dispatch(key: str, payload: bytes):
             if self.failed:
