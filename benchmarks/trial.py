@@ -56,9 +56,9 @@ def main():
     with LocalCluster() as cluster:
         with zenoh.open(cluster.session_config()) as session:
             bus = ZenohBus(session)
-            wait_for_workers(session, cluster.workers, 60, cluster)
+            wait_for_workers(bus, cluster.workers, 60, cluster)
             startup = time.perf_counter() - t_up
-            run_on_workers(session, bus, cluster.workers, TrialConfig(strategy=a.strategy, seed=99, duration_s=10))
+            run_on_workers(bus, cluster.workers, TrialConfig(strategy=a.strategy, seed=99, duration_s=10))
             local, zen, total, cpu_local, cpu_zen = [], [], [], [], []
             pids = [p.pid for p in cluster.procs.values()]
             for _ in range(a.repeat):
@@ -67,7 +67,7 @@ def main():
                 local.append(time.perf_counter() - t0)
                 cpu_local.append(time.process_time() - c0)
                 t0, c0 = time.perf_counter(), process_cpu(pids)
-                rz = run_on_workers(session, bus, cluster.workers, cfg)
+                rz = run_on_workers(bus, cluster.workers, cfg)
                 total.append(time.perf_counter() - t0)
                 c1 = process_cpu(pids)
                 if c0 is not None and c1 is not None:

@@ -309,7 +309,7 @@ def _run_attempt(session, a: Attempt, events, join_timeout_s: float):
 
     config = TrialConfig.from_dict(a.cfg)
     try:
-        a.result = run_on_workers(session, ZenohBus(session), a.workers, config, a.trial_id,
+        a.result = run_on_workers(ZenohBus(session), a.workers, config, a.trial_id,
                                   join_timeout_s=join_timeout_s)
     except Exception as e:  # noqa: BLE001 - e.g. the session closed under it: a fault, run again
         why = f"{type(e).__name__}: {e}"

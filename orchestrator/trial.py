@@ -69,7 +69,7 @@ def _run_in_real_time(bus, services, col):
         time.sleep(max(0.0, min(wakes) - time.perf_counter()))
 
 
-def run_on_workers(session, bus, workers: dict[str, tuple[str, str]], config: TrialConfig,
+def run_on_workers(bus, workers: dict[str, tuple[str, str]], config: TrialConfig,
                    trial_id: str | None = None, join_timeout_s: float = 60.0,
                    trial_timeout_s: float | None = None) -> TrialResult:
     """Run one trial on assigned Zenoh workers (role -> (kind, worker id)), watching their liveliness."""
@@ -85,26 +85,25 @@ def run_on_workers(session, bus, workers: dict[str, tuple[str, str]], config: Tr
         except (DecodeError, InvalidMessage):
             col.malformed += 1
 
-    def on_alive(sample):
-        import zenoh
-        kind, wid = keys.parse_worker_token(sample.key_expr)
-        if sample.kind == zenoh.SampleKind.DELETE and f"{kind}/{wid}" in role_of:
+    def on_alive(key, alive):
+        kind, wid = keys.parse_worker_token(key)
+        if not alive and f"{kind}/{wid}" in role_of:
             gone.append(role_of[f"{kind}/{wid}"])
 
     h_ready = bus.subscribe(keys.ready_all(trial_id), on_ready)
-    live = session.liveliness().declare_subscriber(f"{keys.ROOT}/@workers/**", on_alive)
+    live = bus.watch_tokens(f"{keys.ROOT}/@workers/**", on_alive)
     # a worker whose token went just before the watch began is gone too (a liveliness query can
     # come back short when several run at once: asked again before a worker is taken for gone)
     want = {keys.worker_token(k, w) for k, w in workers.values()}
     seen: set[str] = set()
     for _ in range(3):
-        seen |= {str(r.ok.key_expr) for r in session.liveliness().get(f"{keys.ROOT}/@workers/*/*", timeout=5.0) if r.ok}
+        seen |= bus.tokens(f"{keys.ROOT}/@workers/*/*", timeout=5.0)
         if want <= seen:
             break
         time.sleep(0.2)
     gone.extend(role for role, (k, w) in workers.items() if keys.worker_token(k, w) not in seen and role not in gone)
     # the workers hold the trial only while this token lives: if this process dies, they drop it
-    me = session.liveliness().declare_token(keys.orchestrator_token(trial_id))
+    me = bus.declare_token(keys.orchestrator_token(trial_id))
     t0 = time.perf_counter()
     try:
         for role, (kind, wid) in workers.items():
@@ -127,7 +126,7 @@ def run_on_workers(session, bus, workers: dict[str, tuple[str, str]], config: Tr
                 return _fail(trial_id, config, col, f"trial did not finish within {limit:.0f} wall seconds", t0,
                              fault=True)
             bus.pump(0.05)
-        # drain what is already queued (the last log records travel just before the summary)
+        # what is already under way (the last log records travel just before the summary)
         while bus.pump(0.02):
             pass
         if gone and col.summary is None:
@@ -144,8 +143,8 @@ def run_on_workers(session, bus, workers: dict[str, tuple[str, str]], config: Tr
         bus.unsubscribe(h_ready)
         for h in col.handles:
             bus.unsubscribe(h)
-        live.undeclare()
-        me.undeclare()
+        bus.unsubscribe(live)
+        bus.unsubscribe(me)
         bus.forget_publishers(keys.trial(trial_id))
 
 
@@ -155,12 +154,12 @@ def _fail(trial_id, config, col, error, t0, fault: bool = False) -> TrialResult:
                         "rejected": col.rejected()}, col.events, col.errors, "zenoh", fault=error if fault else None)
 
 
-def wait_for_workers(session, workers: dict[str, tuple[str, str]], timeout_s: float, cluster=None):
+def wait_for_workers(bus, workers: dict[str, tuple[str, str]], timeout_s: float, cluster=None):
     """Block until every worker's liveliness token is visible."""
     want = {f"{keys.ROOT}/@workers/{k}/{w}" for k, w in workers.values()}
     deadline = time.monotonic() + timeout_s
     while True:
-        seen = {str(r.ok.key_expr) for r in session.liveliness().get(f"{keys.ROOT}/@workers/**", timeout=1.0) if r.ok}
+        seen = bus.tokens(f"{keys.ROOT}/@workers/**", timeout=1.0)
         if want <= seen:
             return
         if cluster is not None and cluster.dead():
@@ -181,8 +180,8 @@ def run_zenoh(config: TrialConfig, trial_id: str | None = None, lease_ms: int = 
     with LocalCluster(lease_ms=lease_ms, cpu=cpu) as cluster:
         with zenoh.open(cluster.session_config(lease_ms)) as session:
             bus = ZenohBus(session)
-            wait_for_workers(session, cluster.workers, 60.0, cluster)
-            return run_on_workers(session, bus, cluster.workers, config, trial_id)
+            wait_for_workers(bus, cluster.workers, 60.0, cluster)
+            return run_on_workers(bus, cluster.workers, config, trial_id)
 
 
 def run_trial(config: TrialConfig, transport: str = "local", trial_id: str | None = None) -> TrialResult:

@@ -109,3 +109,57 @@ def test_both_buses_deliver_the_same_messages_over_a_real_zenoh_session():
                     break
         assert sorted(got["zenoh"]) == sorted(got["local"])
         assert len(got["local"]) > 0
+
+
+# -- one behaviour, both buses ----------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def zenoh_session():
+    from services.runtime.bus import zenoh_config
+
+    with zenoh.open(zenoh_config(listen="tcp/127.0.0.1:0")) as session:
+        yield session
+
+
+@pytest.fixture(params=["local", "zenoh"])
+def bus(request, zenoh_session):
+    return LocalBus() if request.param == "local" else ZenohBus(zenoh_session)
+
+
+def _settle(bus, done, within_s: float = 5.0):
+    """Pump until done() holds (the Zenoh bus delivers from its own threads, a moment later)."""
+    import time
+    deadline = time.monotonic() + within_s
+    while not done() and time.monotonic() < deadline:
+        bus.pump(0.05)
+    return done()
+
+
+def test_a_bus_delivers_in_order_and_drain_runs_what_is_pending(bus):
+    got = []
+    h = bus.subscribe("tbus/a/*", lambda k, p: got.append((k, p)))
+    for i in range(5):
+        bus.publish(f"tbus/a/{i % 2}", bytes([i]))
+    assert _settle(bus, lambda: len(got) == 5)
+    assert got == [(f"tbus/a/{i % 2}", bytes([i])) for i in range(5)]
+    assert bus.drain() == 0                       # nothing left: drain waits for nothing
+    bus.unsubscribe(h)
+    bus.publish("tbus/a/0", b"late")
+    _settle(bus, lambda: False, within_s=0.3)
+    assert len(got) == 5
+
+
+def test_a_bus_tells_who_is_alive_through_tokens(bus):
+    seen = []
+    w = bus.watch_tokens("tbus/@workers/**", lambda k, alive: seen.append((k, alive)))
+    tok = bus.declare_token("tbus/@workers/sim/w1")
+    assert _settle(bus, lambda: ("tbus/@workers/sim/w1", True) in seen)
+    assert bus.tokens("tbus/@workers/*/*") == {"tbus/@workers/sim/w1"}
+    assert bus.tokens("tbus/@workers/arm/*") == set()
+    bus.unsubscribe(tok)
+    assert _settle(bus, lambda: ("tbus/@workers/sim/w1", False) in seen)
+    assert bus.tokens("tbus/@workers/**") == set()
+    bus.unsubscribe(w)
+    bus.declare_token("tbus/@workers/sim/w2")     # nobody watches any more
+    _settle(bus, lambda: False, within_s=0.3)
+    assert seen == [("tbus/@workers/sim/w1", True), ("tbus/@workers/sim/w1", False)]

@@ -116,10 +116,9 @@ def attacked_trial(tmp_path, secure: bool, attackers):
     with LocalCluster(lease_ms=1000, secure=secure) as cluster:
         with zenoh.open(cluster.session_config(1000)) as session:
             bus = ZenohBus(session)
-            wait_for_workers(session, cluster.workers, 60, cluster)
+            wait_for_workers(bus, cluster.workers, 60, cluster)
             out = {}
-            th = threading.Thread(target=lambda: out.setdefault("res", run_on_workers(
-                session, bus, cluster.workers, CFG, trial_id="tsec")))
+            th = threading.Thread(target=lambda: out.setdefault("res", run_on_workers(bus, cluster.workers, CFG, trial_id="tsec")))
             th.start()
             time.sleep(0.5)
             procs = [subprocess.Popen([sys.executable, "-c", ATTACK, cluster.endpoint, "tsec", cluster.secrets or "-",

@@ -208,7 +208,7 @@ def test_killed_service_fails_the_trial_with_a_clear_error_within_seconds():
     with LocalCluster(lease_ms=1000) as cluster:
         with zenoh.open(cluster.session_config(1000)) as session:
             bus = ZenohBus(session)
-            wait_for_workers(session, cluster.workers, 60, cluster)
+            wait_for_workers(bus, cluster.workers, 60, cluster)
             if hasattr(os, "sched_getaffinity"):      # a trial's processes share one core, as batch tasks
                 for name, proc in cluster.procs.items():
                     assert os.sched_getaffinity(proc.pid) == {cluster.cpu}, name
@@ -216,7 +216,7 @@ def test_killed_service_fails_the_trial_with_a_clear_error_within_seconds():
             out = {}
 
             def run():
-                out["res"] = run_on_workers(session, bus, cluster.workers,
+                out["res"] = run_on_workers(bus, cluster.workers,
                                             TrialConfig(seed=1, duration_s=900, response_timeout_s=30),
                                             trial_id="tkill")
             th = threading.Thread(target=run)

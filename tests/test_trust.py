@@ -332,7 +332,7 @@ endpoint, workers, secrets = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3]
 conf = zenoh_config(connect=endpoint, lease_ms=1000, mode="client", auth=client_auth(secrets, "orchestrator"))
 with zenoh.open(conf) as session:
     print("running", flush=True)
-    run_on_workers(session, ZenohBus(session), {r: tuple(w) for r, w in workers.items()},
+    run_on_workers(ZenohBus(session), {r: tuple(w) for r, w in workers.items()},
                    TrialConfig(seed=1, duration_s=900), trial_id="tdead")
 """
 
@@ -348,8 +348,9 @@ def pool():
 
     with LocalCluster(lease_ms=1000, tied=False) as cluster:
         with zenoh.open(cluster.session_config(1000)) as session:
-            wait_for_workers(session, cluster.workers, 60, cluster)
-            yield cluster, session, ZenohBus(session)
+            bus = ZenohBus(session)
+            wait_for_workers(bus, cluster.workers, 60, cluster)
+            yield cluster, session, bus
 
 
 @pytest.mark.slow
@@ -370,7 +371,7 @@ def test_workers_of_a_killed_orchestrator_return_to_the_pool(pool, tmp_path):
     time.sleep(3.0)                                     # assigned and running
     p.send_signal(signal.SIGKILL)
     p.wait(timeout=10)
-    res = run_on_workers(session, bus, cluster.workers, TrialConfig(seed=5, duration_s=30), join_timeout_s=15)
+    res = run_on_workers(bus, cluster.workers, TrialConfig(seed=5, duration_s=30), join_timeout_s=15)
     assert res.summary["status"] == "completed", res.summary["error"]
     assert not cluster.dead()
 
@@ -405,5 +406,5 @@ def test_bad_assignments_leave_the_worker_up_and_idle(pool):
     assert not cluster.dead()
     for _, h in watched.values():
         bus.unsubscribe(h)
-    res = run_on_workers(session, bus, cluster.workers, TrialConfig(seed=6, duration_s=30), join_timeout_s=15)
+    res = run_on_workers(bus, cluster.workers, TrialConfig(seed=6, duration_s=30), join_timeout_s=15)
     assert res.summary["status"] == "completed", res.summary["error"]

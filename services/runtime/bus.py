@@ -2,8 +2,9 @@
 
 A bus moves bytes between keys. `subscribe(key, callback)` with callback(key, payload);
 `publish(key, payload)`; `declare_queryable(key, handler)` and `query(key, parameters)`;
-`pump(timeout)` runs one pending message on the caller's thread. The local bus queues messages
-and delivers them in order when `pump` or `drain()` runs; the Zenoh bus delivers either into a
+`pump(timeout)` runs one pending message on the caller's thread, `drain()` all that are pending;
+`declare_token`, `watch_tokens` and `tokens` are Zenoh's liveliness (who is up). The local bus
+queues messages and delivers them in order when `pump` or `drain()` runs; the Zenoh bus delivers either into a
 queue that the owning process's main loop pumps, or (`direct=True`) on the Zenoh thread that
 received the message, under a lock: either way every service handles one message at a time.
 Both match keys with Zenoh's own key-expression semantics (`zenoh.KeyExpr`), so a subscription
@@ -44,7 +45,16 @@ class Bus(Protocol):
 
     def pump(self, timeout: float) -> bool: ...     # run one pending message; False if none came
 
+    def drain(self, stop: Callable[[], bool] = ...) -> int: ...   # run what is pending, waiting for nothing
+
     def forget_publishers(self, prefix: str) -> None: ...   # a trial is over: drop its publishers
+
+    # liveliness (docs/architecture.md, 'Protocol'): a token lives while its declarer does
+    def declare_token(self, key: str): ...          # -> a handle; unsubscribe(handle) withdraws it
+
+    def watch_tokens(self, key: str, callback: Callable[[str, bool], None]): ...   # (token key, alive) -> a handle
+
+    def tokens(self, key: str, timeout: float = 1.0) -> set[str]: ...   # the live tokens matching key
 
 
 def key_matches(sub: str, key: str) -> bool:
@@ -70,6 +80,8 @@ class LocalBus:
         self._queryables: dict[str, Callable[[dict], bytes]] = {}
         self._exprs: dict[str, object] = {}         # subscribed expression -> its zenoh.KeyExpr
         self._routes: dict[str, list[str]] = {}     # published key -> subscribed expressions matching it
+        self._tokens: dict[str, int] = {}           # live token key -> how many declared it
+        self._watchers: list[tuple[object, Callable[[str, bool], None]]] = []
 
     def subscribe(self, key: str, callback: Callback):
         expr = self._exprs.get(key) or self._key_expr(key)   # an invalid expression fails here, as in Zenoh
@@ -81,6 +93,18 @@ class LocalBus:
     def unsubscribe(self, handle):
         if handle[0] == "q":
             self._queryables.pop(handle[1], None)
+            return
+        if handle[0] == "token":
+            if handle[2]["live"]:
+                handle[2]["live"] = False
+                self._tokens[handle[1]] -= 1
+                if not self._tokens[handle[1]]:
+                    del self._tokens[handle[1]]
+                    self._queue.append((None, (handle[1], False)))
+            return
+        if handle[0] == "watch":
+            if handle[1] in self._watchers:
+                self._watchers.remove(handle[1])
             return
         key, cb = handle
         if cb in self._subs.get(key, []):
@@ -103,7 +127,32 @@ class LocalBus:
     def forget_publishers(self, prefix: str):
         """Nothing to forget: the local bus declares no publishers."""
 
-    def _deliver(self, key: str, payload: bytes):
+    def declare_token(self, key: str):
+        self._key_expr(key)
+        self._tokens[key] = self._tokens.get(key, 0) + 1
+        if self._tokens[key] == 1:
+            self._queue.append((None, (key, True)))
+        return ("token", key, {"live": True})
+
+    def watch_tokens(self, key: str, callback: Callable[[str, bool], None]):
+        """callback(token key, alive) as tokens matching `key` come and go, delivered in turn with
+        the messages (Zenoh's liveliness subscriber)."""
+        w = (self._key_expr(key), callback)
+        self._watchers.append(w)
+        return ("watch", w)
+
+    def tokens(self, key: str, timeout: float = 1.0) -> set[str]:
+        ke = self._key_expr(key)
+        return {k for k in self._tokens if ke.intersects(self._key_expr(k))}
+
+    def _deliver(self, key: str | None, payload):
+        if key is None:                         # a token came or went
+            token, alive = payload
+            ke = self._key_expr(token)
+            for expr, cb in list(self._watchers):
+                if expr.intersects(ke):
+                    cb(token, alive)
+            return
         route = self._routes.get(key)
         if route is None:
             ke = self._key_expr(key)
@@ -248,6 +297,38 @@ class ZenohBus:
                 self._pubs.pop(k).undeclare()
             except Exception:  # noqa: BLE001
                 pass
+
+    def declare_token(self, key: str):
+        tok = self.session.liveliness().declare_token(key)
+        self._subs[id(tok)] = tok
+        return tok
+
+    def watch_tokens(self, key: str, callback: Callable[[str, bool], None]):
+        """callback(token key, alive) as liveliness tokens matching `key` come and go; run like a
+        subscription's callbacks (on the owner's thread via `pump`, or directly under the lock)."""
+        zenoh = self._zenoh
+
+        def on_sample(sample, cb=callback):
+            alive = sample.kind != zenoh.SampleKind.DELETE
+            if self.direct:
+                with self.lock:
+                    cb(str(sample.key_expr), alive)
+            else:
+                self.inbox.put((lambda k, a, c=cb: c(k, a), str(sample.key_expr), alive))
+
+        sub = self.session.liveliness().declare_subscriber(key, on_sample)
+        self._subs[id(sub)] = sub
+        return sub
+
+    def tokens(self, key: str, timeout: float = 1.0) -> set[str]:
+        return {str(r.ok.key_expr) for r in self.session.liveliness().get(key, timeout=timeout) if r.ok is not None}
+
+    def drain(self, stop: Callable[[], bool] = lambda: False) -> int:
+        """Run the callbacks already queued, waiting for none, until none is left or stop() is true."""
+        n = 0
+        while not stop() and self.pump(0.0):
+            n += 1
+        return n
 
     def pump(self, timeout: float) -> bool:
         """Run one queued callback on this thread; False if none came within timeout seconds."""
