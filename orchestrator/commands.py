@@ -48,6 +48,9 @@ def cmd_trial(args) -> int:
     from orchestrator.trial import run_trial
 
     config = _config(args)                     # ConfigError -> exit 2, nothing stored
+    from orchestrator.trial import models_error
+    if (why := models_error(config)) is not None:
+        raise ConfigError(why)                 # a model made for another robot: exit 2, what to relearn
     check_writable(args.db)                    # StoreError -> exit 2 before any work
     res = run_trial(config, args.transport)
     s = res.summary
@@ -196,7 +199,7 @@ def cmd_up(args) -> int:
 def cmd_learn(args) -> int:
     from tqdm import tqdm
 
-    from robots.description import load_robot
+    from robots.description import DescriptionError, robot_named
 
     if args.episodes is not None and not 1 <= args.episodes <= 10 ** 7:
         raise ConfigError(f"--episodes must be in [1, 10^7], got {args.episodes}")
@@ -212,7 +215,10 @@ def cmd_learn(args) -> int:
             raise ConfigError(f"--out {out}: folder {out.parent} does not exist")
         if not os.access(out.parent, os.W_OK):
             raise ConfigError(f"--out {out}: folder {out.parent} is not writable")
-    robot = load_robot()
+    try:
+        robot = robot_named(args.robot)
+    except DescriptionError as e:
+        raise ConfigError(str(e)) from None
     bar = None
 
     def progress(done, total):

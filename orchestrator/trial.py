@@ -13,6 +13,7 @@ from protocol.config import TrialConfig
 from protocol.messages import InvalidMessage, make, validate
 from orchestrator.collector import Collector
 from orchestrator.services import ROLES, build
+from robots.description import description_message, robot_named
 from services.runtime.bus import LocalBus
 
 
@@ -35,8 +36,22 @@ def _failed_summary(trial_id: str, config: TrialConfig, error: str, wall: float)
             "sim_time_s": None, "wall_s": round(wall, 4), "status": "failed", "error": error}
 
 
+def models_error(config: TrialConfig) -> str | None:
+    """Why this trial cannot start: a learnt model made for another robot description (the
+    message names the file and the command that relearns it), or None."""
+    from robots.description import ModelMismatch, robot_named
+    from services.runtime.models import check_models
+    try:
+        check_models(config, robot_named(config.robot))
+    except ModelMismatch as e:
+        return str(e)
+    return None
+
+
 def run_local(config: TrialConfig, trial_id: str | None = None) -> TrialResult:
     trial_id = trial_id or new_trial_id()
+    if (why := models_error(config)) is not None:
+        return TrialResult({**_failed_summary(trial_id, config, why, 0.0), "rejected": {}}, [], [], "local")
     bus = LocalBus()
     col = Collector(bus, trial_id)
     services = [build(role, trial_id, config, bus) for role in ROLES]
@@ -74,6 +89,9 @@ def run_on_workers(bus, workers: dict[str, tuple[str, str]], config: TrialConfig
                    trial_timeout_s: float | None = None) -> TrialResult:
     """Run one trial on assigned Zenoh workers (role -> (kind, worker id)), watching their liveliness."""
     trial_id = trial_id or new_trial_id()
+    if (why := models_error(config)) is not None:
+        return TrialResult({**_failed_summary(trial_id, config, why, 0.0), "rejected": {}}, [], [], "zenoh")
+    robot = description_message(robot_named(config.robot), config.robot)     # the description by content
     col = Collector(bus, trial_id)
     ready: set[str] = set()
     gone: list[str] = []
@@ -108,7 +126,7 @@ def run_on_workers(bus, workers: dict[str, tuple[str, str]], config: TrialConfig
     try:
         for role, (kind, wid) in workers.items():
             bus.publish(keys.worker_assign(kind, wid), encode(make("assign", trial=trial_id, role=role,
-                                                                    config=config.to_dict())))
+                                                                    config=config.to_dict(), robot=robot)))
         deadline = time.monotonic() + join_timeout_s
         while len(ready) < len(workers) and not gone and not col.fatal:
             if time.monotonic() > deadline:

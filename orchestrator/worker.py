@@ -25,6 +25,7 @@ from protocol.config import ConfigError, TrialConfig
 from protocol.messages import InvalidMessage, make, validate
 from services.runtime.bus import WORKER_RUNTIME, ZenohBus, zenoh_config
 from orchestrator.services import KIND_OF_ROLE, build
+from robots.description import DescriptionError, receive_description
 
 
 BUSY_GRACE_S = 3.0      # how long an assignment that finds the worker busy waits for it to free up
@@ -56,6 +57,11 @@ def check_assignment(msg: dict, kind: str) -> tuple[str, str, TrialConfig]:
     role = msg["role"]
     if KIND_OF_ROLE.get(role) != kind:
         raise AssignmentError(f"a {kind} worker cannot take role {role!r}")
+    if msg.get("robot") is not None:        # the robot description by content: this worker needs no file of it
+        try:
+            receive_description(msg["robot"])
+        except DescriptionError as e:
+            raise AssignmentError(f"bad robot description: {e}") from None
     try:
         config = TrialConfig.from_dict(msg["config"])
     except ConfigError as e:

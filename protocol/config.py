@@ -137,9 +137,9 @@ class TrialConfig:
         from robots.registry import driver_names
         if self.driver not in driver_names():
             raise ConfigError(f"unknown driver {self.driver!r}; installed drivers: {', '.join(driver_names()) or 'none'}")
-        from robots.description import DescriptionError, robot_named, shipped_robots
-        if not isinstance(self.robot, str) or (self.robot and self.robot not in shipped_robots()):
-            raise ConfigError(f"robot must name a shipped robot description ({', '.join(shipped_robots())}), "
+        from robots.description import DescriptionError, known_robots, robot_named
+        if not isinstance(self.robot, str) or (self.robot and self.robot not in known_robots()):
+            raise ConfigError(f"robot must name a shipped robot description ({', '.join(known_robots())}), "
                               f"got {self.robot!r}")
         try:
             (h0, v0), (h1, v1) = robot_named(self.robot).camera.fov_range()

@@ -190,7 +190,10 @@ _HEAD = {"v": integer(1), "type": text()}
 SCHEMAS: dict[str, Check] = {
     # orchestrator -> services
     "control": mapping({**_HEAD, "command": text(("start", "stop"))}),
-    "assign": mapping({**_HEAD, "trial": text(), "role": text(), "config": anymap}),
+    # robot: the trial's robot description by content (robots/description.py): name, the parsed
+    # TOML, and the sha256 of its canonical form
+    "assign": mapping({**_HEAD, "trial": text(), "role": text(), "config": anymap,
+                       "robot": optional(mapping({"name": text(), "description": anymap, "sha256": text()}))}),
     "release": mapping({**_HEAD, "trial": text()}),
     "ready": mapping({**_HEAD, "service": text(), "worker": text()}),
     # simulator

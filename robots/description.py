@@ -6,9 +6,12 @@ z = 0 on the table top).
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
+import hashlib
+import json
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 DEFAULT_ROBOT = Path(__file__).with_name("gazebot.toml")
@@ -19,6 +22,10 @@ ACTIONS = ("moveToObject", "moveToTable", "moveToContainer", "graspObject", "rel
 
 class DescriptionError(ValueError):
     """A robot description that cannot be used; the message says which field and why."""
+
+
+class ModelMismatch(DescriptionError):
+    """A learnt model (observation model, Q-table, search model) made for another robot description."""
 
 
 @dataclass(frozen=True)
@@ -104,6 +111,9 @@ class Robot:
     decision: float                            # Sec. 5.3
     physics_rate_hz: int
     fall_z: float
+    # the description as content: the parsed TOML (what an assignment carries) and its hash
+    raw: dict = field(default_factory=dict, compare=False, repr=False)
+    sha256: str = ""
 
     @property
     def fixation_cost(self) -> float:
@@ -157,10 +167,70 @@ def shipped_robot(name: str = "") -> Path:
     return ROBOTS_DIR / f"{name}.toml"
 
 
-@functools.lru_cache(maxsize=8)
+_RECEIVED: dict[str, Robot] = {}      # descriptions this process was sent by content, by name
+
+
+def known_robots() -> tuple[str, ...]:
+    """The robot names a trial may use here: the shipped ones and those received by content."""
+    return tuple(sorted(set(shipped_robots()) | set(_RECEIVED)))
+
+
 def robot_named(name: str = "") -> Robot:
-    """A shipped robot description by name, loaded once per process."""
+    """A robot description by name: one received by content (`receive_description`), else the
+    shipped file, loaded once per process."""
+    got = _RECEIVED.get(name or DEFAULT_ROBOT.stem)
+    return got if got is not None else _shipped_named(name or DEFAULT_ROBOT.stem)
+
+
+@functools.lru_cache(maxsize=8)
+def _shipped_named(name: str) -> Robot:
     return load_robot(shipped_robot(name))
+
+
+def canonical(raw: dict) -> bytes:
+    """The canonical form of a description's content, which its hash is of: compact JSON, keys
+    sorted, UTF-8 (TOML's integers stay integers and its floats floats)."""
+    try:
+        return json.dumps(raw, sort_keys=True, separators=(",", ":"), ensure_ascii=False,
+                          allow_nan=False).encode()
+    except (TypeError, ValueError) as e:
+        raise DescriptionError(f"robot description holds a value JSON cannot carry: {e}") from None
+
+
+def description_sha256(raw: dict) -> str:
+    """sha256 (hex) of a description's canonical form."""
+    return hashlib.sha256(canonical(raw)).hexdigest()
+
+
+def description_message(robot: Robot, name: str = "") -> dict:
+    """What an assignment carries of the trial's robot (PROTOCOL.md, assign.robot)."""
+    return {"name": name or DEFAULT_ROBOT.stem, "description": robot.raw, "sha256": robot.sha256}
+
+
+def receive_description(msg: dict) -> Robot:
+    """The robot of an assignment's `robot` field: parsed, its hash checked, and known by its
+    name in this process from now on (a worker needs no file of it)."""
+    if not isinstance(msg, dict) or not isinstance(msg.get("description"), dict):
+        raise DescriptionError("assign.robot must be a map with the description's content")
+    name, sha = msg.get("name"), msg.get("sha256")
+    if not isinstance(name, str) or not name:
+        raise DescriptionError("assign.robot.name must be the robot's name")
+    got = description_sha256(msg["description"])
+    if sha != got:
+        raise DescriptionError(f"robot description {name!r} arrived with sha256 {str(sha)[:16]}..., but its "
+                               f"content hashes to {got[:16]}...: it was changed on the way")
+    robot = parse_robot(msg["description"], f"robot description {name!r} (by content)")
+    _RECEIVED[name] = robot
+    return robot
+
+
+def check_made_for(meta: dict, robot: Robot, path, relearn: str) -> None:
+    """Raise ModelMismatch unless a learnt model's meta records this robot description's hash."""
+    made = meta.get("robot_sha256")
+    if made != robot.sha256:
+        was = f"robot description {made[:12]}..." if isinstance(made, str) else "an unrecorded robot description"
+        raise ModelMismatch(f"{path} was made for {was}, not for this trial's robot {robot.name!r} "
+                            f"({robot.sha256[:12]}...): relearn it with `{relearn}`")
 
 
 def load_robot(path: str | Path = DEFAULT_ROBOT) -> Robot:
@@ -176,6 +246,11 @@ def load_robot(path: str | Path = DEFAULT_ROBOT) -> Robot:
 
 
 def parse_robot(raw: dict, where: str = "robot") -> Robot:
+    """A validated Robot from a description's content; it keeps the content and its hash."""
+    return dataclasses.replace(_parse_robot(raw, where), raw=raw, sha256=description_sha256(raw))
+
+
+def _parse_robot(raw: dict, where: str) -> Robot:
     try:
         t, o, c, h, cam, hand, act, gz, ph = (raw[k] for k in (
             "table", "objects", "containers", "head", "camera", "hand", "actions", "gaze", "physics"))

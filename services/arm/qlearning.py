@@ -237,6 +237,7 @@ def learn_qtable(robot: Robot, episodes: int = EPISODES, seed: int = 0,
     q, filled = fill_unvisited(q, visits) if task == "pickplace" else (q, {})
     meta = {"alpha": alpha, "gamma": gamma, "epsilon": epsilon, "episodes": episodes, "seed": seed,
             "max_steps": max_steps, "robot": robot.name, "robot_version": robot.version,
+            "robot_sha256": robot.sha256,
             "durations": {a: list(task.duration_params(robot, a)) for a in task.actions},
             "min_duration": robot.min_duration, "env_rule": rule, "max_objects": env.max_objects,
             "decay": {"schedule": "alpha / (1 + m / N), m = decaying updates of (s, a) so far",
@@ -254,7 +255,12 @@ def default_qtable(task: str = "pickplace", rule: str = RULE) -> QTable:
     """The shipped Q-table for a task (services/arm/data/qtable-<task>-v1.json), cached; learnt with
     another episode rule (docs/choices.md, "Switches"): qtable-<task>-<rule>-v1.json. Johansson's
     task has one rule (learning_env.JOHANSSON_RULE): its table is qtable-johansson-v1.json."""
+    return QTable.load(qtable_path(task, rule))
+
+
+def qtable_path(task: str = "pickplace", rule: str = RULE) -> Path:
+    """The shipped Q-table's file for a task and episode rule (see `default_qtable`)."""
     if task == "johansson" and rule in (RULE, JOHANSSON_RULE):
         rule = RULE
     name = f"qtable-{task}-v{FORMAT_VERSION}.json" if rule == RULE else f"qtable-{task}-{rule}-v{FORMAT_VERSION}.json"
-    return QTable.load(DATA_DIR / name)
+    return DATA_DIR / name

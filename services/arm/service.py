@@ -14,6 +14,7 @@ from services.arm.qlearning import default_qtable
 from services.arm.qmdp import discrete_state, select_action
 from services.arm.smdp import stays_put
 from services.memory import particle_filter as pf
+from services.runtime.models import check_models
 from services.runtime.service import Service
 
 
@@ -23,6 +24,8 @@ class ArmService(Service):
         self.name = f"arm-{side}"
         super().__init__(trial_id, config, bus, robot)
         self.arm = self.robot.arms[side]
+        if qtable is None:      # the shipped table must be made for this robot description
+            check_models(config, self.robot, ("arm",))
         self.qtable = qtable or default_qtable("pickplace", config.learning_rule)
         self.arm_position, self.hand_status = "outsideTable", "empty"
         self.hand_xy: np.ndarray | None = None      # where the hand was last sent (its own command)

@@ -128,7 +128,7 @@ def learn_search(robot: Robot, seed: int = 0, trials: int = TRIALS_PER_FOV, dura
         "p_see": {"how": f"{SEE_SAMPLES} spawn positions per side and FoV, seen through robots.camera "
                          "fixating each region", "samples": SEE_SAMPLES},
         "region_grid": list(REGION_GRID),
-        "robot": {"name": robot.name, "version": robot.version},
+        "robot": {"name": robot.name, "version": robot.version}, "robot_sha256": robot.sha256,
     }
     model = SearchModel(np.array(fovs), p_new, {s: np.array(v) for s, v in p_see.items()},
                         search_regions(robot), meta)

@@ -16,6 +16,7 @@ from protocol import keys
 from protocol.messages import ARMS
 from services.gaze.search import with_visual_search
 from services.gaze.strategies import GazeInput, fixation_point, make_strategy
+from services.runtime.models import check_models
 from services.runtime.service import SeqBuffer, Service
 
 
@@ -24,6 +25,7 @@ class GazeService(Service):
 
     def __init__(self, *a, **kw):
         super().__init__(*a, **kw)
+        check_models(self.config, self.robot, ("gaze",))     # its learnt models, made for this robot
         self.strategy = with_visual_search(      # Sec. 4.3: the search as one more perceptual action, if on
             make_strategy(self.config.strategy, self.rng, robot=self.robot, config=self.config), self.robot, self.config)
         self.beliefs = SeqBuffer(keep=64)

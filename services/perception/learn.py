@@ -105,7 +105,7 @@ def learn_om(robot: Robot, params: PerceptionParams = PerceptionParams(), sample
                  "n_fixations": int(G), "angle_grid": list(ANGLE_GRID), "fov_fill": FOV_FILL,
                  "fov": list(fov), "n_object_positions": int(valid.sum())},
         "samples_per_point": S, "seed": int(seed),
-        "robot": {"name": robot.name, "version": robot.version},
+        "robot": {"name": robot.name, "version": robot.version}, "robot_sha256": robot.sha256,
         "range_mode": params.range_mode, "params": params.as_dict(),
     }
     om = fit(geometry, offsets, edges or DEFAULT_EDGES, meta)
