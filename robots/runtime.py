@@ -4,7 +4,10 @@ It owns the event clock (docs/architecture.md, 'Time'), the event sequence numbe
 awaited, the response timeout and the event log's batching, around a robot that implements
 `robots.interface.Robot`. A driver is a subclass that says how to make its robot
 (`make_robot`) and, for a simulator, what else happens in its world (`on_start`, `timers`,
-`on_timer`, `on_world_event`, `truth`: spawning, the oracle's ground truth).
+`on_timer`, `on_world_event`, `truth`: spawning, the oracle's ground truth). A robot may also
+say `ARMS` (the arms that act; default both), `duration_params(action)` (the (mean, sd) its
+actions' durations are drawn from; default the description's) and `task_done` (a task with an
+end of its own is done: the trial ends when the fixation under way does).
 
 The clock (`config.clock`):
 
@@ -75,6 +78,7 @@ class DriverRuntime(Service):
         self.log_seq = 0
         self.log_buffer: list[dict] = []
         self.done = False
+        self.end_at: float | None = None                # the robot's task is done: the trial ends then
         self.started_wall = None
         self.waiting_since = None
 
@@ -127,7 +131,18 @@ class DriverRuntime(Service):
         x, y = self.robot.head.home_fixation
         self.fixation = self.aim(None, [x, y, self.robot.landmark_height("object")])
         self.log("trial", "start", {"config": self.config.to_dict()})
-        self.emit("start", acting=list(ARMS), frame=True)
+        self.emit("start", acting=list(self.arms), frame=True)
+
+    @property
+    def arms(self) -> tuple[str, ...]:
+        """The arms that act: the robot's `ARMS` if it says (a one-arm task), else both."""
+        return tuple(getattr(self.robot_io, "ARMS", ARMS))
+
+    def duration_params(self, action: str) -> tuple[float, float]:
+        """(mean, sd) s of an action's duration: the robot's own if it says (a task with actions
+        of its own), else the description's `[actions]` (Sec. 3.1)."""
+        own = getattr(self.robot_io, "duration_params", None)
+        return own(action) if own is not None else self.robot.actions[action]
 
     # -- answers -------------------------------------------------------------------------
     def on_arm(self, msg):
@@ -146,7 +161,7 @@ class DriverRuntime(Service):
         self.answers[who] = msg
         if set(self.answers) == self.awaiting:
             # apply in a fixed order, whatever order they came in: the robot's calls stay the same
-            for who in (*ARMS, "gaze"):
+            for who in (*self.arms, "gaze"):
                 if who in self.answers:
                     (self.apply_gaze if who == "gaze" else self.apply_arm)(self.answers[who])
             self.answers = {}
@@ -179,7 +194,7 @@ class DriverRuntime(Service):
             self.idle.add(arm)
             return
         self.idle.discard(arm)
-        mean, sd = self.robot.actions[action]
+        mean, sd = self.duration_params(action)
         # Sec. 3.1. On the wall clock the arms' commands come in any order: each arm draws from
         # its own generator, so its durations do not depend on the other's timing
         rng = self.arm_rngs[arm] if self.wall else self.rng
@@ -224,7 +239,9 @@ class DriverRuntime(Service):
         end = self.config.duration_s
         while True:
             t_next, _, what = self._next_due()
-            if t_next > end:
+            if self.end_at is not None and t_next >= self.end_at:
+                end = t_next = self.end_at   # the task is done: the trial ends with the fixation under way
+            if t_next > end or t_next == self.end_at:
                 self.step_world(end)
                 self.finish()
                 return
@@ -245,6 +262,9 @@ class DriverRuntime(Service):
         del self.arm_due[what]
         res = self.robot_io.finish_action(what)
         self.log(what, "outcome", res)
+        if getattr(self.robot_io, "task_done", False) and self.end_at is None:
+            # a task with an end of its own is done: the trial ends when the fixation under way does
+            self.end_at = min(self.config.duration_s, self.t if self.fixation_due is None else self.fixation_due)
         result = {"arm": what, "action": res["action"], "outcome": res["outcome"],
                   "arm_position": res["arm_position"], "hand_status": res["hand_status"],
                   "landmark": res.get("landmark"),
@@ -275,19 +295,19 @@ class DriverRuntime(Service):
 
     def run_until(self, now: float):
         """Wall clock: handle every event due by `now`, in time order, then let the robot run to now."""
-        end = self.config.duration_s
         while not self.done and not self.failed:
+            end = self.config.duration_s if self.end_at is None else self.end_at
             t_next, _, what = self._next_due()
             if min(t_next, end) > now:
                 break
-            if t_next > end:
+            if t_next >= end and (t_next > end or self.end_at is not None):
                 self.step_world(end)
                 self.finish()
                 return
             self.step_world(t_next)
             self.pop_event(what)
         if not self.done and now > self.t:
-            self.step_world(min(now, end))
+            self.step_world(min(now, self.config.duration_s if self.end_at is None else self.end_at))
 
     def tick(self) -> float | None:
         """Time-driven work: the response timeout and, on the wall clock, the events that came
@@ -301,7 +321,7 @@ class DriverRuntime(Service):
         self.run_until(self.now())
         if self.done or self.failed:
             return None
-        t_next = min(self._next_due()[0], self.config.duration_s)
+        t_next = min(self._next_due()[0], self.config.duration_s if self.end_at is None else self.end_at)
         return self.started_wall + min(t_next, self.t + WALL_STEP_S)
 
     # -- publishing ----------------------------------------------------------------------
@@ -366,6 +386,9 @@ class DriverRuntime(Service):
             "sim_time_s": round(self.t, 6), "events": self.seq + 1,
             "wall_s": round(time.perf_counter() - (self.started_wall or time.perf_counter()), 4),
             "status": status, "error": error,
+            # a task with an end of its own (a robot that says `task_done`): whether it was done
+            **({"task_done": bool(self.robot_io.task_done)}
+               if self.robot_io is not None and not getattr(self.robot_io, "spawns", True) else {}),
         }
 
     def finish(self, status="completed", error=None):

@@ -8,8 +8,16 @@ the log are the runtime's; the score is the orchestrator's (orchestrator/scoring
 """
 from __future__ import annotations
 
+import math
+
 from robots.runtime import DriverRuntime
 from robots.sapien_sim.world import World
+
+
+def make_world(config, robot):
+    """The world of the trial's task: the one place the task chooses it (pick & place: the table
+    with its spawning objects and two arms)."""
+    return World(robot, config.threshold_m, config.rng("sim.world"), config.container_reach, fov=tuple(config.fov))
 
 
 class SapienDriver(DriverRuntime):
@@ -19,13 +27,15 @@ class SapienDriver(DriverRuntime):
         self.next_spawn = self.config.spawn_interval_s
 
     def make_robot(self) -> World:
-        self.world = World(self.robot, self.config.threshold_m, self.config.rng("sim.world"),
-                           self.config.container_reach, fov=tuple(self.config.fov))
+        self.world = make_world(self.config, self.robot)
         return self.world
 
     def on_start(self):
-        for _ in range(self.config.initial_objects):
-            self.spawn()
+        if getattr(self.world, "spawns", True):
+            for _ in range(self.config.initial_objects):
+                self.spawn()
+        else:
+            self.next_spawn = math.inf
 
     def timers(self):
         return [(self.next_spawn, "spawn")]
@@ -35,7 +45,8 @@ class SapienDriver(DriverRuntime):
         self.next_spawn += self.config.spawn_interval_s
 
     def on_world_event(self, ev: dict):
-        self.spawn()        # Sec. 1.2: a new object whenever one is placed or falls
+        if getattr(self.world, "spawns", True) and ev["kind"] in ("placed", "fallen"):
+            self.spawn()        # Sec. 1.2: a new object whenever one is placed or falls
 
     def spawn(self):
         lid = self.world.spawn_object()
