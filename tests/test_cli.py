@@ -54,8 +54,13 @@ def test_learn_qtable_and_om_write_versioned_files(tmp_path):
     from services.perception.observation_model import ObservationModel
     m = ObservationModel.load(om)
     assert m.n_bins == 405 and m.meta["range_mode"] == "support_plane"
+    # both record the robot description they were learnt for (docs/architecture.md, 'The robot description')
+    from robots.description import robot_named
+    assert d["meta"]["robot_sha256"] == m.meta["robot_sha256"] == robot_named().sha256
     p = gazelab("learn", "qtable", "--episodes", "0")
     assert p.returncode == 2
+    p = gazelab("learn", "qtable", "--robot", "nobot")
+    assert p.returncode == 2 and "unknown robot 'nobot'" in p.stderr
 
 
 @pytest.mark.parametrize("args", [["serve", "sim", "--cpu", "999"], ["router", "--cpu", "999"],
