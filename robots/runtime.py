@@ -130,7 +130,7 @@ class DriverRuntime(Service):
         self.on_start()
         x, y = self.robot.head.home_fixation
         self.fixation = self.aim(None, [x, y, self.robot.landmark_height("object")])
-        self.log("trial", "start", {"config": self.config.to_dict()})
+        self.log("trial", "start", {"config": self.config.to_dict(), "robot_sha256": self.robot.sha256})
         self.emit("start", acting=list(self.arms), frame=True)
 
     @property

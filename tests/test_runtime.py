@@ -34,6 +34,9 @@ def test_a_trials_summary_is_its_logs_score():
     end = res.events[-1]
     assert (end["source"], end["kind"]) == ("trial", "end")
     assert {k: end["data"][k] for k in score([])} == score(res.events)     # the end record carries it too
+    from robots.description import robot_named
+    start = next(e for e in res.events if e["kind"] == "start")
+    assert start["data"]["robot_sha256"] == robot_named().sha256          # which description it ran with
 
 
 class _Entry:
