@@ -12,7 +12,7 @@ from protocol.codec import DecodeError, decode, encode
 from protocol.config import TrialConfig
 from protocol.messages import InvalidMessage, make, validate
 from orchestrator.collector import Collector
-from orchestrator.services import ROLES, build
+from orchestrator.services import build, roles
 from robots.description import description_message, robot_named
 from services.runtime.bus import LocalBus
 
@@ -54,7 +54,7 @@ def run_local(config: TrialConfig, trial_id: str | None = None) -> TrialResult:
         return TrialResult({**_failed_summary(trial_id, config, why, 0.0), "rejected": {}}, [], [], "local")
     bus = LocalBus()
     col = Collector(bus, trial_id)
-    services = [build(role, trial_id, config, bus) for role in ROLES]
+    services = [build(role, trial_id, config, bus) for role in roles(config.task)]
     for s in services:
         s.attach()
     t0 = time.perf_counter()
@@ -92,6 +92,7 @@ def run_on_workers(bus, workers: dict[str, tuple[str, str]], config: TrialConfig
     if (why := models_error(config)) is not None:
         return TrialResult({**_failed_summary(trial_id, config, why, 0.0), "rejected": {}}, [], [], "zenoh")
     robot = description_message(robot_named(config.robot), config.robot)     # the description by content
+    workers = {r: w for r, w in workers.items() if r in roles(config.task)}   # the others idle
     col = Collector(bus, trial_id)
     ready: set[str] = set()
     gone: list[str] = []

@@ -15,8 +15,13 @@ from robots.sapien_sim.world import World
 
 
 def make_world(config, robot):
-    """The world of the trial's task: the one place the task chooses it (pick & place: the table
-    with its spawning objects and two arms)."""
+    """The world of the trial's task: the one place the task chooses it. Pick & place: the table
+    with its spawning objects and two arms (world.World); Johansson's task (Sec. 5): one arm, the
+    bar, the obstacle, the target switch and the support (johansson_world.JohanssonTaskWorld), which
+    spawns nothing and whose task ends (`task_done`) when the bar is replaced."""
+    if config.task == "johansson":
+        from robots.sapien_sim.johansson_world import JohanssonTaskWorld
+        return JohanssonTaskWorld(robot, config.threshold_m, config.rng("sim.world"), fov=tuple(config.fov))
     return World(robot, config.threshold_m, config.rng("sim.world"), config.container_reach, fov=tuple(config.fov))
 
 

@@ -43,10 +43,13 @@ def _robot_flag(config) -> str:
 
 
 def qtable_model(config) -> Model:
+    """The task's Q-table (pick & place: of the trial's episode rule; Johansson's has one)."""
     from services.arm.qlearning import RULE, default_qtable, qtable_path
-    rule, path = config.learning_rule, shown(qtable_path("pickplace", config.learning_rule))
-    return Model("qtable", path, f"gazelab learn qtable --task pickplace{'' if rule == RULE else ' --rule ' + rule}"
-                                 f"{_robot_flag(config)} --out {path}", lambda: default_qtable("pickplace", rule))
+    task, rule = config.task, config.learning_rule
+    path = shown(qtable_path(task, rule))
+    flag = "" if rule == RULE or task != "pickplace" else " --rule " + rule
+    return Model("qtable", path, f"gazelab learn qtable --task {task}{flag}{_robot_flag(config)} --out {path}",
+                 lambda: default_qtable(task, rule))
 
 
 def om_model(config) -> Model:
