@@ -77,7 +77,8 @@ def cmd_trial(args) -> int:
         elif s["task"] == "johansson":
             _print_johansson(args.db, s)
         else:
-            print(f"  objects placed {s['objects_placed']} in {s['sim_time_s']:.0f} s simulated "
+            print(f"  objects placed {s['objects_placed']} in {s['sim_time_s']:.0f} s "
+                  f"{'of real time' if config.clock == 'wall' else 'simulated'} "
                   f"({s['wall_s']:.2f} s wall), fixations {s['fixations']}")
             for arm in ("left", "right"):
                 print(f"  {arm} arm: {s['actions'][arm]} actions, {s['failures'][arm]} failed")

@@ -118,9 +118,15 @@ def _not_sqlite(path: Path):
         raise StoreError(f"--db {path} cannot be read ({e.strerror or e})") from None
 
 
+# settings added after stores were written: at their default they are left out of the hash, so
+# the trials stored before them keep their identity (a --resume does not run them again)
+LATER_SETTINGS = {"driver": "sapien", "clock": "sim"}
+
+
 def config_hash(config: dict) -> str:
     """A trial's identity within a sweep: its full configuration (everything but the trial id,
     which is not part of it), as canonical JSON, hashed. Same settings and seed, same hash."""
+    config = {k: v for k, v in config.items() if not (k in LATER_SETTINGS and v == LATER_SETTINGS[k])}
     return hashlib.sha256(json.dumps(config, sort_keys=True, separators=(",", ":")).encode()).hexdigest()[:20]
 
 

@@ -129,3 +129,11 @@ def test_wall_clock_trial_runs_in_real_time_over_zenoh():
     res = run_trial(cfg, "zenoh")
     assert res.transport == "zenoh"
     _check_wall_trial(res, cfg)
+
+
+def test_the_new_settings_at_their_defaults_keep_stored_trials_identity():
+    from orchestrator.store import config_hash
+    d = TrialConfig(seed=4).to_dict()
+    before = {k: v for k, v in d.items() if k not in ("driver", "clock")}     # a config stored before them
+    assert config_hash(d) == config_hash(before)
+    assert config_hash(TrialConfig(seed=4, clock="wall").to_dict()) != config_hash(before)
