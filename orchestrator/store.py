@@ -120,7 +120,7 @@ def _not_sqlite(path: Path):
 
 # settings added after stores were written: at their default they are left out of the hash, so
 # the trials stored before them keep their identity (a --resume does not run them again)
-LATER_SETTINGS = {"driver": "sapien", "clock": "sim"}
+LATER_SETTINGS = {"driver": "sapien", "clock": "sim", "frames": "detections"}
 
 
 def config_hash(config: dict) -> str:

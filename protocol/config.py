@@ -31,6 +31,9 @@ SWITCHES = {
 }
 VISUAL_SEARCH = ("on", "off")
 CLOCKS = ("sim", "wall")           # robots/runtime.py: discrete-event sim time, or real time
+# what the camera sends at a fixation's end (docs/architecture.md, "Frames"): the landmarks' pixel
+# centroids as the simulator projects them, or RGB images that perception segments itself
+FRAMES = ("detections", "images")
 FOV_CHOICES_HINT = "e.g. 60x40, 50x35, 40x30, 35x25, 25x20"
 
 
@@ -102,6 +105,7 @@ class TrialConfig:
     robot: str = ""                    # a shipped robot description's name; "" = gazebot (robots/gazebot.toml)
     driver: str = "sapien"             # the robot's driver, by its name in the gazelab.drivers registry (robots/registry.py)
     clock: str = "sim"                 # sim: discrete-event sim time | wall: real time (robots/runtime.py)
+    frames: str = "detections"         # the camera's frames: detections (pixel centroids) | images (RGB, rendered)
 
     def __post_init__(self):
         if self.task not in TASKS:
@@ -110,6 +114,11 @@ class TrialConfig:
             raise ConfigError(f"unknown strategy {self.strategy!r}; choose one of: {', '.join(STRATEGIES)}")
         if self.visual_search not in VISUAL_SEARCH:
             raise ConfigError(f"--visual-search must be on or off, got {self.visual_search!r}")
+        if self.frames not in FRAMES:
+            raise ConfigError(f"--frames must be one of {', '.join(FRAMES)}, got {self.frames!r}")
+        if self.frames == "images" and self.task != "pickplace":
+            raise ConfigError(f"--frames images: only the pick & place world renders pictures so far; "
+                              f"task {self.task} takes --frames detections")
         for name, allowed in SWITCHES.items():
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"{name} must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")

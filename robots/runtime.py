@@ -240,8 +240,10 @@ class DriverRuntime(Service):
         while True:
             t_next, _, what = self._next_due()
             if self.end_at is not None and t_next >= self.end_at:
-                end = t_next = self.end_at   # the task is done: the trial ends with the fixation under way
-            if t_next > end or t_next == self.end_at:
+                self.step_world(self.end_at)     # the task is done: the trial ends with the fixation under way
+                self.finish()
+                return
+            if t_next > end:
                 self.step_world(end)
                 self.finish()
                 return
@@ -357,10 +359,14 @@ class DriverRuntime(Service):
         """The frame the camera takes as the fixation ends, with the fixation point commanded."""
         fx = self.fixation
         frame = self.robot_io.frame()
-        self.log("gaze", "fixation", {"landmark": fx["landmark"], "target": fx["target"],
-                                      "seen": [d["landmark"] for d in frame["detections"]],
+        self.log("gaze", "fixation", {"landmark": fx["landmark"], "target": fx["target"], "seen": self.seen(frame),
                                       **({"search": True} if fx.get("search") else {})})
         return {**frame, "fixation": fx["target"]}
+
+    def seen(self, frame: dict) -> list[str]:
+        """The landmarks a frame shows, for the event log's fixation record: its detections' (a
+        driver whose frames are images says what it knows of them, or nothing)."""
+        return [d["landmark"] for d in frame.get("detections", ())]
 
     # -- end ------------------------------------------------------------------------------
     def check_timeout(self) -> bool:

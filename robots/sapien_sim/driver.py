@@ -22,7 +22,8 @@ def make_world(config, robot):
     if config.task == "johansson":
         from robots.sapien_sim.johansson_world import JohanssonTaskWorld
         return JohanssonTaskWorld(robot, config.threshold_m, config.rng("sim.world"), fov=tuple(config.fov))
-    return World(robot, config.threshold_m, config.rng("sim.world"), config.container_reach, fov=tuple(config.fov))
+    return World(robot, config.threshold_m, config.rng("sim.world"), config.container_reach, fov=tuple(config.fov),
+                 frames=config.frames)
 
 
 class SapienDriver(DriverRuntime):
@@ -56,6 +57,13 @@ class SapienDriver(DriverRuntime):
     def spawn(self):
         lid = self.world.spawn_object()
         self.log("world", "spawned", {"landmark": lid, "xy": [float(v) for v in self.world.true_xy(lid)]})
+
+    def seen(self, frame: dict) -> list[str]:
+        """An image frame's landmarks in view, for the log: the simulator's ground truth, whatever
+        perception will make of the picture."""
+        if "detections" in frame:
+            return super().seen(frame)
+        return [lid for lid, *_ in self.world.in_view()]
 
     def truth(self) -> dict:
         """The oracle bound only (not in the paper): the true centre of every landmark on the table,
