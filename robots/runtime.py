@@ -80,6 +80,7 @@ class DriverRuntime(Service):
         self.done = False
         self.end_at: float | None = None                # the robot's task is done: the trial ends then
         self.started_wall = None
+        self.clock_zero = None                          # wall clock: trial time 0 (time.perf_counter())
         self.waiting_since = None
 
     # -- what a driver provides --------------------------------------------------------------
@@ -132,6 +133,9 @@ class DriverRuntime(Service):
         self.fixation = self.aim(None, [x, y, self.robot.landmark_height("object")])
         self.log("trial", "start", {"config": self.config.to_dict(), "robot_sha256": self.robot.sha256})
         self.emit("start", acting=list(self.arms), frame=True)
+        # the wall clock's zero: the first event is out (making the robot and its first frame, e.g.
+        # a renderer's first picture, are not the trial's time)
+        self.clock_zero = time.perf_counter()
 
     @property
     def arms(self) -> tuple[str, ...]:
@@ -293,7 +297,7 @@ class DriverRuntime(Service):
     # -- the wall clock --------------------------------------------------------------------
     def now(self) -> float:
         """Trial time on the wall clock: seconds since the start."""
-        return time.perf_counter() - self.started_wall
+        return time.perf_counter() - self.clock_zero
 
     def run_until(self, now: float):
         """Wall clock: handle every event due by `now`, in time order, then let the robot run to now."""
@@ -324,23 +328,23 @@ class DriverRuntime(Service):
         if self.done or self.failed:
             return None
         t_next = min(self._next_due()[0], self.config.duration_s if self.end_at is None else self.end_at)
-        return self.started_wall + min(t_next, self.t + WALL_STEP_S)
+        return self.clock_zero + min(t_next, self.t + WALL_STEP_S)
 
     # -- publishing ----------------------------------------------------------------------
     def emit(self, kind: str, acting: list[str], frame: bool, arm_results=()):
         self.seq += 1
         new = set(acting) | ({"gaze"} if frame else set())
         self.awaiting |= new
-        self.waiting_since = time.perf_counter()
-        for who in new:
-            self.awaited_seq[who] = self.seq
-            self.awaited_since[who] = self.waiting_since
         camera = self.camera_frame() if frame else None
         self.send(keys.sim_event(self.trial, keys.event_tag(frame, acting)), "event", seq=self.seq, t=self.t, kind=kind,
                   acting=list(acting), arm_results=list(arm_results), world=self.world_events, frame=frame,
                   commands=dict(self.applied),
                   camera=camera, **self.truth())
         self.world_events = []
+        self.waiting_since = time.perf_counter()        # the answers are awaited from when the event is out
+        for who in new:
+            self.awaited_seq[who] = self.seq
+            self.awaited_since[who] = self.waiting_since
         if frame and not acting and not self.wall:
             self.prestep()
 

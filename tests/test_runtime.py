@@ -137,3 +137,18 @@ def test_the_new_settings_at_their_defaults_keep_stored_trials_identity():
     before = {k: v for k, v in d.items() if k not in ("driver", "clock", "frames")}   # a config stored before them
     assert config_hash(d) == config_hash(before)
     assert config_hash(TrialConfig(seed=4, clock="wall").to_dict()) != config_hash(before)
+
+
+def _no_vulkan():
+    from robots.sapien_sim.render import vulkan_problem
+    return vulkan_problem()
+
+
+@pytest.mark.slow
+@pytest.mark.render
+@pytest.mark.skipif("_no_vulkan() is not None", reason="--frames images needs Vulkan on the CPU (deploy/install-lavapipe.sh)")
+def test_wall_clock_trial_with_image_frames():
+    """The SAPIEN driver in the wall clock with rendered pictures: rendering takes real time, and
+    the trial still keeps the clock's rules."""
+    cfg = TrialConfig(strategy="rug", seed=3, duration_s=12.0, clock="wall", frames="images")
+    _check_wall_trial(run_local(cfg), cfg)
