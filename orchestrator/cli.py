@@ -123,10 +123,14 @@ def build_parser() -> Parser:
                                    "sensitivity (threshold 0.5-3.0 cm, Sec. 4.1), noise (1.0-2.5, Sec. 4.2), fov "
                                    "(60x40 to 25x20 with visual search, Sec. 4.3), paper (all three), quick (3 trials "
                                    "per strategy at the default condition); every strategy plus the oracle bound, "
-                                   "15 trials of 300 s. Or a sweep file NAME.toml (README: sweep files).")
-    s.add_argument("name", nargs="?", default="quick", help="sensitivity | noise | fov | paper | quick | ablation | FILE.toml")
-    s.add_argument("--trials", type=ranged(int, 1, 10_000), default=argparse.SUPPRESS, help="trials per strategy and value (default 15; quick 3)")
-    s.add_argument("--duration", type=float, default=argparse.SUPPRESS, help="simulated seconds per trial (default 300, Sec. 1.2)")
+                                   "15 trials of 300 s. johansson: Johansson's task (Sec. 5.2), the five strategies of "
+                                   "the paper, 20 trials of at most 300 s each at 1.0 cm, noise 1.0, FoV 60x40. Or a sweep "
+                                   "file NAME.toml (README: sweep files).")
+    s.add_argument("name", nargs="?", default="quick", help="sensitivity | noise | fov | paper | quick | ablation | johansson | FILE.toml")
+    s.add_argument("--trials", type=ranged(int, 1, 10_000), default=argparse.SUPPRESS,
+                   help="trials per strategy and value (default 15; quick 3, ablation 10, johansson 20)")
+    s.add_argument("--duration", type=float, default=argparse.SUPPRESS,
+                   help="simulated seconds per trial (default 300, Sec. 1.2; johansson 300)")
     s.add_argument("--workers", type=ranged(int, 1, 256), default=argparse.SUPPRESS,
                    help="trials run at once (default: one per core; with --router: as many as the pool has workers for)")
     s.add_argument("--transport", choices=("local", "zenoh"), default="local",
@@ -152,7 +156,7 @@ def build_parser() -> Parser:
                                    "it one after the other, storing each trial as it ends, and say where the "
                                    "results are. The pool ends with the command. Same as `gazelab sweep NAME "
                                    "--transport zenoh` for each NAME, on one pool.")
-    u.add_argument("sweeps", nargs="*", default=[], metavar="SWEEP", help="sweeps to run (default: quick): "
+    u.add_argument("sweeps", nargs="*", default=argparse.SUPPRESS, metavar="SWEEP", help="sweeps to run (default: quick): "
                    "sensitivity | noise | fov | paper | quick | ablation | FILE.toml")
     u.add_argument("--trials", type=ranged(int, 1, 10_000), default=argparse.SUPPRESS, help="trials per strategy and value (default 15; quick 3)")
     u.add_argument("--duration", type=float, default=argparse.SUPPRESS, help="simulated seconds per trial (default 300, Sec. 1.2)")
@@ -222,7 +226,11 @@ def build_parser() -> Parser:
     rp = sub.add_parser("report", formatter_class=_fmt, help="the paper's figures, statistics and claims for stored trials",
                         description="Write report.html (self-contained) and report.md with PNG figures: per experiment "
                                     "the Fig. 4b/5b/6b panels, means and 95% CIs, the two-way ANOVA, RUG's t-tests, "
-                                    "the mechanism figures and the verdicts on the paper's claims (Sec. 4).")
+                                    "the mechanism figures and the verdicts on the paper's claims (Sec. 4); for trials of "
+                                    "Johansson's task (gazelab sweep johansson) its own section: the fixation "
+                                    "probabilities over the action phases (Fig. 8b-f), the Levenshtein distances "
+                                    "(Fig. 8g), the one-way ANOVA, medians beside the paper's and the claims of "
+                                    "Sec. 5.2-5.3.")
     _selection_args(rp)
     rp.add_argument("--out", required=True, help="folder for report.html, report.md and the figures")
 
@@ -327,7 +335,8 @@ def _run(args) -> int:
     except Exception as e:     # noqa: BLE001 - only Zenoh's own errors (a bad or busy endpoint) are the user's
         if type(e).__name__ != "ZError":
             raise
-        where = f"--listen {args.listen}" if args.verb == "router" else f"--connect {getattr(args, 'connect', '')}"
+        where = (f"--listen {args.listen}" if args.verb == "router" else f"--router {args.router}"
+                 if getattr(args, "router", None) else f"--connect {getattr(args, 'connect', '')}")
         msg = str(e).split(" at /")[0].replace("\n", " ")
         print(f"gazelab {args.verb}: Zenoh cannot open {where}: {msg}", file=sys.stderr)
         return 2
