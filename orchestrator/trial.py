@@ -106,8 +106,8 @@ def run_on_workers(bus, workers: dict[str, tuple[str, str]], config: TrialConfig
 
     def on_alive(key, alive):
         kind, wid = keys.parse_worker_token(key)
-        if not alive and f"{kind}/{wid}" in role_of:
-            gone.append(role_of[f"{kind}/{wid}"])
+        if not alive and f"{kind}/{wid}" in role_of and role_of[f"{kind}/{wid}"] not in gone:
+            gone.append(role_of[f"{kind}/{wid}"])        # once each, however often its token is reported gone
 
     h_ready = bus.subscribe(keys.ready_all(trial_id), on_ready)
     live = bus.watch_tokens(f"{keys.ROOT}/@workers/**", on_alive)
