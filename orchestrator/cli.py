@@ -107,6 +107,13 @@ def build_parser() -> Parser:
                         "(the readings of the paper kept as switches: docs/choices.md, 'Switches'); repeatable")
     t.add_argument("--transport", choices=("local", "zenoh"), default="local",
                    help="local: all services in this process; zenoh: each its own process via a router")
+    t.add_argument("--driver", default="sapien",
+                   help="the robot's driver, by its registered name (entry point group gazelab.drivers; "
+                        "gazelab's own: sapien)")
+    t.add_argument("--clock", choices=("sim", "wall"), default="sim",
+                   help="sim: discrete-event simulated time, deterministic (sweeps); wall: real time, services "
+                        "answer as they can and fixations and actions take the time they really take "
+                        "(a --duration of 300 takes 5 minutes)")
     t.add_argument("--db", default="results.db", help="SQLite results store")
     t.add_argument("--json", action="store_true", help="print the summary as JSON")
 
@@ -193,6 +200,8 @@ def build_parser() -> Parser:
     le.add_argument("--task", default="pickplace", help="task (qtable): pickplace or johansson")
     le.add_argument("--out", default=None, help="output file (default: the shipped artefact's name in the cwd)")
     le.add_argument("--seed", type=SEED, default=0, help="seed, in [0, 2^63)")
+    le.add_argument("--robot", default="", help="the shipped robot description to learn for (default gazebot); "
+                                                "the model records its sha256")
     le.add_argument("--episodes", type=int, default=None, help="Q-learning episodes (qtable), in [1, 10^7]")
     le.add_argument("--trials", type=ranged(int, 1, 1000), default=None, help="simulated trials per FoV (search; default 4)")
     le.add_argument("--rule", choices=("sequential-clear", "uniform-start"), default="sequential-clear",

@@ -33,6 +33,9 @@ def _config(args, **over) -> TrialConfig:
               fov=parse_fov(args.fov), seed=args.seed, duration_s=args.duration,
               range_mode=getattr(args, "range_mode", "support_plane"),
               visual_search=getattr(args, "visual_search", "off"), frames=getattr(args, "frames", "detections"))
+    for name in ("driver", "clock"):            # trial only: a sweep runs the default driver in sim time
+        if getattr(args, name, None) is not None:
+            kw[name] = getattr(args, name)
     return TrialConfig(**{**kw, **parse_settings(getattr(args, "set", None)), **over})
 
 
@@ -45,6 +48,9 @@ def cmd_trial(args) -> int:
     from orchestrator.trial import run_trial
 
     config = _config(args)                     # ConfigError -> exit 2, nothing stored
+    from orchestrator.trial import models_error
+    if (why := models_error(config)) is not None:
+        raise ConfigError(why)                 # a model made for another robot: exit 2, what to relearn
     if config.frames == "images" and args.transport == "local":
         from robots.sapien_sim.render import vulkan_problem
         if (problem := vulkan_problem()) is not None:
@@ -75,7 +81,8 @@ def cmd_trial(args) -> int:
         elif s["task"] == "johansson":
             _print_johansson(args.db, s)
         else:
-            print(f"  objects placed {s['objects_placed']} in {s['sim_time_s']:.0f} s simulated "
+            print(f"  objects placed {s['objects_placed']} in {s['sim_time_s']:.0f} s "
+                  f"{'of real time' if config.clock == 'wall' else 'simulated'} "
                   f"({s['wall_s']:.2f} s wall), fixations {s['fixations']}")
             for arm in ("left", "right"):
                 print(f"  {arm} arm: {s['actions'][arm]} actions, {s['failures'][arm]} failed")
@@ -235,7 +242,7 @@ def cmd_up(args) -> int:
 def cmd_learn(args) -> int:
     from tqdm import tqdm
 
-    from robots.description import load_robot
+    from robots.description import DescriptionError, robot_named
 
     if args.episodes is not None and not 1 <= args.episodes <= 10 ** 7:
         raise ConfigError(f"--episodes must be in [1, 10^7], got {args.episodes}")
@@ -251,7 +258,10 @@ def cmd_learn(args) -> int:
             raise ConfigError(f"--out {out}: folder {out.parent} does not exist")
         if not os.access(out.parent, os.W_OK):
             raise ConfigError(f"--out {out}: folder {out.parent} is not writable")
-    robot = load_robot()
+    try:
+        robot = robot_named(args.robot)
+    except DescriptionError as e:
+        raise ConfigError(str(e)) from None
     bar = None
 
     def progress(done, total):

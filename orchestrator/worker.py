@@ -25,6 +25,7 @@ from protocol.config import ConfigError, TrialConfig
 from protocol.messages import InvalidMessage, make, validate
 from services.runtime.bus import WORKER_RUNTIME, ZenohBus, zenoh_config
 from orchestrator.services import KIND_OF_ROLE, build
+from robots.description import DescriptionError, receive_description
 
 
 BUSY_GRACE_S = 3.0      # how long an assignment that finds the worker busy waits for it to free up
@@ -56,6 +57,11 @@ def check_assignment(msg: dict, kind: str) -> tuple[str, str, TrialConfig]:
     role = msg["role"]
     if KIND_OF_ROLE.get(role) != kind:
         raise AssignmentError(f"a {kind} worker cannot take role {role!r}")
+    if msg.get("robot") is not None:        # the robot description by content: this worker needs no file of it
+        try:
+            receive_description(msg["robot"])
+        except DescriptionError as e:
+            raise AssignmentError(f"bad robot description: {e}") from None
     try:
         config = TrialConfig.from_dict(msg["config"])
     except ConfigError as e:
@@ -171,19 +177,21 @@ def serve(kind: str, connect: str, worker_id: str | None = None, lease_ms: int =
 
         bus.subscribe(keys.worker_assign(kind, wid), on_assign, direct=False)
         token = session.liveliness().declare_token(keys.worker_token(kind, wid))
+        wake = None                              # when the service asked to be woken (Service.tick)
         try:
             while not stop["flag"]:
-                bus.pump(0.1 if deferred else 0.5)   # idle wake-ups are rare: messages run on Zenoh threads
+                idle = 0.1 if deferred else 0.5      # idle wake-ups are rare: messages run on Zenoh threads
+                bus.pump(idle if wake is None else min(idle, max(0.0, wake - time.perf_counter())))
                 for payload in list(deferred):
                     with bus.lock:
                         on_assign("", payload)
                 if parent is not None and os.getppid() != parent:
                     say(f"its parent process {parent} is gone; exiting")
                     break
-                svc = current.get("service")
-                if svc is not None and hasattr(svc, "check_timeout"):
+                svc, wake = current.get("service"), None
+                if svc is not None:
                     with bus.lock:
-                        svc.check_timeout()
+                        wake = svc.tick()     # the driver's timeouts and wall clock
         finally:
             if current:
                 with bus.lock:
