@@ -13,6 +13,9 @@ def build(role: str, trial_id: str, config, bus, robot=None):
     """The service object for a role of a trial (imports are local: a worker loads only its own)."""
     robot = robot or robot_named(config.robot)
     if role == "sim":
+        if config.driver == "kinematic":
+            from robots.kinematic.driver import KinematicSimService
+            return KinematicSimService(trial_id, config, bus, robot)
         from robots.sapien_sim.driver import SimService
         return SimService(trial_id, config, bus, robot)
     if role == "perception":

@@ -30,6 +30,7 @@ SWITCHES = {
     "learning_rule": ("sequential-clear", "uniform-start"),
 }
 VISUAL_SEARCH = ("on", "off")
+DRIVERS = ("sapien", "kinematic")   # robots/sapien_sim, robots/kinematic (docs/robot-driver.md)
 FOV_CHOICES_HINT = "e.g. 60x40, 50x35, 40x30, 35x25, 25x20"
 
 
@@ -99,12 +100,15 @@ class TrialConfig:
     imagined_observations: int = 10         # O, imagined observations per perceptual action (Sec. 3.5.1)
     response_timeout_s: float = 20.0   # wall seconds the sim waits for any answer before failing the trial
     robot: str = ""                    # a shipped robot description's name; "" = gazebot (robots/gazebot.toml)
+    driver: str = "sapien"             # the sim role's driver: sapien (physics) | kinematic (no physics engine)
 
     def __post_init__(self):
         if self.task not in TASKS:
             raise ConfigError(f"unknown task {self.task!r}; choose one of: {', '.join(TASKS)}")
         if self.strategy not in STRATEGIES:
             raise ConfigError(f"unknown strategy {self.strategy!r}; choose one of: {', '.join(STRATEGIES)}")
+        if self.driver not in DRIVERS:
+            raise ConfigError(f"unknown driver {self.driver!r}; choose one of: {', '.join(DRIVERS)}")
         if self.visual_search not in VISUAL_SEARCH:
             raise ConfigError(f"--visual-search must be on or off, got {self.visual_search!r}")
         for name, allowed in SWITCHES.items():
