@@ -139,6 +139,24 @@ def build_parser() -> Parser:
     r.add_argument("--secrets", default=DEFAULT_SECRETS, help="folder (0700) of the users' secrets and the router's dictionary; made if missing (docs/security.md)")
     r.add_argument("--insecure", action="store_true", help="ask no credentials and check no access rules (benchmarks; never on a shared host)")
 
+    cf = sub.add_parser("conformance", formatter_class=_fmt, help="check a robot driver against the protocol",
+                        description="Start a driver and play the services' side of the protocol against it "
+                                    "(PROTOCOL.md): the assignment, the start, commands for each arm and the gaze, "
+                                    "bad commands it must reject, and the end. Two short trials, one per arm timing "
+                                    "(arm_decisions after_fixation and on_action_end). Prints each check as PASS or "
+                                    "FAIL with the reason; exits 1 if any fails. docs/robot-driver.md explains the checks.")
+    cf.add_argument("--driver", default="kinematic",
+                    help="a registered driver's name (sapien, kinematic), run in this process (or with --process as "
+                         "`gazelab serve sim`), or a COMMAND that starts an external driver joining a router: "
+                         "{router} and {secrets} in it are filled in (also in $GAZELAB_ROUTER, $GAZELAB_SECRETS)")
+    cf.add_argument("--process", action="store_true", help="run a registered driver as its own process over Zenoh")
+    cf.add_argument("--duration", type=ranged(float, 10.0, 900.0), default=40.0, help="sim seconds per trial, in [10, 900]")
+    cf.add_argument("--seed", type=SEED, default=1, help="trial seed")
+    cf.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="any other trial setting (as `gazelab trial --set`), e.g. --set threshold_cm=2")
+    cf.add_argument("--timeout", type=ranged(float, 1.0, 3600.0), default=60.0,
+                    help="wall seconds to wait for an external driver to join, and for any message")
+
     le = sub.add_parser("learn", formatter_class=_fmt, help="the offline learning phase",
                         description="Learn the artefacts of the offline phase: the arms' Q-table (Sec. 3.3), the "
                                     "observation model (Sec. 3.4.1) or the visual search's probabilities "
@@ -261,6 +279,9 @@ def _run(args) -> int:
             from orchestrator.worker import run_router
             auth = None if args.insecure else router_auth(make_secrets(os.path.expanduser(args.secrets)))
             return run_router(args.listen, parent=args.parent, auth=auth)
+        if args.verb == "conformance":
+            from orchestrator.commands import cmd_conformance
+            return cmd_conformance(args)
         if args.verb == "learn":
             from orchestrator.commands import cmd_learn
             return cmd_learn(args)

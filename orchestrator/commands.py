@@ -260,3 +260,42 @@ def cmd_results(args) -> int:
     finally:
         con.close()
     return 0
+
+
+def cmd_conformance(args) -> int:
+    """`gazelab conformance`: the checks of orchestrator/conformance.py, one line each."""
+    from orchestrator import conformance
+    from protocol.config import DRIVERS
+
+    name = args.driver.strip()
+    if not name:
+        raise ConfigError("--driver needs a driver name or a command")
+    registered = name in DRIVERS
+    if not registered and " " not in name and not os.path.exists(name) and not shutil_which(name):
+        raise ConfigError(f"--driver {name!r} is neither a registered driver ({', '.join(DRIVERS)}) nor a command "
+                          f"found on PATH")
+    if args.process and not registered:
+        raise ConfigError("--process runs a registered driver as its own process; a command always is one")
+    settings = parse_settings(args.set)
+    config = TrialConfig(**{"seed": args.seed, "duration_s": args.duration, **settings,
+                            **({"driver": name} if registered else {})})
+    where = ("in this process" if registered and not args.process else
+             "as `gazelab serve sim` over Zenoh" if registered else "over Zenoh")
+    print(f"conformance of driver {name!r} ({where}): 2 trials of {config.duration_s:g} s, seed {config.seed}", flush=True)
+    try:
+        if registered and not args.process:
+            checks = conformance.run_local(config)
+        else:
+            checks = conformance.run_zenoh(config, None if registered else name, timeout_s=args.timeout)
+    except RuntimeError as e:
+        checks = [conformance.Check("the driver joins the router", False, str(e))]
+    for c in checks:
+        print(f"{'PASS' if c.ok else 'FAIL'}  {c.name}{'' if c.ok and not c.reason else ': ' + c.reason}")
+    n_bad = sum(not c.ok for c in checks)
+    print(f"{len(checks) - n_bad} passed, {n_bad} failed")
+    return 1 if n_bad else 0
+
+
+def shutil_which(cmd: str):
+    import shutil
+    return shutil.which(cmd)

@@ -1,0 +1,70 @@
+"""The conformance suite (orchestrator/conformance.py): both drivers pass, broken ones fail with
+the reason, and `gazelab conformance` prints it and exits non-zero on a FAIL."""
+import pytest
+
+from orchestrator.conformance import run_local, run_zenoh
+from protocol.config import TrialConfig
+from robots.kinematic.driver import KinematicSimService
+
+CFG = TrialConfig(duration_s=40, seed=3)
+
+
+def failed(checks):
+    return {c.name.split("] ", 1)[1]: c.reason for c in checks if not c.ok}
+
+
+@pytest.mark.parametrize("driver", ["kinematic", "sapien"])
+def test_both_drivers_pass(driver):
+    checks = run_local(TrialConfig(duration_s=40, seed=3, driver=driver))
+    assert len(checks) >= 30
+    assert failed(checks) == {}
+
+
+class SkipsFrames(KinematicSimService):
+    """Every third fixation ends without its camera frame."""
+    def camera_frame(self):
+        frame = super().camera_frame()
+        return None if self.fixations % 3 == 0 else frame
+
+
+class AcceptsStaleSeq(KinematicSimService):
+    """Takes an answer one seq behind as if it were for the current event."""
+    def _answer(self, who, msg):
+        if msg["seq"] == self.seq - 1:
+            msg = {**msg, "seq": self.seq}
+        super()._answer(who, msg)
+
+
+class QuickSaccade(KinematicSimService):
+    """Forgets the decision time: a fixation costs the saccade alone."""
+    def apply_gaze(self, msg):
+        super().apply_gaze(msg)
+        self.fixation_due -= self.robot.decision
+
+
+class SilentRejects(KinematicSimService):
+    """Drops bad messages without counting or reporting them."""
+    def reject(self, why):
+        pass
+
+
+class LogsTheWrongDuration(KinematicSimService):
+    """Reports action durations that are not the ones it took."""
+    def log(self, source, kind, data):
+        if kind == "action":
+            data = {**data, "duration": data["duration"] + 0.5}
+        super().log(source, kind, data)
+
+
+@pytest.mark.parametrize("broken, check, words", [
+    (SkipsFrames, "each event's key tag, kind and camera agree with its content", "camera is absent"),
+    (AcceptsStaleSeq, "bad commands are rejected, counted and reported, and the trial goes on", "acted on a bad command"),
+    (QuickSaccade, "a fixation costs decision + saccade (0.65 + 2 s)", "apart"),
+    (SilentRejects, "bad commands are rejected, counted and reported, and the trial goes on", "counted 0 rejected"),
+    (LogsTheWrongDuration, "each action's result comes once, with the first frame after its end", "its result came at"),
+])
+def test_a_broken_driver_fails_with_the_reason(broken, check, words):
+    checks = run_local(CFG, make_driver=lambda t, c, bus, robot: broken(t, c, bus, robot))
+    bad = failed(checks)
+    assert check in bad, bad
+    assert words in bad[check]
