@@ -142,8 +142,9 @@ def build_parser() -> Parser:
     cf = sub.add_parser("conformance", formatter_class=_fmt, help="check a robot driver against the protocol",
                         description="Start a driver and play the services' side of the protocol against it "
                                     "(PROTOCOL.md): the assignment, the start, commands for each arm and the gaze, "
-                                    "bad commands it must reject, and the end. Two short trials, one per arm timing "
-                                    "(arm_decisions after_fixation and on_action_end). Prints each check as PASS or "
+                                    "bad commands it must reject, and the end. Three short trials: one per arm timing "
+                                    "(arm_decisions after_fixation and on_action_end), and one whose answers stop, "
+                                    "which the driver must fail within its response timeout. Prints each check as PASS or "
                                     "FAIL with the reason; exits 1 if any fails. docs/robot-driver.md explains the checks.")
     cf.add_argument("--driver", default="kinematic",
                     help="a registered driver's name (sapien, kinematic), run in this process (or with --process as "

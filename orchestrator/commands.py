@@ -281,7 +281,7 @@ def cmd_conformance(args) -> int:
                             **({"driver": name} if registered else {})})
     where = ("in this process" if registered and not args.process else
              "as `gazelab serve sim` over Zenoh" if registered else "over Zenoh")
-    print(f"conformance of driver {name!r} ({where}): 2 trials of {config.duration_s:g} s, seed {config.seed}", flush=True)
+    print(f"conformance of driver {name!r} ({where}): 3 trials of {config.duration_s:g} s (seed {config.seed}): arm_decisions after_fixation, on_action_end, and one left unanswered", flush=True)
     try:
         if registered and not args.process:
             checks = conformance.run_local(config)

@@ -81,6 +81,9 @@ class Player:
     known: dict = field(default_factory=dict)           # object id -> estimated xy
     gone: set = field(default_factory=set)              # placed or fallen
     handles: list = field(default_factory=list)
+    mute_from: int | None = None                        # answer nothing from this event on (the timeout phase)
+    muted_at: float | None = None                       # wall time (monotonic) the first unanswered event came
+    summary_at: float | None = None
 
     def __post_init__(self):
         self.arms = {a: _Arm() for a in ARMS}
@@ -115,6 +118,7 @@ class Player:
 
     def on_summary(self, m):
         self.summary = m["summary"]
+        self.summary_at = time.monotonic()
         self.summary_after_logs = len(self.log_batches)
 
     def on_event(self, key, payload):
@@ -124,6 +128,9 @@ class Player:
             self.invalid.append(f"{key}: {e}")
             return
         self.events.append((key, ev))
+        if self.mute_from is not None and ev["seq"] >= self.mute_from:
+            self.muted_at = self.muted_at or time.monotonic()
+            return
         for w in ev["world"]:
             self.gone.add(w["landmark"])
             self.known.pop(w["landmark"], None)
@@ -502,12 +509,45 @@ class Player:
         return out
 
 
+    def timeout_checks(self) -> list[Check]:
+        """The timeout phase: the player stopped answering at event `mute_from`."""
+        limit = self.config.response_timeout_s
+        name = f"a driver that gets no answer fails the trial after response_timeout_s ({limit:g} s)"
+        if self.muted_at is None:
+            return [Check(name, False, f"the trial never reached event {self.mute_from}")]
+        fatal = [e for e in self.errors if e["fatal"]]
+        if self.summary is None and not fatal:
+            return [Check(name, False, f"no summary and no fatal error within {limit + TIMEOUT_SLACK_S:g} s of event "
+                                       f"{self.mute_from}, the first left unanswered")]
+        if self.summary is not None and self.summary.get("status") != "failed":
+            return [Check(name, False, f"the trial ended with status {self.summary.get('status')!r}, not failed")]
+        waited = (self.summary_at or time.monotonic()) - self.muted_at
+        if waited < limit - 0.05:
+            return [Check(name, False, f"it failed the trial after {waited:.2f} s, before the {limit:g} s allowed")]
+        why = self.summary["error"] if self.summary is not None else fatal[0]["error"]
+        return [Check(name, True, f"after {waited:.1f} s: {why}")]
+
+
+TIMEOUT_SLACK_S = 5.0   # wall seconds past response_timeout_s a driver may take to notice
+
+
 # -- running it ----------------------------------------------------------------------------
 
-def phases(config: TrialConfig) -> list[TrialConfig]:
-    """The trials the suite plays: the default arm timing (results with the next frame) and the
-    other (an arm event at each action's end); a driver must serve both."""
-    return [replace(config, arm_decisions=m) for m in ("after_fixation", "on_action_end")]
+TIMEOUT_PHASE = "timeout"
+MUTE_FROM = 2
+
+
+def phases(config: TrialConfig) -> list[tuple[str, TrialConfig]]:
+    """The trials the suite plays: the default arm timing (results with the next frame), the
+    other (an arm event at each action's end), which a driver must both serve, and a trial whose
+    answers stop at event MUTE_FROM, which the driver must fail within its response timeout."""
+    return [(m, replace(config, arm_decisions=m)) for m in ("after_fixation", "on_action_end")] + [
+        (TIMEOUT_PHASE, replace(config, response_timeout_s=min(config.response_timeout_s, 2.0)))]
+
+
+def _judge(label: str, player: Player, cfg: TrialConfig) -> list[Check]:
+    checks = player.timeout_checks() if label == TIMEOUT_PHASE else player.checks(_clock(cfg))
+    return [replace(c, name=f"[{label}] {c.name}") for c in checks]
 
 
 def _clock(config) -> str:
@@ -521,16 +561,25 @@ def run_local(config: TrialConfig, make_driver=None) -> list[Check]:
     from services.runtime.bus import LocalBus
 
     out = []
-    for i, cfg in enumerate(phases(config)):
+    for i, (label, cfg) in enumerate(phases(config)):
         bus, trial, robot = LocalBus(), f"conformance-{i}", robot_named(config.robot)
-        player = Player(bus, trial, cfg, robot)
+        player = Player(bus, trial, cfg, robot, mute_from=MUTE_FROM if label == TIMEOUT_PHASE else None)
         svc = make_driver(trial, cfg, bus, robot) if make_driver else build("sim", trial, cfg, bus, robot)
         svc.attach()
         bus.publish(keys.control(trial), encode(make("control", command="start")))
         bus.drain(stop=lambda: player.finished)
+        # nothing queued and no end yet: the driver waits (for an answer, or for the wall clock);
+        # give it its timeout, as a worker's loop does (`check_timeout`)
+        deadline = time.monotonic() + cfg.response_timeout_s + TIMEOUT_SLACK_S + (
+            cfg.duration_s if _clock(cfg) == "wall" else 0.0)
+        while not player.finished and time.monotonic() < deadline:
+            time.sleep(0.02)
+            if hasattr(svc, "check_timeout"):
+                svc.check_timeout()
+            bus.drain(stop=lambda: player.finished)
         bus.drain()                     # what the driver sent with its end (nothing should follow)
         svc.detach()
-        out += [replace(c, name=f"[{cfg.arm_decisions}] {c.name}") for c in player.checks(_clock(cfg))]
+        out += _judge(label, player, cfg)
     return out
 
 
@@ -592,10 +641,11 @@ def run_zenoh(config: TrialConfig, command: str | None = None, timeout_s: float 
         session, bus = sessions[0], _Routed(buses)
         wid = _wait_for_sim_worker(session, procs[-1], timeout_s)
         out = []
-        for i, cfg in enumerate(phases(config)):
+        for i, (label, cfg) in enumerate(phases(config)):
             trial = f"conformance-{os.getpid()}-{i}"
             token = session.liveliness().declare_token(keys.orchestrator_token(trial))
-            player = Player(bus, trial, cfg, robot_named(config.robot))
+            player = Player(bus, trial, cfg, robot_named(config.robot),
+                            mute_from=MUTE_FROM if label == TIMEOUT_PHASE else None)
             ready = []
             h = buses["orchestrator"].subscribe(keys.ready_all(trial), lambda k, p: ready.append(p))
             bus.publish(keys.worker_assign("sim", wid), encode(make("assign", trial=trial, role="sim", config=cfg.to_dict())))
@@ -605,17 +655,17 @@ def run_zenoh(config: TrialConfig, command: str | None = None, timeout_s: float 
             if ready and not player.finished:
                 bus.publish(keys.control(trial), encode(make("control", command="start")))
             quiet = time.monotonic()
-            limit = max(timeout_s, cfg.response_timeout_s + 5) + (cfg.duration_s if _clock(cfg) == "wall" else 0)
+            limit = max(timeout_s, cfg.response_timeout_s + TIMEOUT_SLACK_S) + (
+                cfg.duration_s if _clock(cfg) == "wall" else 0)
             while not player.finished and time.monotonic() - quiet < limit:
                 if bus.pump(0.05):
                     quiet = time.monotonic()
             while bus.pump(0.2):            # what came with the end
                 pass
-            checks = player.checks(_clock(cfg))
             if not ready:
-                checks.insert(0, Check("the driver takes the assignment and says it is ready", False,
-                                       f"no ready on {keys.ready(trial, 'sim')} within {timeout_s:.0f} s"))
-            out += [replace(c, name=f"[{cfg.arm_decisions}] {c.name}") for c in checks]
+                out.append(Check(f"[{label}] the driver takes the assignment and says it is ready", False,
+                                 f"no ready on {keys.ready(trial, 'sim')} within {timeout_s:.0f} s"))
+            out += _judge(label, player, cfg)
             bus.publish(keys.worker_assign("sim", wid), encode(make("release", trial=trial)))
             buses["orchestrator"].unsubscribe(h)
             player.detach()
