@@ -689,9 +689,10 @@ def run_zenoh(config: TrialConfig, command: str | None = None, timeout_s: float 
 def _wait_for_sim_worker(session, proc, timeout_s: float) -> str:
     deadline = time.monotonic() + timeout_s
     while True:
-        for r in session.liveliness().get(keys.workers("sim"), timeout=1.0):
-            if r.ok is not None:
-                return keys.parse_worker_token(str(r.ok.key_expr))[1]
+        if proc.poll() is None:
+            for r in session.liveliness().get(keys.workers("sim"), timeout=1.0):
+                if r.ok is not None:
+                    return keys.parse_worker_token(str(r.ok.key_expr))[1]
         if proc.poll() is not None:
             err = proc.stderr.read().decode(errors="replace").strip().splitlines() if proc.stderr else []
             raise RuntimeError(f"the driver process exited (status {proc.returncode}) before it joined: "

@@ -56,7 +56,14 @@ class LogsTheWrongDuration(KinematicSimService):
         super().log(source, kind, data)
 
 
+class NeverTimesOut(KinematicSimService):
+    """Waits for ever for an answer that does not come."""
+    def check_timeout(self):
+        return False
+
+
 @pytest.mark.parametrize("broken, check, words", [
+    (NeverTimesOut, "a driver that gets no answer fails the trial after response_timeout_s (2 s)", "no summary"),
     (SkipsFrames, "each event's key tag, kind and camera agree with its content", "camera is absent"),
     (AcceptsStaleSeq, "bad commands are rejected, counted and reported, and the trial goes on", "acted on a bad command"),
     (QuickSaccade, "a fixation costs decision + saccade (0.65 + 2 s)", "apart"),
@@ -68,3 +75,45 @@ def test_a_broken_driver_fails_with_the_reason(broken, check, words):
     bad = failed(checks)
     assert check in bad, bad
     assert words in bad[check]
+
+
+def run_cli(*args):
+    import subprocess
+    import sys
+    return subprocess.run([sys.executable, "-m", "orchestrator.cli", "conformance", *args],
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_cli_prints_each_check_and_exits_0_when_all_pass():
+    r = run_cli("--driver", "kinematic", "--duration", "30")
+    assert r.returncode == 0, r.stdout + r.stderr
+    lines = [ln for ln in r.stdout.splitlines() if ln.startswith(("PASS", "FAIL"))]
+    assert len(lines) >= 30 and all(ln.startswith("PASS") for ln in lines)
+    assert r.stdout.strip().endswith("passed, 0 failed")
+
+
+@pytest.mark.parametrize("args, why", [
+    (["--driver", "nosuch"], "neither a registered driver"),
+    (["--driver", "kinematic", "--duration", "5"], "outside [10.0, 900.0]"),
+    (["--driver", "kinematic", "--set", "nosuch=1"], "expected FIELD=VALUE"),
+    (["--driver", "true now", "--process"], "--process runs a registered driver"),
+])
+def test_cli_bad_arguments_exit_2_with_one_line(args, why):
+    r = run_cli(*args)
+    assert r.returncode == 2 and why in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_an_external_driver_that_never_joins_fails_with_the_reason():
+    r = run_cli("--driver", "sh -c 'echo no robot here >&2; exit 3'", "--timeout", "20")
+    assert r.returncode == 1
+    assert "FAIL  the driver joins the router: the driver process exited (status 3)" in r.stdout
+    assert "no robot here" in r.stdout
+
+
+@pytest.mark.slow
+def test_an_external_driver_over_zenoh_passes():
+    """A driver as its own process, started by a command, joined through a router with logins."""
+    checks = run_zenoh(TrialConfig(duration_s=30, seed=5, driver="kinematic"),
+                       command="{python} -m orchestrator.cli serve sim --connect {router} --secrets {secrets}"
+                       .replace("{python}", __import__("sys").executable))
+    assert failed(checks) == {}

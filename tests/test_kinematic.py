@@ -1,0 +1,141 @@
+"""The kinematic driver (robots/kinematic/): the SAPIEN world's rules without physics, and full
+trials of the unchanged services against each driver."""
+import numpy as np
+import pytest
+
+from orchestrator.trial import run_local, run_zenoh
+from protocol.config import ConfigError, TrialConfig
+from robots.description import robot_named
+from robots.interface import SimulatedRobot, missing_methods
+from robots.kinematic.world import KinematicWorld
+
+ROBOT = robot_named()
+STRIP = ("trial_id", "wall_s", "rejected")
+
+
+def world(seed=1, threshold=0.01, reach="physics"):
+    return KinematicWorld(ROBOT, threshold, np.random.default_rng(seed), reach)
+
+
+def act(w, arm, action, duration, target=None, landmark=None):
+    w.start_action(arm, action, duration, None if target is None else np.asarray(target), landmark)
+    events = w.advance(w.time + duration)
+    return w.finish_action(arm), events
+
+
+def test_it_implements_the_robot_interface():
+    assert missing_methods(world(), SimulatedRobot) == []
+    assert isinstance(world(), SimulatedRobot)
+
+
+def test_objects_appear_where_the_sapien_world_puts_them():
+    from robots.sapien_sim.world import World
+    k, s = world(7), World(ROBOT, 0.01, np.random.default_rng(7))
+    for _ in range(5):
+        assert k.spawn_object() == s.spawn_object()
+    for (ik, kk, pk), (is_, ks, ps) in zip(k.landmarks(), s.landmarks()):
+        assert (ik, kk) == (is_, ks)
+        assert np.allclose(pk, ps, atol=1e-6)
+
+
+def test_a_reach_succeeds_within_the_threshold_and_fails_beyond_it():
+    w = world()
+    oid = w.spawn_object()
+    arm = "left" if w.true_xy(oid)[1] > 0 else "right"
+    res, _ = act(w, arm, "moveToObject", 2.0, w.true_xy(oid), oid)
+    assert res["outcome"] == "success" and res["arm_position"] == "onObject"
+    assert res["offset_m"] < 0.01                        # the controller's noise, sd 1.5 mm per axis
+    res, _ = act(w, arm, "moveToObject", 2.0, w.true_xy(oid) + [0.03, 0.0], oid)
+    assert res["outcome"] == "failure" and res["arm_position"] == "onTable"
+    assert res["offset_m"] == pytest.approx(0.03, abs=0.006)
+
+
+def test_a_grasp_takes_the_object_only_when_the_hand_is_over_it():
+    w = world(threshold=0.01)
+    oid = w.spawn_object()
+    arm = "left" if w.true_xy(oid)[1] > 0 else "right"
+    act(w, arm, "moveToObject", 2.0, w.true_xy(oid) + [0.03, 0.0], oid)
+    res, _ = act(w, arm, "graspObject", 2.0, None, oid)
+    assert res["outcome"] == "failure" and w.held(arm) is None
+    act(w, arm, "moveToObject", 2.0, w.true_xy(oid), oid)
+    res, _ = act(w, arm, "graspObject", 2.0, None, oid)
+    assert res == {**res, "outcome": "success", "hand_status": "grasping"} and w.held(arm) == oid
+    assert oid not in {lid for lid, _, _ in w.landmarks()}          # a held object is no landmark
+    res, _ = act(w, arm, "graspObject", 2.0, None, oid)              # a grasp while holding fails
+    assert res["outcome"] == "failure" and w.held(arm) == oid
+
+
+def test_released_over_its_container_an_object_is_placed_and_leaves_the_world():
+    w = world()
+    oid = w.spawn_object()
+    arm = "left" if w.true_xy(oid)[1] > 0 else "right"
+    cid = ROBOT.arms[arm].container
+    act(w, arm, "moveToObject", 2.0, w.true_xy(oid), oid)
+    act(w, arm, "graspObject", 2.0, None, oid)
+    res, _ = act(w, arm, "moveToContainer", 3.0, w.true_xy(cid), cid)
+    assert res["outcome"] == "success" and res["arm_position"] == "onContainer"
+    t0 = w.time
+    res, events = act(w, arm, "releaseObject", 1.0, None, None)
+    assert res["outcome"] == "success" and res["hand_status"] == "empty"
+    assert [(e["kind"], e["landmark"], e["container"]) for e in events] == [("placed", oid, cid)]
+    assert t0 < events[0]["t"] <= w.time
+    assert oid not in w.objects()
+
+
+def test_released_off_the_table_an_object_falls_and_on_it_it_stays():
+    w = world(threshold=0.05)
+    oid = w.spawn_object()
+    arm = "left" if w.true_xy(oid)[1] > 0 else "right"
+    act(w, arm, "moveToObject", 2.0, w.true_xy(oid), oid)
+    act(w, arm, "graspObject", 2.0, None, oid)
+    act(w, arm, "moveToObject", 2.0, [0.45, 0.0], None)            # over the table, clear of the containers
+    _, events = act(w, arm, "releaseObject", 1.0)
+    assert events == [] and oid in {lid for lid, _, _ in w.landmarks()}
+    xy = w.true_xy(oid)
+    act(w, arm, "moveToObject", 2.0, xy, oid)
+    act(w, arm, "graspObject", 2.0, None, oid)
+    act(w, arm, "moveToObject", 2.0, [ROBOT.table.x[1] + 0.1, 0.0], None)   # beyond the table's far edge
+    _, events = act(w, arm, "releaseObject", 1.0)
+    assert [(e["kind"], e["landmark"]) for e in events] == [("fallen", oid)]
+
+
+def test_the_driver_is_chosen_by_name_and_an_unknown_name_is_refused():
+    with pytest.raises(ConfigError, match="unknown driver 'nosuch'"):
+        TrialConfig(driver="nosuch")
+
+
+def comparable(res):
+    s = {k: v for k, v in res.summary.items() if k not in STRIP}
+    ev = [dict(e) for e in res.events]
+    for e in ev:
+        if e["kind"] == "end":
+            e["data"] = {k: v for k, v in e["data"].items() if k not in STRIP}
+    return s, ev
+
+
+@pytest.mark.parametrize("driver", ["kinematic", "sapien"])
+def test_a_full_trial_runs_against_each_driver(driver):
+    """The unchanged services (a gaze model, both arms, memory, perception) against each driver."""
+    res = run_local(TrialConfig(strategy="rug", seed=2, duration_s=90, driver=driver))
+    s = res.summary
+    assert s["status"] == "completed", s
+    assert s["sim_time_s"] == pytest.approx(90)
+    assert s["fixations"] >= 30 and sum(s["actions"].values()) >= 10
+    assert s["rejected"] == {}
+    kinds = {e["kind"] for e in res.events}
+    assert {"start", "fixation", "decision", "action", "outcome", "spawned", "end"} <= kinds
+    start = next(e for e in res.events if e["kind"] == "start")
+    assert start["data"]["config"]["driver"] == driver
+
+
+def test_the_kinematic_driver_is_deterministic():
+    a, b = (run_local(TrialConfig(strategy="random", seed=4, duration_s=60, driver="kinematic")) for _ in range(2))
+    c = run_local(TrialConfig(strategy="random", seed=5, duration_s=60, driver="kinematic"))
+    assert comparable(a) == comparable(b)
+    assert comparable(a)[1] != comparable(c)[1]
+
+
+@pytest.mark.slow
+def test_a_kinematic_trial_over_zenoh_is_the_local_one():
+    cfg = TrialConfig(strategy="unc", seed=3, duration_s=60, driver="kinematic")
+    assert comparable(run_zenoh(cfg)) == comparable(run_local(cfg))
