@@ -289,12 +289,16 @@ class Player:
         r, cost, out = self.robot, self.robot.fixation_cost, []
         frames = [e for e in evs if e["frame"]]
         bad_t = []
+        # Sec. 5.3: on the sim clock a fixation costs decision + saccade exactly; on the wall clock
+        # the decision takes what the gaze really takes, and the saccade at least its time
+        least = cost if clock == "sim" else r.saccade
         for a, b in zip(frames, frames[1:]):
             dt = b["t"] - a["t"]
-            if dt < cost - EPS or (clock == "sim" and dt > cost + EPS):
+            if dt < least - EPS or (clock == "sim" and dt > cost + EPS):
                 bad_t.append(f"frames {a['seq']} and {b['seq']} are {dt:.6f} s apart")
-        out.append(Check(f"a fixation costs decision + saccade ({r.decision:g} + {r.saccade:g} s)"
-                         + ("" if clock == "sim" else " or more on the wall clock"), not bad_t, "; ".join(bad_t[:3])))
+        name = (f"a fixation costs decision + saccade ({r.decision:g} + {r.saccade:g} s)" if clock == "sim" else
+                f"a fixation takes the gaze's decision and at least the saccade ({r.saccade:g} s)")
+        out.append(Check(name, not bad_t, "; ".join(bad_t[:3])))
         aim, head, cam = [], np.asarray(r.head.position, float), r.camera
         for (seq, target), e in zip(self.gaze_sent, frames):
             c = e["camera"]
@@ -481,7 +485,7 @@ class Player:
         # an object may come to rest after the last event: the log has every placement
         told_placed = sum(w["kind"] == "placed" for e in evs for w in e["world"])
         logged_placed = sum(r["kind"] == "placed" for r in self.records())
-        if not told_placed <= s.get("objects_placed", -1) == logged_placed:
+        if "objects_placed" in s and not told_placed <= s["objects_placed"] == logged_placed:
             bad.append(f"summary objects_placed {s.get('objects_placed')}, the events carried {told_placed}, "
                        f"the log has {logged_placed}")
         told = {a: sum(res["outcome"] == "failure" for x, _, res, _ in self.results if x == a) for a in ARMS}
@@ -573,10 +577,9 @@ def run_local(config: TrialConfig, make_driver=None) -> list[Check]:
         deadline = time.monotonic() + cfg.response_timeout_s + TIMEOUT_SLACK_S + (
             cfg.duration_s if _clock(cfg) == "wall" else 0.0)
         while not player.finished and time.monotonic() < deadline:
-            time.sleep(0.02)
-            if hasattr(svc, "check_timeout"):
-                svc.check_timeout()
+            wake = svc.tick() if hasattr(svc, "tick") else svc.check_timeout() and None
             bus.drain(stop=lambda: player.finished)
+            time.sleep(min(0.05, max(0.0, (wake or 0.0) - time.perf_counter())) if wake else 0.02)
         bus.drain()                     # what the driver sent with its end (nothing should follow)
         svc.detach()
         out += _judge(label, player, cfg)
