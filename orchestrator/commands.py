@@ -374,6 +374,8 @@ def cmd_conformance(args) -> int:
     if args.process and not registered:
         raise ConfigError("--process runs a registered driver as its own process; a command always is one")
     settings = parse_settings(args.set)
+    if settings.get("task", "pickplace") != "pickplace":
+        raise ConfigError("the conformance suite plays the pick & place task (its scripted services know no other)")
     config = TrialConfig(**{"seed": args.seed, "duration_s": args.duration, **settings,
                             **({"driver": name} if registered else {})})
     where = ("in this process" if registered and not args.process else

@@ -19,6 +19,9 @@ class KinematicSimService(SimService):
 
     def start(self):
         # SimService.start with KinematicWorld for World (until the driver runtime takes a world)
+        if self.config.task != "pickplace":
+            raise ValueError(f"the kinematic driver has the pick & place task only, not {self.config.task!r}: "
+                             "use --driver sapien")
         self.started_wall = time.perf_counter()
         self.world = KinematicWorld(self.robot, self.config.threshold_m, self.config.rng("sim.world"),
                                     self.config.container_reach, fov=tuple(self.config.fov))

@@ -54,6 +54,10 @@ class _Arm:
 class KinematicWorld:
     """The world of one trial; it implements the robot interface (`robots.interface.SimulatedRobot`)."""
 
+    ARMS = ("left", "right")    # the arms that act
+    spawns = True               # new objects appear (Sec. 1.2)
+    task_done = False           # pick & place has no end but the trial's duration
+
     def __init__(self, robot: Robot, threshold_m: float, rng: np.random.Generator,
                  container_reach: str = "threshold", fov: tuple[float, float] | None = None):
         self.robot = robot
@@ -71,6 +75,10 @@ class KinematicWorld:
                                                               robot.landmark_height("container")])
                            for s in ("left", "right")}
         self.arms = {s: _Arm(MinJerkPath.still(tuple(robot.arms[s].home), 0.0)) for s in ("left", "right")}
+
+    def duration_params(self, action: str) -> tuple[float, float]:
+        """(mean, sd) s of an action's completion time (Sec. 3.1, the robot description)."""
+        return self.robot.actions[action]
 
     # ---- objects and landmarks --------------------------------------------------------------
 
