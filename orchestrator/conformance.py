@@ -87,7 +87,6 @@ class Player:
 
     def __post_init__(self):
         self.arms = {a: _Arm() for a in ARMS}
-        self.last_answered = {a: -1 for a in ARMS}
         hx, hy = self.robot.head.home_fixation
         self.gaze_sent.append((-1, [hx, hy, self.robot.landmark_height("object")]))   # the home fixation
         t = self.trial
@@ -204,7 +203,6 @@ class Player:
                 a.at = landmark
             elif a.position != "onTable":
                 action = "moveToTable"
-        self.last_answered[arm] = ev["seq"]
         cmd = make("arm_command", seq=ev["seq"], arm=arm, action=action, landmark=landmark, target=target,
                    state={"armPosition": a.position, "handStatus": "grasping" if a.held else "empty",
                           "tableStatus": "objectsOnTable" if self.known else "empty"},
