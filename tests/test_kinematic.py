@@ -139,3 +139,36 @@ def test_the_kinematic_driver_is_deterministic():
 def test_a_kinematic_trial_over_zenoh_is_the_local_one():
     cfg = TrialConfig(strategy="unc", seed=3, duration_s=60, driver="kinematic")
     assert comparable(run_zenoh(cfg)) == comparable(run_local(cfg))
+
+
+def test_it_decides_reaches_grasps_and_placements_as_the_sapien_world_does():
+    """The same script on both worlds, from the same generator: the same outcomes and offsets."""
+    from robots.sapien_sim.world import World
+
+    def script(w):
+        out = []
+        oid, other = w.spawn_object(), w.spawn_object()
+        arm = "left" if w.true_xy(oid)[1] > 0 else "right"
+        cid = ROBOT.arms[arm].container
+        xy = w.true_xy(oid)
+        away = (xy - w.true_xy(other)) / np.linalg.norm(xy - w.true_xy(other))
+        # 5 cm off, away from the other object: the failed grasp comes down clear of both (hand
+        # radius 1.5 cm + object radius 2 cm), so SAPIEN's contacts push nothing
+        for action, target, lm, k in [("moveToObject", xy + 0.05 * away, oid, 2.6),    # fails
+                                      ("graspObject", None, oid, 2.9),                  # not over it: fails
+                                      ("moveToObject", xy, oid, 2.6),
+                                      ("graspObject", None, oid, 2.9),
+                                      ("moveToContainer", w.true_xy(cid), cid, 3.2),
+                                      ("releaseObject", None, None, 1.0),
+                                      ("moveToTable", None, None, 2.9)]:
+            res, events = act(w, arm, action, k, target, lm)
+            out.append((res["action"], res["outcome"], res["arm_position"], res["hand_status"],
+                        None if res["offset_m"] is None else round(res["offset_m"], 4),
+                        [(e["kind"], e["landmark"], e.get("container")) for e in events]))
+        w.advance(w.time + 2.0)                         # let a falling object come to rest
+        return out, sorted(lid for lid, _, _ in w.landmarks())
+
+    kin = script(KinematicWorld(ROBOT, 0.01, np.random.default_rng(11), "physics"))
+    sap = script(World(ROBOT, 0.01, np.random.default_rng(11), "physics"))
+    assert kin == sap
+    assert [o[1] for o in kin[0]][:4] == ["failure", "failure", "success", "success"]
