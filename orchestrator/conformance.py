@@ -641,7 +641,7 @@ def run_zenoh(config: TrialConfig, command: str | None = None, timeout_s: float 
             buses[user] = ZenohBus(s)
         session, bus = sessions[0], _Routed(buses)
         wid = _wait_for_sim_worker(session, procs[-1], timeout_s)
-        out = []
+        out = [_bad_assignment(bus, buses["orchestrator"], wid, config, timeout_s)]
         for i, (label, cfg) in enumerate(phases(config)):
             trial = f"conformance-{os.getpid()}-{i}"
             token = session.liveliness().declare_token(keys.orchestrator_token(trial))
@@ -663,9 +663,8 @@ def run_zenoh(config: TrialConfig, command: str | None = None, timeout_s: float 
                     quiet = time.monotonic()
             while bus.pump(0.2):            # what came with the end
                 pass
-            if not ready:
-                out.append(Check(f"[{label}] the driver takes the assignment and says it is ready", False,
-                                 f"no ready on {keys.ready(trial, 'sim')} within {timeout_s:.0f} s"))
+            out.append(Check(f"[{label}] the driver takes the assignment and says it is ready", bool(ready),
+                             "" if ready else f"no ready on {keys.ready(trial, 'sim')} within {timeout_s:.0f} s"))
             out += _judge(label, player, cfg)
             bus.publish(keys.worker_assign("sim", wid), encode(make("release", trial=trial)))
             buses["orchestrator"].unsubscribe(h)
@@ -685,6 +684,30 @@ def run_zenoh(config: TrialConfig, command: str | None = None, timeout_s: float 
             if p.stderr:
                 p.stderr.close()
         shutil.rmtree(secrets, ignore_errors=True)
+
+
+def _bad_assignment(bus, orch, wid: str, config: TrialConfig, timeout_s: float) -> Check:
+    """An assignment whose config is out of range (PROTOCOL.md, assign): the worker must refuse
+    it with the reason, as a fatal error on that trial's @errors, and stay up (the trials after
+    it show that it did)."""
+    name = "a bad assignment is refused with the reason on the trial's @errors"
+    trial = f"conformance-{os.getpid()}-bad-assignment"
+    got: list = []
+    h = orch.subscribe(keys.errors(trial), lambda k, p: got.append(p))
+    bus.publish(keys.worker_assign("sim", wid), encode(make(
+        "assign", trial=trial, role="sim", config={**config.to_dict(), "threshold_cm": -1.0})))
+    deadline = time.monotonic() + min(timeout_s, 10.0)
+    while not got and time.monotonic() < deadline:
+        bus.pump(0.05)
+    orch.unsubscribe(h)
+    if not got:
+        return Check(name, False, f"no error on {keys.errors(trial)} within {min(timeout_s, 10.0):.0f} s of an "
+                                  "assignment with threshold_cm = -1")
+    try:
+        e = validate(decode(got[0]), "error")
+    except (DecodeError, InvalidMessage) as err:
+        return Check(name, False, f"the refusal is not a valid error message: {err}")
+    return Check(name, bool(e["fatal"]), e["error"] if e["fatal"] else "the refusal is not marked fatal")
 
 
 def _wait_for_sim_worker(session, proc, timeout_s: float) -> str:
