@@ -32,7 +32,7 @@ def _config(args, **over) -> TrialConfig:
     kw = dict(task=args.task, strategy=args.strategy, threshold_cm=args.threshold, noise=args.noise,
               fov=parse_fov(args.fov), seed=args.seed, duration_s=args.duration,
               range_mode=getattr(args, "range_mode", "support_plane"),
-              visual_search=getattr(args, "visual_search", "off"))
+              visual_search=getattr(args, "visual_search", "off"), frames=getattr(args, "frames", "detections"))
     return TrialConfig(**{**kw, **parse_settings(getattr(args, "set", None)), **over})
 
 
@@ -45,6 +45,10 @@ def cmd_trial(args) -> int:
     from orchestrator.trial import run_trial
 
     config = _config(args)                     # ConfigError -> exit 2, nothing stored
+    if config.frames == "images" and args.transport == "local":
+        from robots.sapien_sim.render import vulkan_problem
+        if (problem := vulkan_problem()) is not None:
+            raise ConfigError(f"--frames images: {problem}")     # exit 2, nothing run or stored
     check_writable(args.db)                    # StoreError -> exit 2 before any work
     res = run_trial(config, args.transport)
     s = res.summary
@@ -331,6 +335,15 @@ def cmd_results(args) -> int:
             print(json.dumps(json.loads(row[0]), indent=2, sort_keys=True))
             n = con.execute("SELECT kind, count(*) FROM events WHERE trial_id=? GROUP BY kind", (args.arg,)).fetchall()
             print("events: " + ", ".join(f"{k} {c}" for k, c in n))
+            try:                                     # a Johansson trial's measures (a store from before has no table)
+                cur = con.execute("SELECT * FROM johansson WHERE trial_id=?", (args.arg,))
+                j = cur.fetchone()
+            except sqlite3.OperationalError:
+                j = None
+            if j is not None:
+                j = dict(zip([c[0] for c in cur.description], j))
+                j.update(phases=json.loads(j["phases"]), fixation_log=json.loads(j["fixation_log"]))
+                print("johansson: " + json.dumps(j, sort_keys=True))
         elif args.action == "export":
             from orchestrator.export import export
             try:
@@ -376,6 +389,9 @@ def cmd_conformance(args) -> int:
     settings = parse_settings(args.set)
     if settings.get("task", "pickplace") != "pickplace":
         raise ConfigError("the conformance suite plays the pick & place task (its scripted services know no other)")
+    if settings.get("frames", "detections") != "detections":
+        raise ConfigError("the conformance suite reads detection frames; image frames are checked against them by "
+                          "the test suite (tests/test_frames.py)")
     config = TrialConfig(**{"seed": args.seed, "duration_s": args.duration, **settings,
                             **({"driver": name} if registered else {})})
     where = ("in this process" if registered and not args.process else

@@ -22,6 +22,9 @@ class KinematicSimService(SimService):
         if self.config.task != "pickplace":
             raise ValueError(f"the kinematic driver has the pick & place task only, not {self.config.task!r}: "
                              "use --driver sapien")
+        if self.config.frames != "detections":
+            raise ValueError("the kinematic driver sends detection frames only (it renders no pictures): "
+                             "use --driver sapien for --frames images")
         self.started_wall = time.perf_counter()
         self.world = KinematicWorld(self.robot, self.config.threshold_m, self.config.rng("sim.world"),
                                     self.config.container_reach, fov=tuple(self.config.fov))
