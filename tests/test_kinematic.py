@@ -104,6 +104,13 @@ def test_the_driver_is_chosen_by_name_and_an_unknown_name_is_refused():
         TrialConfig(driver="nosuch")
 
 
+@pytest.mark.parametrize("setting, why", [({"task": "johansson"}, "pick & place task only"),
+                                           ({"frames": "images"}, "detection frames only")])
+def test_what_the_kinematic_driver_cannot_do_fails_the_trial_with_the_reason(setting, why):
+    res = run_local(TrialConfig(driver="kinematic", duration_s=10, **setting))
+    assert res.summary["status"] == "failed" and why in res.summary["error"], res.summary
+
+
 def comparable(res):
     s = {k: v for k, v in res.summary.items() if k not in STRIP}
     ev = [dict(e) for e in res.events]
