@@ -78,6 +78,7 @@ class Player:
     arm_sent: dict = field(default_factory=lambda: {a: [] for a in ARMS})   # arm -> commands sent
     results: list = field(default_factory=list)         # (arm, command, result, event t)
     bad_at: int | None = None                           # the event the bad commands went with
+    bad_sent: list = field(default_factory=list)        # which of BAD_COMMANDS went
     known: dict = field(default_factory=dict)           # object id -> estimated xy
     gone: set = field(default_factory=set)              # placed or fallen
     handles: list = field(default_factory=list)
@@ -137,7 +138,7 @@ class Player:
             self._result(r, ev)
         if ev["camera"] is not None:
             self._see(ev["camera"])
-        bad = self.bad_at is None and ev["seq"] >= 3 and len(ev["acting"]) == 1
+        bad = self.bad_at is None and ev["seq"] >= 3 and len(ev["acting"]) >= 1
         if bad:
             self.bad_at = ev["seq"]
             self._bad_before(ev)
@@ -146,6 +147,7 @@ class Player:
             self.bus.publish(keys.arm_command(self.trial, arm), encode(msg))
             if bad and i == 0:
                 self.bus.publish(keys.arm_command(self.trial, arm), encode(msg))       # repeated answer
+                self.bad_sent.append("repeated answer")
         if ev["frame"]:
             self.bus.publish(keys.gaze_command(self.trial), encode(self._gaze_command(ev)))
 
@@ -236,7 +238,10 @@ class Player:
         self.bus.publish(key, encode({**good, "seq": n + 1000}))                  # future seq
         self.bus.publish(key, encode({**good, "action": "flyToTheMoon"}))         # unknown action
         self.bus.publish(key, b"\xc1 this is not msgpack")                        # malformed payload
-        self.bus.publish(keys.arm_command(self.trial, other), encode({**good, "arm": other}))   # not acting
+        self.bad_sent += ["stale seq", "future seq", "unknown action", "not msgpack"]
+        if other not in ev["acting"]:       # both acting: there is no arm to send it for
+            self.bus.publish(keys.arm_command(self.trial, other), encode({**good, "arm": other}))   # not acting
+            self.bad_sent.append("arm not acting")
 
     # -- judging --------------------------------------------------------------------------
     def checks(self, clock: str = "sim") -> list[Check]:
@@ -419,13 +424,14 @@ class Player:
     def _bad_checks(self, evs) -> list[Check]:
         if self.bad_at is None:
             return [Check("bad commands are rejected, counted and reported, and the trial goes on", False,
-                          "no event with one acting arm came after seq 3 to send them with")]
+                          "no event with an acting arm came after seq 3 to send them with")]
         sim_errors = [e for e in self.errors if e["service"] == "sim"]
         bad = []
         count = max((e["count"] for e in sim_errors), default=0)
-        if count != len(BAD_COMMANDS):
-            bad.append(f"the driver counted {count} rejected messages, {len(BAD_COMMANDS)} were bad ({', '.join(BAD_COMMANDS)})")
-        if len([e for e in sim_errors if not e["fatal"]]) != len(BAD_COMMANDS):
+        n_bad = len(self.bad_sent)
+        if count != n_bad:
+            bad.append(f"the driver counted {count} rejected messages, {n_bad} were bad ({', '.join(self.bad_sent)})")
+        if len([e for e in sim_errors if not e["fatal"]]) != n_bad:
             bad.append(f"{len([e for e in sim_errors if not e['fatal']])} non-fatal error reports, expected one per bad command")
         if any(e["fatal"] for e in sim_errors):
             bad.append("a bad command failed the trial: " + next(e["error"] for e in sim_errors if e["fatal"]))
