@@ -107,6 +107,13 @@ def build_parser() -> Parser:
                         "(the readings of the paper kept as switches: docs/choices.md, 'Switches'); repeatable")
     t.add_argument("--transport", choices=("local", "zenoh"), default="local",
                    help="local: all services in this process; zenoh: each its own process via a router")
+    t.add_argument("--driver", default="sapien",
+                   help="the robot's driver, by its registered name (entry point group gazelab.drivers; "
+                        "gazelab's own: sapien)")
+    t.add_argument("--clock", choices=("sim", "wall"), default="sim",
+                   help="sim: discrete-event simulated time, deterministic (sweeps); wall: real time, services "
+                        "answer as they can and fixations and actions take the time they really take "
+                        "(a --duration of 300 takes 5 minutes)")
     t.add_argument("--db", default="results.db", help="SQLite results store")
     t.add_argument("--json", action="store_true", help="print the summary as JSON")
 
@@ -194,7 +201,9 @@ def build_parser() -> Parser:
                          "`gazelab serve sim`), or a COMMAND that starts an external driver joining a router: "
                          "{router} and {secrets} in it are filled in (also in $GAZELAB_ROUTER, $GAZELAB_SECRETS)")
     cf.add_argument("--process", action="store_true", help="run a registered driver as its own process over Zenoh")
-    cf.add_argument("--duration", type=ranged(float, 10.0, 900.0), default=40.0, help="sim seconds per trial, in [10, 900]")
+    cf.add_argument("--clock", choices=("sim", "wall"), default="sim",
+                    help="sim: the discrete-event clock; wall: real time (each trial then takes --duration seconds)")
+    cf.add_argument("--duration", type=ranged(float, 10.0, 900.0), default=40.0, help="trial seconds per trial, in [10, 900]")
     cf.add_argument("--seed", type=SEED, default=1, help="trial seed")
     cf.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="any other trial setting (as `gazelab trial --set`), e.g. --set threshold_cm=2")
@@ -209,6 +218,8 @@ def build_parser() -> Parser:
     le.add_argument("--task", default="pickplace", help="task (qtable): pickplace or johansson")
     le.add_argument("--out", default=None, help="output file (default: the shipped artefact's name in the cwd)")
     le.add_argument("--seed", type=SEED, default=0, help="seed, in [0, 2^63)")
+    le.add_argument("--robot", default="", help="the shipped robot description to learn for (default gazebot); "
+                                                "the model records its sha256")
     le.add_argument("--episodes", type=int, default=None, help="Q-learning episodes (qtable), in [1, 10^7]")
     le.add_argument("--trials", type=ranged(int, 1, 1000), default=None, help="simulated trials per FoV (search; default 4)")
     le.add_argument("--rule", choices=("sequential-clear", "uniform-start"), default="sequential-clear",

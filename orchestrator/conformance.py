@@ -559,7 +559,7 @@ def _judge(label: str, player: Player, cfg: TrialConfig) -> list[Check]:
 
 
 def _clock(config) -> str:
-    return getattr(config, "clock", "sim")
+    return config.clock
 
 
 def run_local(config: TrialConfig, make_driver=None) -> list[Check]:
@@ -577,13 +577,13 @@ def run_local(config: TrialConfig, make_driver=None) -> list[Check]:
         bus.publish(keys.control(trial), encode(make("control", command="start")))
         bus.drain(stop=lambda: player.finished)
         # nothing queued and no end yet: the driver waits (for an answer, or for the wall clock);
-        # give it its timeout, as a worker's loop does (`check_timeout`)
+        # wake it when it asks, as a worker's loop does (Service.tick: its timeout, its clock)
         deadline = time.monotonic() + cfg.response_timeout_s + TIMEOUT_SLACK_S + (
             cfg.duration_s if _clock(cfg) == "wall" else 0.0)
         while not player.finished and time.monotonic() < deadline:
-            wake = svc.tick() if hasattr(svc, "tick") else svc.check_timeout() and None
+            wake = svc.tick()
             bus.drain(stop=lambda: player.finished)
-            time.sleep(min(0.05, max(0.0, (wake or 0.0) - time.perf_counter())) if wake else 0.02)
+            time.sleep(0.02 if wake is None else min(0.05, max(0.0, wake - time.perf_counter())))
         bus.drain()                     # what the driver sent with its end (nothing should follow)
         svc.detach()
         out += _judge(label, player, cfg)

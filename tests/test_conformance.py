@@ -4,7 +4,7 @@ import pytest
 
 from orchestrator.conformance import run_local, run_zenoh
 from protocol.config import TrialConfig
-from robots.kinematic.driver import KinematicSimService
+from robots.kinematic.driver import KinematicDriver
 
 CFG = TrialConfig(duration_s=40, seed=3)
 
@@ -20,14 +20,17 @@ def test_both_drivers_pass(driver):
     assert failed(checks) == {}
 
 
-class SkipsFrames(KinematicSimService):
+class SkipsFrames(KinematicDriver):
     """Every third fixation ends without its camera frame."""
+    frames = 0
+
     def camera_frame(self):
+        self.frames += 1
         frame = super().camera_frame()
-        return None if self.fixations % 3 == 0 else frame
+        return None if self.frames % 3 == 0 else frame
 
 
-class AcceptsStaleSeq(KinematicSimService):
+class AcceptsStaleSeq(KinematicDriver):
     """Takes an answer one seq behind as if it were for the current event."""
     def _answer(self, who, msg):
         if msg["seq"] == self.seq - 1:
@@ -35,20 +38,20 @@ class AcceptsStaleSeq(KinematicSimService):
         super()._answer(who, msg)
 
 
-class QuickSaccade(KinematicSimService):
+class QuickSaccade(KinematicDriver):
     """Forgets the decision time: a fixation costs the saccade alone."""
     def apply_gaze(self, msg):
         super().apply_gaze(msg)
         self.fixation_due -= self.robot.decision
 
 
-class SilentRejects(KinematicSimService):
+class SilentRejects(KinematicDriver):
     """Drops bad messages without counting or reporting them."""
     def reject(self, why):
         pass
 
 
-class LogsTheWrongDuration(KinematicSimService):
+class LogsTheWrongDuration(KinematicDriver):
     """Reports action durations that are not the ones it took."""
     def log(self, source, kind, data):
         if kind == "action":
@@ -56,7 +59,7 @@ class LogsTheWrongDuration(KinematicSimService):
         super().log(source, kind, data)
 
 
-class NeverTimesOut(KinematicSimService):
+class NeverTimesOut(KinematicDriver):
     """Waits for ever for an answer that does not come."""
     def check_timeout(self):
         return False
@@ -108,6 +111,13 @@ def test_an_external_driver_that_never_joins_fails_with_the_reason():
     assert r.returncode == 1
     assert "FAIL  the driver joins the router: the driver process exited (status 3)" in r.stdout
     assert "no robot here" in r.stdout
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("driver", ["kinematic", "sapien"])
+def test_both_drivers_pass_on_the_wall_clock(driver):
+    checks = run_local(TrialConfig(duration_s=20, seed=3, driver=driver, clock="wall"))
+    assert failed(checks) == {}
 
 
 @pytest.mark.slow

@@ -179,3 +179,12 @@ def test_it_decides_reaches_grasps_and_placements_as_the_sapien_world_does():
     sap = script(World(ROBOT, 0.01, np.random.default_rng(11), "physics"))
     assert kin == sap
     assert [o[1] for o in kin[0]][:4] == ["failure", "failure", "success", "success"]
+
+
+@pytest.mark.slow
+def test_a_kinematic_trial_on_the_wall_clock():
+    res = run_local(TrialConfig(strategy="roundrobin", seed=2, duration_s=20, driver="kinematic", clock="wall"))
+    s = res.summary
+    assert s["status"] == "completed", s
+    assert s["fixations"] >= 5 and s["rejected"] == {}
+    assert s["wall_s"] >= 20
