@@ -416,6 +416,9 @@ def cmd_conformance(args) -> int:
     if args.process and not registered:
         raise ConfigError("--process runs a registered driver as its own process; a command always is one")
     settings = parse_settings(args.set)
+    if args.clock == "wall" and args.duration < 20:
+        raise ConfigError(f"--duration {args.duration:g} is too short on the wall clock: a scripted pick & place "
+                          "takes 10 to 20 real seconds; give --duration 20 or more")
     if settings.get("task", "pickplace") != "pickplace":
         raise ConfigError("the conformance suite plays the pick & place task (its scripted services know no other)")
     if settings.get("frames", "detections") != "detections":

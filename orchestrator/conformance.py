@@ -441,7 +441,9 @@ class Player:
                        f"{acted[0]['source']} at t {acted[0]['t']}")
         nxt = next((e for e in evs if e["seq"] == self.bad_at + 1), None)
         if nxt is None:
-            bad.append(f"no event came after seq {self.bad_at}, where the bad commands were sent")
+            ended = self.summary is not None and self.summary.get("status") == "completed"
+            bad.append(f"no event came after seq {self.bad_at}, where the bad commands were sent"
+                       + (" (the trial ended there: give it a longer --duration)" if ended else ""))
         else:
             arm = evs[self.bad_at]["acting"][0]
             if nxt["commands"][arm] != self.bad_at:
@@ -464,7 +466,8 @@ class Player:
         out = [Check("world events are reported once, with the first event after they happen", not bad, "; ".join(bad[:3]))]
         placed = sum(w["kind"] == "placed" for e in evs for w in e["world"])
         out.append(Check("a scripted pick & place places an object in a container", placed > 0,
-                         f"{placed} placed" if placed else "nothing was placed in the trial"))
+                         f"{placed} placed" if placed else f"nothing was placed in the trial's {evs[-1]['t']:.0f} s "
+                         "(one pick & place takes about 10 to 20 s)"))
         return out
 
     def records(self) -> list[dict]:

@@ -100,6 +100,7 @@ def test_cli_prints_each_check_and_exits_0_when_all_pass():
     (["--driver", "kinematic", "--duration", "5"], "outside [10.0, 900.0]"),
     (["--driver", "kinematic", "--set", "nosuch=1"], "expected FIELD=VALUE"),
     (["--driver", "true now", "--process"], "--process runs a registered driver"),
+    (["--driver", "kinematic", "--clock", "wall", "--duration", "10"], "too short on the wall clock"),
 ])
 def test_cli_bad_arguments_exit_2_with_one_line(args, why):
     r = run_cli(*args)
