@@ -397,3 +397,52 @@ def cmd_results(args) -> int:
     finally:
         con.close()
     return 0
+
+
+def cmd_conformance(args) -> int:
+    """`gazelab conformance`: the checks of orchestrator/conformance.py, one line each."""
+    from orchestrator import conformance
+    from robots.registry import driver_names
+
+    DRIVERS = driver_names()
+
+    name = args.driver.strip()
+    if not name:
+        raise ConfigError("--driver needs a driver name or a command")
+    registered = name in DRIVERS
+    if not registered and " " not in name and not os.path.exists(name) and not shutil_which(name):
+        raise ConfigError(f"--driver {name!r} is neither a registered driver ({', '.join(DRIVERS)}) nor a command "
+                          f"found on PATH")
+    if args.process and not registered:
+        raise ConfigError("--process runs a registered driver as its own process; a command always is one")
+    settings = parse_settings(args.set)
+    if args.clock == "wall" and args.duration < 20:
+        raise ConfigError(f"--duration {args.duration:g} is too short on the wall clock: a scripted pick & place "
+                          "takes 10 to 20 real seconds; give --duration 20 or more")
+    if settings.get("task", "pickplace") != "pickplace":
+        raise ConfigError("the conformance suite plays the pick & place task (its scripted services know no other)")
+    if settings.get("frames", "detections") != "detections":
+        raise ConfigError("the conformance suite reads detection frames; image frames are checked against them by "
+                          "the test suite (tests/test_frames.py)")
+    config = TrialConfig(**{"seed": args.seed, "duration_s": args.duration, "clock": args.clock, **settings,
+                            **({"driver": name} if registered else {})})
+    where = ("in this process" if registered and not args.process else
+             "as `gazelab serve sim` over Zenoh" if registered else "over Zenoh")
+    print(f"conformance of driver {name!r} ({where}, {config.clock} clock): 3 trials of {config.duration_s:g} s (seed {config.seed}): arm_decisions after_fixation, on_action_end, and one left unanswered", flush=True)
+    try:
+        if registered and not args.process:
+            checks = conformance.run_local(config)
+        else:
+            checks = conformance.run_zenoh(config, None if registered else name, timeout_s=args.timeout)
+    except RuntimeError as e:
+        checks = [conformance.Check("the driver joins the router", False, str(e))]
+    for c in checks:
+        print(f"{'PASS' if c.ok else 'FAIL'}  {c.name}{'' if c.ok and not c.reason else ': ' + c.reason}")
+    n_bad = sum(not c.ok for c in checks)
+    print(f"{len(checks) - n_bad} passed, {n_bad} failed")
+    return 1 if n_bad else 0
+
+
+def shutil_which(cmd: str):
+    import shutil
+    return shutil.which(cmd)

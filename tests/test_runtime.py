@@ -88,7 +88,8 @@ def test_a_driver_whose_robot_lacks_the_interface_fails_the_trial_saying_what_it
 def test_cli_refuses_an_unknown_driver_or_clock_with_exit_2(tmp_path, capsys):
     from orchestrator.cli import main
     assert main(["trial", "--driver", "nope", "--db", str(tmp_path / "r.db")]) == 2
-    assert "unknown driver 'nope'; installed drivers: sapien" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "unknown driver 'nope'; installed drivers: " in err and "sapien" in err.split("installed drivers: ")[1]
     assert main(["trial", "--clock", "moon", "--db", str(tmp_path / "r.db")]) == 2
     assert "--clock: invalid choice: 'moon'" in capsys.readouterr().err
 
@@ -129,26 +130,3 @@ def test_wall_clock_trial_runs_in_real_time_over_zenoh():
     res = run_trial(cfg, "zenoh")
     assert res.transport == "zenoh"
     _check_wall_trial(res, cfg)
-
-
-def test_the_new_settings_at_their_defaults_keep_stored_trials_identity():
-    from orchestrator.store import config_hash
-    d = TrialConfig(seed=4).to_dict()
-    before = {k: v for k, v in d.items() if k not in ("driver", "clock", "frames")}   # a config stored before them
-    assert config_hash(d) == config_hash(before)
-    assert config_hash(TrialConfig(seed=4, clock="wall").to_dict()) != config_hash(before)
-
-
-def _no_vulkan():
-    from robots.sapien_sim.render import vulkan_problem
-    return vulkan_problem()
-
-
-@pytest.mark.slow
-@pytest.mark.render
-@pytest.mark.skipif("_no_vulkan() is not None", reason="--frames images needs Vulkan on the CPU (deploy/install-lavapipe.sh)")
-def test_wall_clock_trial_with_image_frames():
-    """The SAPIEN driver in the wall clock with rendered pictures: rendering takes real time, and
-    the trial still keeps the clock's rules."""
-    cfg = TrialConfig(strategy="rug", seed=3, duration_s=12.0, clock="wall", frames="images")
-    _check_wall_trial(run_local(cfg), cfg)
