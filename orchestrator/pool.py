@@ -138,10 +138,15 @@ class RouterWatch:
 
     def _run(self):
         while not self._stop.wait(ROUTER_POLL_S):
-            up = self._up()
-            if self.connected and not up:
-                self.outages += 1
-            self.connected = up
+            self.check()
+
+    def check(self) -> bool:
+        """Look now (whether the router is there), counting a loss not seen before."""
+        up = self._up()
+        if self.connected and not up:
+            self.outages += 1
+        self.connected = up
+        return up
 
     def stop(self):
         self._stop.set()
@@ -262,8 +267,10 @@ def run_pool_sweep(sweep, db: str, connect: str, auth=None, concurrency: int | N
                 a: Attempt = inflight.pop(ev[1])
                 pool.free(a.workers)
                 res = a.result
-                outage = watch.outages != a.outages or not watch.connected
                 fault = getattr(res, "fault", None)
+                # the workers' tokens go the moment the router does, often before the watch's next
+                # poll: a lost attempt looks at the router itself before it is judged
+                outage = watch.outages != a.outages or not (watch.check() if fault else watch.connected)
                 verdict = book.decide(a.chash, fault, outage)
                 wall = time.perf_counter() - a.t0
                 record_attempt(con, sweep.name, a.chash, a.trial_id, a.workers,
