@@ -107,6 +107,13 @@ def build_parser() -> Parser:
                         "(the readings of the paper kept as switches: docs/choices.md, 'Switches'); repeatable")
     t.add_argument("--transport", choices=("local", "zenoh"), default="local",
                    help="local: all services in this process; zenoh: each its own process via a router")
+    t.add_argument("--driver", default="sapien",
+                   help="the robot's driver, by its registered name (entry point group gazelab.drivers; "
+                        "gazelab's own: sapien)")
+    t.add_argument("--clock", choices=("sim", "wall"), default="sim",
+                   help="sim: discrete-event simulated time, deterministic (sweeps); wall: real time, services "
+                        "answer as they can and fixations and actions take the time they really take "
+                        "(a --duration of 300 takes 5 minutes)")
     t.add_argument("--db", default="results.db", help="SQLite results store")
     t.add_argument("--json", action="store_true", help="print the summary as JSON")
 
@@ -185,6 +192,27 @@ def build_parser() -> Parser:
     r.add_argument("--secrets", default=DEFAULT_SECRETS, help="folder (0700) of the users' secrets and the router's dictionary; made if missing (docs/security.md)")
     r.add_argument("--insecure", action="store_true", help="ask no credentials and check no access rules (benchmarks; never on a shared host)")
 
+    cf = sub.add_parser("conformance", formatter_class=_fmt, help="check a robot driver against the protocol",
+                        description="Start a driver and play the services' side of the protocol against it "
+                                    "(PROTOCOL.md): the assignment, the start, commands for each arm and the gaze, "
+                                    "bad commands it must reject, and the end. Three short trials: one per arm timing "
+                                    "(arm_decisions after_fixation and on_action_end), and one whose answers stop, "
+                                    "which the driver must fail within its response timeout. Prints each check as PASS or "
+                                    "FAIL with the reason; exits 1 if any fails. docs/robot-driver.md explains the checks.")
+    cf.add_argument("--driver", default="kinematic",
+                    help="a registered driver's name (sapien, kinematic), run in this process (or with --process as "
+                         "`gazelab serve sim`), or a COMMAND that starts an external driver joining a router: "
+                         "{router} and {secrets} in it are filled in (also in $GAZELAB_ROUTER, $GAZELAB_SECRETS)")
+    cf.add_argument("--process", action="store_true", help="run a registered driver as its own process over Zenoh")
+    cf.add_argument("--clock", choices=("sim", "wall"), default="sim",
+                    help="sim: the discrete-event clock; wall: real time (each trial then takes --duration seconds)")
+    cf.add_argument("--duration", type=ranged(float, 10.0, 900.0), default=40.0, help="trial seconds per trial, in [10, 900]")
+    cf.add_argument("--seed", type=SEED, default=1, help="trial seed")
+    cf.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="any other trial setting (as `gazelab trial --set`), e.g. --set threshold_cm=2")
+    cf.add_argument("--timeout", type=ranged(float, 1.0, 3600.0), default=60.0,
+                    help="wall seconds to wait for an external driver to join, and for any message")
+
     le = sub.add_parser("learn", formatter_class=_fmt, help="the offline learning phase",
                         description="Learn the artefacts of the offline phase: the arms' Q-table (Sec. 3.3), the "
                                     "observation model (Sec. 3.4.1) or the visual search's probabilities "
@@ -193,6 +221,8 @@ def build_parser() -> Parser:
     le.add_argument("--task", default="pickplace", help="task (qtable): pickplace or johansson")
     le.add_argument("--out", default=None, help="output file (default: the shipped artefact's name in the cwd)")
     le.add_argument("--seed", type=SEED, default=0, help="seed, in [0, 2^63)")
+    le.add_argument("--robot", default="", help="the shipped robot description to learn for (default gazebot); "
+                                                "the model records its sha256")
     le.add_argument("--episodes", type=int, default=None, help="Q-learning episodes (qtable), in [1, 10^7]")
     le.add_argument("--trials", type=ranged(int, 1, 1000), default=None, help="simulated trials per FoV (search; default 4)")
     le.add_argument("--rule", choices=("sequential-clear", "uniform-start"), default="sequential-clear",
@@ -235,6 +265,28 @@ def build_parser() -> Parser:
     _selection_args(an)
     an.add_argument("--where", default=None, help="an SQL condition on table trials, e.g. \"threshold_cm = 1.0\"")
     an.add_argument("--json", action="store_true", help="print the figures as JSON")
+
+    pr = sub.add_parser("protocol", formatter_class=argparse.RawDescriptionHelpFormatter,
+                        help="the wire protocol as data: JSON Schema, PROTOCOL.md's field tables",
+                        description="The message schemas of protocol/schema.py, for a driver written in another "
+                                    "language (docs/robot-driver.md).\n\n"
+                                    "  schema  JSON Schema (draft 2020-12) of every message, or of the MESSAGE types named,\n"
+                                    "          for a message in JSON-able form (msgpack decoded, numpy arrays as nested\n"
+                                    "          lists). Printed, or --out FILE (one document), or --out DIR/ (one\n"
+                                    "          <type>.schema.json per message and protocol.schema.json).\n"
+                                    "  tables  the markdown field tables; --write puts them into protocol/PROTOCOL.md\n"
+                                    "          between its markers, --check exits 1 if the file differs.\n\n"
+                                    "examples:\n"
+                                    "  gazelab protocol schema --out schemas/\n"
+                                    "  gazelab protocol schema event arm_command gaze_command > driver.schema.json\n"
+                                    "  gazelab protocol tables --write")
+    pr.add_argument("action", choices=("schema", "tables"), help="schema | tables")
+    pr.add_argument("messages", nargs="*", metavar="MESSAGE",
+                    help="schema: message types (default: all of control, assign, ..., results)")
+    pr.add_argument("--out", default=None, help="schema: a FILE, or a DIR/ for one file per message (default: print)")
+    pr.add_argument("--write", action="store_true", help="tables: rewrite the tables in PROTOCOL.md")
+    pr.add_argument("--check", action="store_true", help="tables: exit 1 if PROTOCOL.md's tables are not what the schemas give")
+    pr.add_argument("--file", default=None, help="tables: the markdown file (default: protocol/PROTOCOL.md)")
     return p
 
 
@@ -299,6 +351,13 @@ def _run(args) -> int:
         if args.verb == "sweep":
             from orchestrator.commands import cmd_sweep
             return cmd_sweep(args)
+        if args.verb == "protocol":
+            from protocol.document import cmd_protocol
+            if args.action == "tables" and args.messages:
+                raise UsageError("tables takes no MESSAGE (see gazelab protocol --help)")
+            if args.action == "schema" and (args.write or args.check or args.file):
+                raise UsageError("--write, --check and --file are for tables, not schema (see gazelab protocol --help)")
+            return cmd_protocol(args)
         if args.verb == "up":
             from orchestrator.commands import cmd_up
             return cmd_up(args)
@@ -317,6 +376,9 @@ def _run(args) -> int:
                                  "network only you can reach (docs/deploy.md, 'Several hosts', says why)")
             auth = None if args.insecure else router_auth(make_secrets(os.path.expanduser(args.secrets)))
             return run_router(args.listen, parent=args.parent, auth=auth, connect=args.connect)
+        if args.verb == "conformance":
+            from orchestrator.commands import cmd_conformance
+            return cmd_conformance(args)
         if args.verb == "learn":
             from orchestrator.commands import cmd_learn
             return cmd_learn(args)

@@ -138,10 +138,15 @@ class RouterWatch:
 
     def _run(self):
         while not self._stop.wait(ROUTER_POLL_S):
-            up = self._up()
-            if self.connected and not up:
-                self.outages += 1
-            self.connected = up
+            self.check()
+
+    def check(self) -> bool:
+        """Look now (whether the router is there), counting a loss not seen before."""
+        up = self._up()
+        if self.connected and not up:
+            self.outages += 1
+        self.connected = up
+        return up
 
     def stop(self):
         self._stop.set()
@@ -262,8 +267,10 @@ def run_pool_sweep(sweep, db: str, connect: str, auth=None, concurrency: int | N
                 a: Attempt = inflight.pop(ev[1])
                 pool.free(a.workers)
                 res = a.result
-                outage = watch.outages != a.outages or not watch.connected
                 fault = getattr(res, "fault", None)
+                # the workers' tokens go the moment the router does, often before the watch's next
+                # poll: a lost attempt looks at the router itself before it is judged
+                outage = watch.outages != a.outages or not (watch.check() if fault else watch.connected)
                 verdict = book.decide(a.chash, fault, outage)
                 wall = time.perf_counter() - a.t0
                 record_attempt(con, sweep.name, a.chash, a.trial_id, a.workers,
@@ -311,7 +318,7 @@ def _run_attempt(session, a: Attempt, events, join_timeout_s: float):
 
     config = TrialConfig.from_dict(a.cfg)
     try:
-        a.result = run_on_workers(session, ZenohBus(session), a.workers, config, a.trial_id,
+        a.result = run_on_workers(ZenohBus(session), a.workers, config, a.trial_id,
                                   join_timeout_s=join_timeout_s)
     except Exception as e:  # noqa: BLE001 - e.g. the session closed under it: a fault, run again
         why = f"{type(e).__name__}: {e}"

@@ -8,11 +8,12 @@ import uuid
 from dataclasses import dataclass
 
 from protocol import keys
-from protocol.codec import DecodeError, decode, encode
+from protocol.codec import DecodeError, encode, receive
 from protocol.config import TrialConfig
-from protocol.messages import InvalidMessage, make, validate
+from protocol.messages import InvalidMessage, make
 from orchestrator.collector import Collector
 from orchestrator.services import build, roles
+from robots.description import description_message, robot_named
 from services.runtime.bus import LocalBus
 
 
@@ -35,8 +36,22 @@ def _failed_summary(trial_id: str, config: TrialConfig, error: str, wall: float)
             "sim_time_s": None, "wall_s": round(wall, 4), "status": "failed", "error": error}
 
 
+def models_error(config: TrialConfig) -> str | None:
+    """Why this trial cannot start: a learnt model made for another robot description (the
+    message names the file and the command that relearns it), or None."""
+    from robots.description import ModelMismatch, robot_named
+    from services.runtime.models import check_models
+    try:
+        check_models(config, robot_named(config.robot))
+    except ModelMismatch as e:
+        return str(e)
+    return None
+
+
 def run_local(config: TrialConfig, trial_id: str | None = None) -> TrialResult:
     trial_id = trial_id or new_trial_id()
+    if (why := models_error(config)) is not None:
+        return TrialResult({**_failed_summary(trial_id, config, why, 0.0), "rejected": {}}, [], [], "local")
     bus = LocalBus()
     col = Collector(bus, trial_id)
     services = [build(role, trial_id, config, bus) for role in roles(config.task)]
@@ -45,6 +60,8 @@ def run_local(config: TrialConfig, trial_id: str | None = None) -> TrialResult:
     t0 = time.perf_counter()
     bus.publish(keys.control(trial_id), encode(make("control", command="start")))
     bus.drain(stop=lambda: col.finished)
+    if config.clock == "wall":          # real time: the driver asks to be woken (robots/runtime.py)
+        _run_in_real_time(bus, services, col)
     summary = col.summary
     if col.fatal:
         summary = _failed_summary(trial_id, config, col.fatal, time.perf_counter() - t0)
@@ -57,11 +74,24 @@ def run_local(config: TrialConfig, trial_id: str | None = None) -> TrialResult:
     return TrialResult({**summary, "rejected": col.rejected()}, col.events, col.errors, "local")
 
 
-def run_on_workers(session, bus, workers: dict[str, tuple[str, str]], config: TrialConfig,
+def _run_in_real_time(bus, services, col):
+    """Local bus, wall clock: deliver messages, and wake each service when it asks, until the end."""
+    while not col.finished:
+        wakes = [w for w in (s.tick() for s in services) if w is not None]
+        bus.drain(stop=lambda: col.finished)
+        if col.finished or not wakes:
+            return
+        time.sleep(max(0.0, min(wakes) - time.perf_counter()))
+
+
+def run_on_workers(bus, workers: dict[str, tuple[str, str]], config: TrialConfig,
                    trial_id: str | None = None, join_timeout_s: float = 60.0,
                    trial_timeout_s: float | None = None) -> TrialResult:
     """Run one trial on assigned Zenoh workers (role -> (kind, worker id)), watching their liveliness."""
     trial_id = trial_id or new_trial_id()
+    if (why := models_error(config)) is not None:
+        return TrialResult({**_failed_summary(trial_id, config, why, 0.0), "rejected": {}}, [], [], "zenoh")
+    robot = description_message(robot_named(config.robot), config.robot)     # the description by content
     workers = {r: w for r, w in workers.items() if r in roles(config.task)}   # the others idle
     col = Collector(bus, trial_id)
     ready: set[str] = set()
@@ -70,35 +100,34 @@ def run_on_workers(session, bus, workers: dict[str, tuple[str, str]], config: Tr
 
     def on_ready(key, payload):
         try:
-            ready.add(validate(decode(payload), "ready")["service"])
+            ready.add(receive(payload, "ready")["service"])
         except (DecodeError, InvalidMessage):
             col.malformed += 1
 
-    def on_alive(sample):
-        import zenoh
-        kind, wid = keys.parse_worker_token(sample.key_expr)
-        if sample.kind == zenoh.SampleKind.DELETE and f"{kind}/{wid}" in role_of:
-            gone.append(role_of[f"{kind}/{wid}"])
+    def on_alive(key, alive):
+        kind, wid = keys.parse_worker_token(key)
+        if not alive and f"{kind}/{wid}" in role_of and role_of[f"{kind}/{wid}"] not in gone:
+            gone.append(role_of[f"{kind}/{wid}"])        # once each, however often its token is reported gone
 
     h_ready = bus.subscribe(keys.ready_all(trial_id), on_ready)
-    live = session.liveliness().declare_subscriber(f"{keys.ROOT}/@workers/**", on_alive)
+    live = bus.watch_tokens(f"{keys.ROOT}/@workers/**", on_alive)
     # a worker whose token went just before the watch began is gone too (a liveliness query can
     # come back short when several run at once: asked again before a worker is taken for gone)
     want = {keys.worker_token(k, w) for k, w in workers.values()}
     seen: set[str] = set()
     for _ in range(3):
-        seen |= {str(r.ok.key_expr) for r in session.liveliness().get(f"{keys.ROOT}/@workers/*/*", timeout=5.0) if r.ok}
+        seen |= bus.tokens(f"{keys.ROOT}/@workers/*/*", timeout=5.0)
         if want <= seen:
             break
         time.sleep(0.2)
     gone.extend(role for role, (k, w) in workers.items() if keys.worker_token(k, w) not in seen and role not in gone)
     # the workers hold the trial only while this token lives: if this process dies, they drop it
-    me = session.liveliness().declare_token(keys.orchestrator_token(trial_id))
+    me = bus.declare_token(keys.orchestrator_token(trial_id))
     t0 = time.perf_counter()
     try:
         for role, (kind, wid) in workers.items():
             bus.publish(keys.worker_assign(kind, wid), encode(make("assign", trial=trial_id, role=role,
-                                                                    config=config.to_dict())))
+                                                                    config=config.to_dict(), robot=robot)))
         deadline = time.monotonic() + join_timeout_s
         while len(ready) < len(workers) and not gone and not col.fatal:
             if time.monotonic() > deadline:
@@ -116,7 +145,7 @@ def run_on_workers(session, bus, workers: dict[str, tuple[str, str]], config: Tr
                 return _fail(trial_id, config, col, f"trial did not finish within {limit:.0f} wall seconds", t0,
                              fault=True)
             bus.pump(0.05)
-        # drain what is already queued (the last log records travel just before the summary)
+        # what is already under way (the last log records travel just before the summary)
         while bus.pump(0.02):
             pass
         if gone and col.summary is None:
@@ -133,8 +162,8 @@ def run_on_workers(session, bus, workers: dict[str, tuple[str, str]], config: Tr
         bus.unsubscribe(h_ready)
         for h in col.handles:
             bus.unsubscribe(h)
-        live.undeclare()
-        me.undeclare()
+        bus.unsubscribe(live)
+        bus.unsubscribe(me)
         bus.forget_publishers(keys.trial(trial_id))
 
 
@@ -144,12 +173,12 @@ def _fail(trial_id, config, col, error, t0, fault: bool = False) -> TrialResult:
                         "rejected": col.rejected()}, col.events, col.errors, "zenoh", fault=error if fault else None)
 
 
-def wait_for_workers(session, workers: dict[str, tuple[str, str]], timeout_s: float, cluster=None):
+def wait_for_workers(bus, workers: dict[str, tuple[str, str]], timeout_s: float, cluster=None):
     """Block until every worker's liveliness token is visible."""
     want = {f"{keys.ROOT}/@workers/{k}/{w}" for k, w in workers.values()}
     deadline = time.monotonic() + timeout_s
     while True:
-        seen = {str(r.ok.key_expr) for r in session.liveliness().get(f"{keys.ROOT}/@workers/**", timeout=1.0) if r.ok}
+        seen = bus.tokens(f"{keys.ROOT}/@workers/**", timeout=1.0)
         if want <= seen:
             return
         if cluster is not None and cluster.dead():
@@ -170,8 +199,8 @@ def run_zenoh(config: TrialConfig, trial_id: str | None = None, lease_ms: int = 
     with LocalCluster(lease_ms=lease_ms, cpu=cpu) as cluster:
         with zenoh.open(cluster.session_config(lease_ms)) as session:
             bus = ZenohBus(session)
-            wait_for_workers(session, cluster.workers, 60.0, cluster)
-            return run_on_workers(session, bus, cluster.workers, config, trial_id)
+            wait_for_workers(bus, cluster.workers, 60.0, cluster)
+            return run_on_workers(bus, cluster.workers, config, trial_id)
 
 
 def run_trial(config: TrialConfig, transport: str = "local", trial_id: str | None = None) -> TrialResult:

@@ -20,6 +20,7 @@ from protocol import keys
 from services.arm.johansson_qmdp import select
 from services.arm.qlearning import default_qtable
 from services.arm.smdp import JOHANSSON_START, JohanssonWorld, johansson_stays_put
+from services.runtime.models import check_models
 from services.runtime.service import Service
 
 
@@ -28,6 +29,8 @@ class JohanssonArmService(Service):
         self.side = side
         self.name = f"arm-{side}"
         super().__init__(trial_id, config, bus, robot)
+        if qtable is None:      # the shipped table must be made for this robot description
+            check_models(config, self.robot, ("arm",))
         self.qtable = qtable or default_qtable("johansson")
         self.world = JohanssonWorld(*JOHANSSON_START)
         self.hand_xy: np.ndarray | None = None       # where the hand was last aimed (its own command)

@@ -12,9 +12,9 @@ import traceback
 from typing import Callable
 
 from protocol import keys
-from protocol.codec import DecodeError, decode, encode
+from protocol.codec import DecodeError, encode, receive
 from protocol.config import TrialConfig
-from protocol.messages import InvalidMessage, make, validate
+from protocol.messages import InvalidMessage, make
 from robots.description import Robot, robot_named
 
 Handler = Callable[[dict], None]
@@ -57,12 +57,17 @@ class Service:
     def on_attach(self):
         """Called once the subscriptions exist."""
 
+    def tick(self) -> float | None:
+        """Time-driven work (the driver's timeouts and wall clock); whoever runs the service calls
+        it at the time.perf_counter() it returns. None: no wake-up wanted."""
+        return None
+
     def _dispatcher(self, typ: str, handler: Handler):
         def dispatch(key: str, payload: bytes):
             if self.failed:
                 return
             try:
-                msg = validate(decode(payload), typ)
+                msg = receive(payload, typ)
             except (DecodeError, InvalidMessage) as e:
                 self.reject(f"{key}: {e}")
                 return
