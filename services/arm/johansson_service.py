@@ -21,10 +21,10 @@ from services.arm.johansson_qmdp import select
 from services.arm.qlearning import default_qtable
 from services.arm.smdp import JOHANSSON_START, JohanssonWorld, johansson_stays_put
 from services.runtime.models import check_models
-from services.runtime.service import Service
+from services.arm.service import ArmRole
 
 
-class JohanssonArmService(Service):
+class JohanssonArmService(ArmRole):
     def __init__(self, trial_id, config, bus, robot=None, side: str = "right", qtable=None):
         self.side = side
         self.name = f"arm-{side}"
@@ -36,16 +36,6 @@ class JohanssonArmService(Service):
         self.hand_xy: np.ndarray | None = None       # where the hand was last aimed (its own command)
         self.at: str | None = None                   # the landmark that aim was for
         self.before_move: tuple = (None, None)       # (hand_xy, at) before the move under way
-
-    def inputs(self):
-        return {keys.beliefs(self.trial, keys.arm_tags(self.side)): ("beliefs", self.on_beliefs)}
-
-    def on_beliefs(self, msg):
-        for r in msg["arm_results"]:
-            if r["arm"] == self.side:
-                self.record(r)
-        if self.side in msg["acting"]:
-            self.decide(msg["seq"], msg)
 
     def record(self, r: dict):
         """Proprioception: where the arm is, whether it holds the bar, whether the bar's tip touched."""

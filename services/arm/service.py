@@ -18,7 +18,24 @@ from services.runtime.models import check_models
 from services.runtime.service import Service
 
 
-class ArmService(Service):
+class ArmRole(Service):
+    """What every task's arm does with memory's beliefs: take its own action results
+    (`record`, proprioception) and, when it must act, select (`decide`)."""
+    side: str
+
+    def inputs(self):
+        # only the events this arm must answer: memory publishes them in seq order
+        return {keys.beliefs(self.trial, keys.arm_tags(self.side)): ("beliefs", self.on_beliefs)}
+
+    def on_beliefs(self, msg):
+        for r in msg["arm_results"]:
+            if r["arm"] == self.side:
+                self.record(r)
+        if self.side in msg["acting"]:
+            self.decide(msg["seq"], msg)
+
+
+class ArmService(ArmRole):
     def __init__(self, trial_id, config, bus, robot=None, side: str = "left", qtable=None):
         self.side = side
         self.name = f"arm-{side}"
@@ -32,17 +49,6 @@ class ArmService(Service):
         self.at_object: str | None = None           # the object the hand went to
         self.held: str | None = None
         self.objects_known = False
-
-    def inputs(self):
-        # only the events this arm must answer: memory publishes them in seq order
-        return {keys.beliefs(self.trial, keys.arm_tags(self.side)): ("beliefs", self.on_beliefs)}
-
-    def on_beliefs(self, msg):
-        for r in msg["arm_results"]:
-            if r["arm"] == self.side:
-                self.record(r)
-        if self.side in msg["acting"]:
-            self.decide(msg["seq"], msg)
 
     def record(self, r: dict):
         """Proprioception: the arm's discrete position and whether the magnet holds an object."""
