@@ -15,6 +15,7 @@ Run: .venv/bin/python benchmarks/scale.py [--sweep quick] [--trials 4] [--durati
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 import warnings
@@ -36,6 +37,76 @@ class Rate:
     wall_s: float
     overall_tpm: float          # trials per minute, start-up included
     steady_tpm: float           # trials per minute once every trial slot has stored its first trial
+    cpu_s: float = float("nan")             # CPU of the router, workers and orchestrator over the steady part
+    steady_trials: int = 0
+    steady_s: float = float("nan")
+
+    @property
+    def cores_busy(self) -> float:
+        """Cores the sweep's processes kept busy on average over the steady part."""
+        return self.cpu_s / self.steady_s
+
+    @property
+    def cpu_per_trial(self) -> float:
+        return self.cpu_s / max(1, self.steady_trials)
+
+
+def process_cpu_s(pids) -> float:
+    """User + system CPU seconds of processes `pids` (all their threads, from /proc/<pid>/stat)
+    and of this one's threads; a process that is gone counts nothing."""
+    import resource
+
+    hz = os.sysconf("SC_CLK_TCK")
+    total = 0.0
+    for pid in pids:
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+            total += (int(fields[11]) + int(fields[12])) / hz
+        except (OSError, IndexError, ValueError):
+            continue
+    me = resource.getrusage(resource.RUSAGE_SELF)
+    return total + me.ru_utime + me.ru_stime
+
+
+class CpuSampler:
+    """Samples process_cpu_s(pids) every `every` s from `start()`, so the CPU of any stretch of
+    the sweep (its steady part: the workers' start-up left out) can be read off afterwards."""
+
+    def __init__(self, pids, every: float = 0.1):
+        import threading
+
+        self.pids, self.every = list(pids), every
+        self.samples: list[tuple[float, float]] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def start(self):
+        import time
+
+        self.t0 = time.perf_counter()
+        self._thread.start()
+        return self
+
+    def _run(self):
+        import time
+
+        while True:
+            self.samples.append((time.perf_counter() - self.t0, process_cpu_s(self.pids)))
+            if self._stop.wait(self.every):
+                self.samples.append((time.perf_counter() - self.t0, process_cpu_s(self.pids)))
+                return
+
+    def stop(self):
+        self._stop.set()
+        self._thread.join()
+
+    def at(self, t: float) -> float:
+        """CPU seconds used by `t` (seconds from start), interpolated between samples."""
+        import numpy as np
+
+        ts, cs = zip(*self.samples)
+        return float(np.interp(t, ts, cs))
 
 
 def rate_of(out, concurrency: int) -> Rate:
@@ -55,10 +126,18 @@ def run_local(concurrency: int, sweep) -> Rate:
     from orchestrator.security import client_auth
 
     with tempfile.TemporaryDirectory() as d, LocalCluster(lease_ms=POOL_LEASE_MS, cpu=None, sets=concurrency) as pool:
-        out = run_pool_sweep(sweep, str(Path(d) / "bench.db"), pool.endpoint,
-                             auth=client_auth(pool.secrets, "orchestrator"), concurrency=concurrency,
-                             progress=False, check=pool.supervise)
-    return rate_of(out, concurrency)
+        cpu = CpuSampler(p.pid for p in pool.procs.values()).start()
+        try:
+            out = run_pool_sweep(sweep, str(Path(d) / "bench.db"), pool.endpoint,
+                                 auth=client_auth(pool.secrets, "orchestrator"), concurrency=concurrency,
+                                 progress=False, check=pool.supervise)
+        finally:
+            cpu.stop()
+    rate = rate_of(out, concurrency)
+    k = max(1, min(concurrency, out.ran - 1))
+    t_first, t_last = out.stored_at[k - 1], out.stored_at[-1]      # the steady part, as in rate_of
+    rate.cpu_s, rate.steady_trials, rate.steady_s = cpu.at(t_last) - cpu.at(t_first), out.ran - k, t_last - t_first
+    return rate
 
 
 def measure_local(concurrency: int, sweep=None, trials: int = 4, duration_s: float = 300.0) -> float:
@@ -165,11 +244,23 @@ def main():
     sweep = named(a.sweep, trials=a.trials, duration_s=a.duration)
     n = len(sweep.configs())
     print(f"sweep {a.sweep}: {n} trials of {a.duration:g} s on a local pool (6 worker processes per trial at once)")
-    print(f"{'at once':>7}{'wall s':>9}{'failed':>8}{'retried':>9}{'trials/min':>12}{'steady trials/min':>19}")
+    print(f"{'at once':>7}{'wall s':>9}{'failed':>8}{'retried':>9}{'trials/min':>12}{'steady trials/min':>19}"
+          f"{'cores busy':>12}{'CPU s per trial':>17}")
     rows = {}
     for c in a.concurrency:
         r = rows[c] = run_local(c, sweep)
-        print(f"{c:>7}{r.wall_s:>9.1f}{r.failed:>8}{r.retried:>9}{r.overall_tpm:>12.1f}{r.steady_tpm:>19.1f}", flush=True)
+        print(f"{c:>7}{r.wall_s:>9.1f}{r.failed:>8}{r.retried:>9}{r.overall_tpm:>12.1f}{r.steady_tpm:>19.1f}"
+              f"{r.cores_busy:>12.2f}{r.cpu_per_trial:>17.2f}", flush=True)
+    print("(cores busy and CPU per trial: the router's, the workers' and the orchestrator's CPU over the steady part)")
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    if 1 in rows:
+        print(f"ceiling: one trial at once keeps {rows[1].cores_busy:.2f} of this machine's {cores} cores busy, so "
+              f"trials at once reach at most {cores / rows[1].cores_busy:.2f}x its rate, every core busy all the time")
+        for c in (c for c in rows if c > 1):
+            best = 60 * cores / rows[c].cpu_per_trial
+            print(f"  at {c} at once a trial takes {rows[c].cpu_per_trial:.2f} CPU s: every core busy would give "
+                  f"{best:.1f} trials/min, {best / rows[1].steady_tpm:.2f}x one at once "
+                  f"(measured: {rows[c].steady_tpm / rows[1].steady_tpm:.2f}x, the cores {rows[c].cores_busy / cores:.0%} busy)")
     if 1 in rows and 2 in rows:
         one, two = rows[1], rows[2]
         print(f"scaling 2 vs 1 trial at once: overall {two.overall_tpm / one.overall_tpm:.2f}x, "
