@@ -12,7 +12,8 @@
 #   SWEEP                  paper (default), sensitivity, noise, fov, quick, ablation, or FILE.toml
 #                          (a host file: copied into OUT, which the containers see as /data)
 #   --out DIR              host folder for the store and the report (default ./out)
-#   --trials-at-once N     sets of workers, so trials run at once (default: the host's cores)
+#   --trials-at-once N     sets of workers, so trials run at once (default: two per host core, as
+#                          `gazelab up`: a trial alone leaves its core idle a fifth of the time)
 #   --secrets DIR          the router's secrets (default deploy/secrets; made if missing)
 #   --project NAME         compose project name (default gazelab)
 #   --no-build             use the images as they are (gazelab:latest must exist)
@@ -26,7 +27,7 @@ SWEEP=paper
 OUT=./out
 SECRETS=$HERE/secrets
 PROJECT=gazelab
-SETS=$(nproc 2>/dev/null || echo 2)
+SETS=$((2 * $(nproc 2>/dev/null || echo 1)))
 BUILD=1
 EXTRA=()
 IMAGE=${GAZELAB_IMAGE:-gazelab:latest}

@@ -132,7 +132,9 @@ def build_parser() -> Parser:
     s.add_argument("--duration", type=float, default=argparse.SUPPRESS,
                    help="simulated seconds per trial (default 300, Sec. 1.2; johansson 300)")
     s.add_argument("--workers", type=ranged(int, 1, 256), default=argparse.SUPPRESS,
-                   help="trials run at once (default: one per core; with --router: as many as the pool has workers for)")
+                   help="trials run at once (default: one per core; --transport zenoh: two per core, each trial a set of "
+                        "six workers in the local pool, as memory allows; with --router: as many as the pool has "
+                        "workers for)")
     s.add_argument("--transport", choices=("local", "zenoh"), default="local",
                    help="local: each trial's services in one worker process; zenoh: each service its own process, "
                         "the trials formed from a pool of workers (its own on loopback, or --router's)")
@@ -152,7 +154,8 @@ def build_parser() -> Parser:
     u = sub.add_parser("up", formatter_class=_fmt, help="router, local worker pool and sweeps on this machine",
                        description="The embedded default on one machine: start a Zenoh router on loopback and a "
                                    "pool of worker processes (six per trial at once: sim, perception, memory, two "
-                                   "arms, gaze; --workers sets of them, default one per core), run the sweeps on "
+                                   "arms, gaze; --workers sets of them, default two per core as memory allows: a "
+                                   "trial alone leaves a core idle a fifth of the time), run the sweeps on "
                                    "it one after the other, storing each trial as it ends, and say where the "
                                    "results are. The pool ends with the command. Same as `gazelab sweep NAME "
                                    "--transport zenoh` for each NAME, on one pool.")
@@ -162,7 +165,8 @@ def build_parser() -> Parser:
     u.add_argument("--duration", type=float, default=argparse.SUPPRESS, help="simulated seconds per trial (default 300, Sec. 1.2)")
     u.add_argument("--seed-base", type=SEED, default=argparse.SUPPRESS, help="trial i of every cell has seed SEED_BASE + i (default 1)")
     u.add_argument("--workers", type=ranged(int, 1, 256), default=argparse.SUPPRESS,
-                   help="trials at once: sets of six worker processes in the pool (default: one per core)")
+                   help="trials at once: sets of six worker processes in the pool (default: two per core, at most "
+                        "what half the available memory holds at 450 MB a set)")
     u.add_argument("--db", default="results.db", help="SQLite results store")
     u.add_argument("--resume", action="store_true", help="finish sweeps already in the store")
     u.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -177,12 +177,12 @@ def cmd_sweep(args) -> int:
 
 
 def _local_pool(args, most: int | None = None):
-    """A router and a local pool of workers (one set of six per trial at once), with per-run secrets."""
+    """A router and a local pool of workers (one set of six per trial at once; by default two sets
+    per core: pool.default_sets), with per-run secrets."""
     from orchestrator.cluster import LocalCluster
-    from orchestrator.pool import POOL_LEASE_MS
-    from orchestrator.runner import default_workers
+    from orchestrator.pool import POOL_LEASE_MS, default_sets
 
-    sets = getattr(args, "workers", None) or default_workers()
+    sets = getattr(args, "workers", None) or default_sets()
     if most is not None:
         sets = min(sets, most)             # no more sets than trials
     return _Announced(LocalCluster(lease_ms=POOL_LEASE_MS, cpu=None, sets=sets), sets)

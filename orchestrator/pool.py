@@ -35,6 +35,40 @@ from orchestrator.services import KIND_OF_ROLE, KINDS, ROLES
 
 NEEDED = {k: sum(1 for r in ROLES if KIND_OF_ROLE[r] == k) for k in KINDS}   # workers of each kind per trial
 POOL_LEASE_MS = 1000          # the orchestrator's and the local pool's lease: a frozen worker is seen within ~1 s
+# A trial is one chain of messages: alone it keeps about 1.05 cores busy, and one trial per core
+# leaves a fifth of the cores idle while a woken worker waits behind another core's thread
+# (benchmarks/wake.py). Two per core fill them: 1.85x the rate of one trial at 4 at once on 2
+# cores against 1.44x at 2 (benchmarks/scale.py, docs/results.md).
+TRIALS_PER_CORE = 2
+SET_MEMORY_MB = 450           # resident memory of one set of six workers (measured: ~430 MB RSS, ~190 MB PSS)
+
+
+def default_sets(cores: int | None = None, available_mb: float | None = None) -> int:
+    """Sets of six workers (trials at once) of a local pool: TRIALS_PER_CORE per core this
+    process may use, but no more than half the available memory holds (SET_MEMORY_MB each), and
+    at least one."""
+    import os
+
+    if cores is None:
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    if available_mb is None:
+        available_mb = _available_mb()
+    sets = TRIALS_PER_CORE * cores
+    if available_mb is not None:
+        sets = min(sets, int(available_mb / 2 // SET_MEMORY_MB))
+    return max(1, sets)
+
+
+def _available_mb() -> float | None:
+    """MemAvailable of /proc/meminfo in MB, or None where there is none (not Linux)."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) / 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
 CONNECT_TIMEOUT_MS = 10_000  # how long the sweep waits for its router at the start
 ROUTER_POLL_S = 0.05          # how often the orchestrator looks whether it is connected to its router
 

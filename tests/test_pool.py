@@ -14,7 +14,7 @@ import time
 import pytest
 
 from orchestrator.cluster import free_port
-from orchestrator.pool import NEEDED, Pool, Retries
+from orchestrator.pool import NEEDED, SET_MEMORY_MB, TRIALS_PER_CORE, Pool, Retries, default_sets
 from orchestrator.services import ROLES
 
 
@@ -77,6 +77,20 @@ def test_a_worker_whose_token_went_is_not_used_until_it_declares_it_again():
     assert pool.form("t3") is not None and pool.busy[lost] == "t3"
     pool.joined(*lost)                               # a repeated declaration while busy keeps it busy
     assert lost[1] not in pool.idle["memory"]
+
+
+def test_a_local_pool_has_two_sets_per_core_as_memory_allows(monkeypatch):
+    import orchestrator.pool as pool
+
+    assert TRIALS_PER_CORE == 2
+    assert default_sets(cores=2, available_mb=20_000) == 4
+    monkeypatch.setattr(pool, "_available_mb", lambda: None)          # no /proc/meminfo: the cores only
+    assert default_sets(cores=16) == 32
+    monkeypatch.undo()
+    # half the available memory at SET_MEMORY_MB a set bounds it, and there is always one set
+    assert default_sets(cores=16, available_mb=4 * SET_MEMORY_MB) == 2
+    assert default_sets(cores=8, available_mb=100) == 1
+    assert default_sets() >= 1
 
 
 def test_retries_count_faults_only_and_not_those_lost_to_a_router_outage():
