@@ -1,6 +1,8 @@
 """Scale of a sweep on a worker pool: trials per minute with 1, 2 and 4 trials at once in a local
 pool (`gazelab up`'s: a loopback router and six `gazelab serve` processes per trial at once, not
-pinned), and the ratio of 2 to 1 (issue 10 target: >= 1.8x). The same sweep in containers, and
+pinned), and the ratio of 2 to 1 (issue 10 target: >= 1.8x), with the cores the pool's processes
+kept busy and their CPU per trial, and the ceiling that sets: one trial alone keeping C of the N
+cores busy, trials at once reach at most N / C times its rate. The same sweep in containers, and
 its ratio to the local pool (target >= 0.8x), is `run_containers` (deploy/compose.yaml: the
 same sweep, N replicas of each worker kind and 2N arms, each in its own container).
 
@@ -261,6 +263,11 @@ def main():
             print(f"  at {c} at once a trial takes {rows[c].cpu_per_trial:.2f} CPU s: every core busy would give "
                   f"{best:.1f} trials/min, {best / rows[1].steady_tpm:.2f}x one at once "
                   f"(measured: {rows[c].steady_tpm / rows[1].steady_tpm:.2f}x, the cores {rows[c].cores_busy / cores:.0%} busy)")
+    from orchestrator.pool import default_sets
+    pool = default_sets()
+    if 1 in rows and pool in rows and pool != 2:
+        print(f"the default local pool (`gazelab up`: {pool} trials at once here, two per core): "
+              f"steady {rows[pool].steady_tpm / rows[1].steady_tpm:.2f}x one trial at once")
     if 1 in rows and 2 in rows:
         one, two = rows[1], rows[2]
         print(f"scaling 2 vs 1 trial at once: overall {two.overall_tpm / one.overall_tpm:.2f}x, "
