@@ -12,7 +12,7 @@ the whole run (from when the pool's router listens: most of the workers' start-u
 once has stored its first to the last trial (start-up excluded: what a long sweep sees). The
 machine is shared: other processes on its cores slow the runs with more trials at once most.
 Run: .venv/bin/python benchmarks/scale.py [--sweep quick] [--trials 4] [--duration 300] [--concurrency 1 2 4]
-     [--no-containers]
+     [--rounds 1] [--no-containers]
 """
 from __future__ import annotations
 
@@ -240,19 +240,33 @@ def main():
     ap.add_argument("--trials", type=int, default=4, help="trials per cell")
     ap.add_argument("--duration", type=float, default=300.0, help="simulated seconds per trial")
     ap.add_argument("--concurrency", type=int, nargs="+", default=[1, 2, 4], help="trials at once to measure")
+    ap.add_argument("--rounds", type=int, default=1, help="times to run every concurrency, in turn (the ratios "
+                    "to one trial at once are then the median of the rounds' ratios: this host's speed drifts)")
     ap.add_argument("--no-containers", action="store_true", help="the local pool only (containers need a Docker "
                     "engine, compose and the image gazelab:latest: deploy/build.sh)")
     a = ap.parse_args()
+    if a.rounds < 1 or a.trials < 1 or min(a.concurrency) < 1:
+        ap.error("--rounds, --trials and --concurrency must be >= 1")
     sweep = named(a.sweep, trials=a.trials, duration_s=a.duration)
     n = len(sweep.configs())
-    print(f"sweep {a.sweep}: {n} trials of {a.duration:g} s on a local pool (6 worker processes per trial at once)")
+    why = "--no-containers" if a.no_containers else docker_missing()
+    print(f"sweep {a.sweep}: {n} trials of {a.duration:g} s on a local pool (6 worker processes per trial at once)"
+          + ("" if why else ", then the same in containers, each concurrency's two runs back to back "
+             "(this host's speed drifts by a quarter within minutes)"))
     print(f"{'at once':>7}{'wall s':>9}{'failed':>8}{'retried':>9}{'trials/min':>12}{'steady trials/min':>19}"
           f"{'cores busy':>12}{'CPU s per trial':>17}")
-    rows = {}
-    for c in a.concurrency:
-        r = rows[c] = run_local(c, sweep)
-        print(f"{c:>7}{r.wall_s:>9.1f}{r.failed:>8}{r.retried:>9}{r.overall_tpm:>12.1f}{r.steady_tpm:>19.1f}"
-              f"{r.cores_busy:>12.2f}{r.cpu_per_trial:>17.2f}", flush=True)
+    rows, boxed, rounds = {}, {}, []
+    for i in range(a.rounds):
+        this = {}
+        for c in a.concurrency:
+            r = this[c] = run_local(c, sweep)
+            rows.setdefault(c, r)                   # the first round's rows for the ceiling and containers
+            print(f"{c:>7}{r.wall_s:>9.1f}{r.failed:>8}{r.retried:>9}{r.overall_tpm:>12.1f}{r.steady_tpm:>19.1f}"
+                  f"{r.cores_busy:>12.2f}{r.cpu_per_trial:>17.2f}" + (f"   round {i + 1}" if a.rounds > 1 else ""),
+                  flush=True)
+            if not why and i == 0:
+                boxed[c] = run_containers(c, sweep)
+        rounds.append(this)
     print("(cores busy and CPU per trial: the router's, the workers' and the orchestrator's CPU over the steady part)")
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     if 1 in rows:
@@ -268,21 +282,27 @@ def main():
     if 1 in rows and pool in rows and pool != 2:
         print(f"the default local pool (`gazelab up`: {pool} trials at once here, two per core): "
               f"steady {rows[pool].steady_tpm / rows[1].steady_tpm:.2f}x one trial at once")
+    if 1 in rows and len(rounds) > 1:
+        import statistics
+
+        for c in (c for c in rows if c > 1):
+            ratios = [r[c].steady_tpm / r[1].steady_tpm for r in rounds]
+            print(f"{c} vs 1 at once over {len(rounds)} rounds: steady median {statistics.median(ratios):.2f}x "
+                  f"(rounds: {', '.join(f'{x:.2f}' for x in ratios)})")
     if 1 in rows and 2 in rows:
         one, two = rows[1], rows[2]
         print(f"scaling 2 vs 1 trial at once: overall {two.overall_tpm / one.overall_tpm:.2f}x, "
-              f"steady {two.steady_tpm / one.steady_tpm:.2f}x (target >= 1.8x)")
-    why = "--no-containers" if a.no_containers else docker_missing()
+              f"steady {two.steady_tpm / one.steady_tpm:.2f}x (target >= 1.8x)" + (" (first round)" if len(rounds) > 1 else ""))
     if why:
         print(f"containers: not measured ({why})")
         return
-    print(f"the same sweep in containers (deploy/compose.yaml: N replicas of each worker kind, 2N of arm)")
+    print("the same sweep in containers (deploy/compose.yaml: N replicas of each worker kind, 2N of arm), each run "
+          "right after the local one of its row")
     print(f"{'at once':>7}{'wall s':>9}{'failed':>8}{'retried':>9}{'trials/min':>12}{'steady trials/min':>19}"
           f"{'vs local':>10}")
-    for c in a.concurrency:
-        r = run_containers(c, sweep)
+    for c, r in boxed.items():
         print(f"{c:>7}{r.wall_s:>9.1f}{r.failed:>8}{r.retried:>9}{r.overall_tpm:>12.1f}{r.steady_tpm:>19.1f}"
-              f"{r.steady_tpm / rows[c].steady_tpm:>9.2f}x", flush=True)
+              f"{r.steady_tpm / rows[c].steady_tpm:>9.2f}x")
     print("containers vs local processes: the steady rates' ratio, per row (target >= 0.8x)")
 
 

@@ -37,8 +37,8 @@ NEEDED = {k: sum(1 for r in ROLES if KIND_OF_ROLE[r] == k) for k in KINDS}   # w
 POOL_LEASE_MS = 1000          # the orchestrator's and the local pool's lease: a frozen worker is seen within ~1 s
 # A trial is one chain of messages: alone it keeps about 1.05 cores busy, and one trial per core
 # leaves a fifth of the cores idle while a woken worker waits behind another core's thread
-# (benchmarks/wake.py). Two per core fill them: 1.85x the rate of one trial at 4 at once on 2
-# cores against 1.44x at 2 (benchmarks/scale.py, docs/results.md).
+# (benchmarks/wake.py). Two per core nearly fill them: on 2 cores, 4 at once reach 1.78x the rate
+# of one trial, 2 at once 1.49x (medians of 3 rounds; benchmarks/scale.py, docs/results.md).
 TRIALS_PER_CORE = 2
 SET_MEMORY_MB = 450           # resident memory of one set of six workers (measured: ~430 MB RSS, ~190 MB PSS)
 
