@@ -18,8 +18,11 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import sys
 import tempfile
+import threading
+import time
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -56,8 +59,6 @@ class Rate:
 def process_cpu_s(pids) -> float:
     """User + system CPU seconds of processes `pids` (all their threads, from /proc/<pid>/stat)
     and of this one's threads; a process that is gone counts nothing."""
-    import resource
-
     hz = os.sysconf("SC_CLK_TCK")
     total = 0.0
     for pid in pids:
@@ -76,23 +77,17 @@ class CpuSampler:
     the sweep (its steady part: the workers' start-up left out) can be read off afterwards."""
 
     def __init__(self, pids, every: float = 0.1):
-        import threading
-
         self.pids, self.every = list(pids), every
         self.samples: list[tuple[float, float]] = []
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
     def start(self):
-        import time
-
         self.t0 = time.perf_counter()
         self._thread.start()
         return self
 
     def _run(self):
-        import time
-
         while True:
             self.samples.append((time.perf_counter() - self.t0, process_cpu_s(self.pids)))
             if self._stop.wait(self.every):
@@ -155,11 +150,9 @@ def run_containers(concurrency: int, sweep, image: str = "gazelab:latest") -> Ra
     (2x of arm) and the orchestrator, each in its own container (the image must exist:
     deploy/build.sh). Timed from `compose up` to the orchestrator's exit, so `overall` holds the
     containers' start-up; the stored times come from polling the store on the host (0.1 s)."""
-    import os
     import shutil
     import sqlite3
     import subprocess
-    import time
     import uuid
     from types import SimpleNamespace
 
@@ -268,7 +261,9 @@ def main():
                 boxed[c] = run_containers(c, sweep)
         rounds.append(this)
     print("(cores busy and CPU per trial: the router's, the workers' and the orchestrator's CPU over the steady part)")
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    from orchestrator.runner import default_workers
+
+    cores = default_workers()               # the cores this process may use
     if 1 in rows:
         print(f"ceiling: one trial at once keeps {rows[1].cores_busy:.2f} of this machine's {cores} cores busy, so "
               f"trials at once reach at most {cores / rows[1].cores_busy:.2f}x its rate, every core busy all the time")

@@ -47,10 +47,10 @@ def default_sets(cores: int | None = None, available_mb: float | None = None) ->
     """Sets of six workers (trials at once) of a local pool: TRIALS_PER_CORE per core this
     process may use, but no more than half the available memory holds (SET_MEMORY_MB each), and
     at least one."""
-    import os
+    from orchestrator.runner import default_workers
 
     if cores is None:
-        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        cores = default_workers()           # the cores this process may use
     if available_mb is None:
         available_mb = _available_mb()
     sets = TRIALS_PER_CORE * cores

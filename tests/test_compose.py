@@ -22,6 +22,7 @@ from pathlib import Path
 import pytest
 
 from test_docker import IMAGE, REPO, image  # noqa: F401 - the fixture that builds the images
+from tests.helpers import comparable
 
 COMPOSE_FILE = REPO / "deploy" / "compose.yaml"
 SWEEP_SH = REPO / "deploy" / "sweep.sh"
@@ -35,7 +36,6 @@ duration_s = {DURATION_S}
 seed_base = 11
 """
 SWEEP_TIMEOUT_S = 420
-STRIP = ("trial_id", "wall_s", "rejected")
 
 DOCKER = [pytest.mark.docker, pytest.mark.timeout(1800 + SWEEP_TIMEOUT_S)]
 
@@ -123,15 +123,6 @@ def stored(db: Path) -> int:
             return c.execute("SELECT count(*) FROM trials").fetchone()[0]
     except sqlite3.OperationalError:          # not made yet, or locked for a moment
         return 0
-
-
-def comparable(summary: dict, events: list[dict]):
-    s = {k: v for k, v in summary.items() if k not in STRIP}
-    ev = [dict(e) for e in events]
-    for e in ev:
-        if e["kind"] == "end":
-            e["data"] = {k: v for k, v in e["data"].items() if k not in STRIP}
-    return s, ev
 
 
 @docker_test

@@ -17,6 +17,7 @@ from orchestrator.johansson import levenshtein, merge_repeats
 from orchestrator.store import open_store, store_trial
 from orchestrator.sweep import JOHANSSON_DURATION_S, named
 from protocol.config import TASKS, TrialConfig
+from tests.helpers import verdicts
 
 PHASES = {"reach": [1.0, 10.0], "load_lift": [10.0, 15.0], "target_switch": [15.0, 25.0],
           "replace_unload": [25.0, 35.0], "reset": [35.0, 40.0]}
@@ -140,12 +141,7 @@ def johansson_store(path, ru_like_baseline=False, trials=8, failed=True):
 
 
 def _verdicts(md: str) -> dict:
-    out = {}
-    for line in md.splitlines():
-        cells = [c.strip() for c in line.strip("|").split(" | ")]
-        if len(cells) == 6 and re.fullmatch(r"5\.[23]", cells[0]):
-            out[cells[1]] = cells[3]
-    return out
+    return verdicts(md, r"5\.[23]")
 
 
 ORDERING = "RUG and RU produce the same relative ordering of gaze and actions as the human data"

@@ -8,9 +8,9 @@ from protocol.config import ConfigError, TrialConfig
 from robots.description import robot_named
 from robots.interface import SimulatedRobot, missing_methods
 from robots.kinematic.world import KinematicWorld
+from tests.helpers import comparable_result
 
 ROBOT = robot_named()
-STRIP = ("trial_id", "wall_s", "rejected")
 
 
 def world(seed=1, threshold=0.01, reach="physics"):
@@ -111,15 +111,6 @@ def test_what_the_kinematic_driver_cannot_do_fails_the_trial_with_the_reason(set
     assert res.summary["status"] == "failed" and why in res.summary["error"], res.summary
 
 
-def comparable(res):
-    s = {k: v for k, v in res.summary.items() if k not in STRIP}
-    ev = [dict(e) for e in res.events]
-    for e in ev:
-        if e["kind"] == "end":
-            e["data"] = {k: v for k, v in e["data"].items() if k not in STRIP}
-    return s, ev
-
-
 @pytest.mark.parametrize("driver", ["kinematic", "sapien"])
 def test_a_full_trial_runs_against_each_driver(driver):
     """The unchanged services (a gaze model, both arms, memory, perception) against each driver."""
@@ -138,14 +129,14 @@ def test_a_full_trial_runs_against_each_driver(driver):
 def test_the_kinematic_driver_is_deterministic():
     a, b = (run_local(TrialConfig(strategy="random", seed=4, duration_s=60, driver="kinematic")) for _ in range(2))
     c = run_local(TrialConfig(strategy="random", seed=5, duration_s=60, driver="kinematic"))
-    assert comparable(a) == comparable(b)
-    assert comparable(a)[1] != comparable(c)[1]
+    assert comparable_result(a) == comparable_result(b)
+    assert comparable_result(a)[1] != comparable_result(c)[1]
 
 
 @pytest.mark.slow
 def test_a_kinematic_trial_over_zenoh_is_the_local_one():
     cfg = TrialConfig(strategy="unc", seed=3, duration_s=60, driver="kinematic")
-    assert comparable(run_zenoh(cfg)) == comparable(run_local(cfg))
+    assert comparable_result(run_zenoh(cfg)) == comparable_result(run_local(cfg))
 
 
 def test_it_decides_reaches_grasps_and_placements_as_the_sapien_world_does():

@@ -11,6 +11,7 @@ import pytest
 from orchestrator.cli import main
 from orchestrator.store import open_store, store_trial
 from protocol.config import TrialConfig
+from tests.helpers import verdicts
 
 OFFSETS = (-1, 0, 0, 0, 1)
 SENS = {"rug": [8, 8, 8, 8, 6, 6], "unc": [2, 3, 3, 4, 9, 9], "ru": [4, 1, 3, 3, 6, 6],
@@ -54,12 +55,7 @@ def constructed_store(path):
 
 
 def _claims(md: str) -> dict:
-    out = {}
-    for line in md.splitlines():
-        cells = [c.strip() for c in line.strip("|").split(" | ")]
-        if len(cells) == 6 and re.fullmatch(r"4\.\d\.1", cells[0]):
-            out[cells[1]] = cells[3]
-    return out
+    return verdicts(md, r"4\.\d\.1")
 
 
 def test_report_of_a_constructed_store_gives_the_known_verdicts(tmp_path, capsys):

@@ -15,17 +15,7 @@ import pytest
 
 from orchestrator.security import SecurityError, acl, client_auth, make_secrets, router_auth
 from protocol.config import TrialConfig
-
-STRIP = ("trial_id", "wall_s", "rejected")
-
-
-def comparable(summary, events):
-    s = {k: v for k, v in summary.items() if k not in STRIP}
-    ev = [dict(e) for e in events]
-    for e in ev:
-        if e["kind"] == "end":
-            e["data"] = {k: v for k, v in e["data"].items() if k not in STRIP}
-    return s, ev
+from tests.helpers import comparable
 
 
 def test_secrets_are_made_owner_only_and_refused_when_others_may_read_them(tmp_path):

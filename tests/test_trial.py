@@ -14,17 +14,7 @@ from protocol import keys
 from protocol.config import TrialConfig
 from protocol.messages import SCHEMA_VERSION
 from orchestrator.trial import run_local, run_zenoh
-
-STRIP = ("trial_id", "wall_s", "rejected")   # rejected: counted, not part of the trial
-
-
-def comparable(res):
-    s = {k: v for k, v in res.summary.items() if k not in STRIP}
-    ev = [{k: v for k, v in e.items()} for e in res.events]
-    for e in ev:
-        if e["kind"] == "end":
-            e["data"] = {k: v for k, v in e["data"].items() if k not in STRIP}
-    return s, ev
+from tests.helpers import comparable_result
 
 
 @pytest.fixture(scope="module")
@@ -37,8 +27,8 @@ def test_same_seed_same_trial_different_seed_different_trial():
     b = run_local(TrialConfig(strategy="random", seed=4, duration_s=90))
     c = run_local(TrialConfig(strategy="random", seed=5, duration_s=90))
     assert a.summary["status"] == "completed", a.summary
-    assert comparable(a) == comparable(b)
-    assert comparable(a)[1] != comparable(c)[1]
+    assert comparable_result(a) == comparable_result(b)
+    assert comparable_result(a)[1] != comparable_result(c)[1]
 
 
 def test_roundrobin_300s_places_objects(rr300):
@@ -194,7 +184,7 @@ def test_zenoh_processes_give_the_same_trial_as_one_process(strategy, extra):
     a = run_local(cfg)
     b = run_zenoh(cfg)
     assert b.transport == "zenoh" and b.summary["status"] == "completed", b.summary
-    assert comparable(a) == comparable(b)
+    assert comparable_result(a) == comparable_result(b)
 
 
 @pytest.mark.slow
@@ -297,7 +287,7 @@ def test_stepping_physics_ahead_while_the_gaze_answers_changes_nothing(monkeypat
     ahead = run_local(cfg)
     monkeypatch.setattr(SimService, "prestep", lambda self: None)
     plain = run_local(cfg)
-    assert comparable(ahead) == comparable(plain)
+    assert comparable_result(ahead) == comparable_result(plain)
 
 
 def test_memory_reports_a_repeated_event_and_goes_on(monkeypatch):
@@ -318,4 +308,4 @@ def test_memory_reports_a_repeated_event_and_goes_on(monkeypatch):
     res = run_local(cfg)
     assert res.summary["status"] == "completed", res.summary
     assert sum("came twice" in e["error"] for e in res.errors if e["service"] == "memory") == 2
-    assert comparable(res) == comparable(clean)           # the repeat changed nothing
+    assert comparable_result(res) == comparable_result(clean)           # the repeat changed nothing

@@ -16,17 +16,7 @@ from protocol.messages import make
 from services.runtime import bus as busmod
 from services.runtime.bus import LocalBus
 from services.runtime.service import SeqBuffer
-
-STRIP = ("trial_id", "wall_s", "rejected")
-
-
-def comparable(res):
-    s = {k: v for k, v in res.summary.items() if k not in STRIP}
-    ev = [dict(e) for e in res.events]
-    for e in ev:
-        if e["kind"] == "end":
-            e["data"] = {k: v for k, v in e["data"].items() if k not in STRIP}
-    return s, ev
+from tests.helpers import comparable_result
 
 
 CFG = TrialConfig(strategy="roundrobin", seed=2, duration_s=60, arm_decisions="on_action_end")   # arm events
@@ -64,7 +54,7 @@ def test_an_event_at_seq_plus_3_is_rejected_and_the_real_one_applied(monkeypatch
     inject(monkeypatch, "/sim/event/arm", lambda m: [{**m, "seq": m["seq"] + 3}])
     res = run_local(CFG)
     assert res.summary["status"] == "completed", res.summary["error"]
-    assert comparable(res) == comparable(clean)
+    assert comparable_result(res) == comparable_result(clean)
     errs = memory_errors(res)
     assert len(errs) == 1 and "outside the window" in errs[0], errs
     assert res.summary["rejected"] == {"memory": 1}
@@ -76,7 +66,7 @@ def test_seventy_far_future_events_displace_nothing(monkeypatch, clean):
     inject(monkeypatch, "/sim/event/arm", lambda m: [{**m, "seq": m["seq"] + 1000 + i} for i in range(70)])
     res = run_local(CFG)
     assert res.summary["status"] == "completed", res.summary["error"]
-    assert comparable(res) == comparable(clean)
+    assert comparable_result(res) == comparable_result(clean)
     assert len(memory_errors(res)) == 70 and res.summary["rejected"]["memory"] == 70
 
 
@@ -84,7 +74,7 @@ def test_seventy_far_future_beliefs_leave_the_gaze_as_it_was(monkeypatch, clean)
     inject(monkeypatch, "/memory/beliefs/frame", lambda m: [{**m, "seq": m["seq"] + 500 + i} for i in range(70)])
     res = run_local(CFG)
     assert res.summary["status"] == "completed", res.summary["error"]
-    assert comparable(res) == comparable(clean)
+    assert comparable_result(res) == comparable_result(clean)
     assert res.summary["rejected"]["gaze"] == 70
 
 

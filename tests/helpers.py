@@ -1,0 +1,30 @@
+"""What several test modules share: a trial with what differs between two runs of it left out
+(its id, wall time, the count of rejected messages), and the verdicts of a report's claims."""
+import re
+
+STRIP = ("trial_id", "wall_s", "rejected")   # rejected: counted, not part of the trial
+
+
+def comparable(summary: dict, events: list[dict]):
+    """(summary, events) without STRIP, also in the end event's data."""
+    s = {k: v for k, v in summary.items() if k not in STRIP}
+    ev = [dict(e) for e in events]
+    for e in ev:
+        if e["kind"] == "end":
+            e["data"] = {k: v for k, v in e["data"].items() if k not in STRIP}
+    return s, ev
+
+
+def comparable_result(res):
+    """comparable() of a trial result (run_local / run_zenoh)."""
+    return comparable(res.summary, res.events)
+
+
+def verdicts(md: str, section: str) -> dict:
+    """claim -> verdict of the report's claims table rows whose section matches regex `section`."""
+    out = {}
+    for line in md.splitlines():
+        cells = [c.strip() for c in line.strip("|").split(" | ")]
+        if len(cells) == 6 and re.fullmatch(section, cells[0]):
+            out[cells[1]] = cells[3]
+    return out
