@@ -11,8 +11,7 @@ import warnings
 warnings.filterwarnings("ignore", message=".*libvulkan.*")
 
 
-class UsageError(Exception):
-    """Bad input from the user: printed as one line, exit status 2."""
+from protocol.errors import GazelabError, UsageError   # noqa: F401 - UsageError: the verbs raise it
 
 
 class Terminated(Exception):
@@ -306,9 +305,9 @@ def main(argv=None) -> int:
         rc = _run(args)
         sys.stdout.flush()           # a closed pipe shows here, inside the handlers below
         return rc
-    except UsageError as e:
+    except UsageError as e:             # argparse's own, and the checks made while parsing
         print(str(e), file=sys.stderr)
-        return 2
+        return e.exit_code
     except KeyboardInterrupt:
         print("gazelab: interrupted", file=sys.stderr)
         return 130
@@ -338,11 +337,14 @@ def pin_cpu(cpu: int):
         pass
 
 
-def _run(args) -> int:
-    from protocol.config import ConfigError
-    from orchestrator.security import SecurityError
-    from orchestrator.store import StoreError
+def _is_zenoh_error(e: BaseException) -> bool:
+    """Whether `e` is Zenoh's own error (zenoh.ZError: a bad or busy endpoint). Zenoh is imported
+    only by the verbs that open a session, and an error of its can only come from one of those."""
+    zenoh = sys.modules.get("zenoh")
+    return zenoh is not None and isinstance(e, zenoh.ZError)
 
+
+def _run(args) -> int:
     if args.verb in ("trial", "sweep", "up"):
         # SIGTERM and SIGHUP unwind like SIGINT: a trial's router and workers are ended on the way
         # out (serve and router set their own handlers: they stop their loop, close the session)
@@ -356,7 +358,7 @@ def _run(args) -> int:
             from orchestrator.commands import cmd_sweep
             return cmd_sweep(args)
         if args.verb == "protocol":
-            from protocol.document import cmd_protocol
+            from orchestrator.protocol_cmd import cmd_protocol
             if args.action == "tables" and args.messages:
                 raise UsageError("tables takes no MESSAGE (see gazelab protocol --help)")
             if args.action == "schema" and (args.write or args.check or args.file):
@@ -392,11 +394,11 @@ def _run(args) -> int:
         if args.verb == "results":
             from orchestrator.commands import cmd_results
             return cmd_results(args)
-    except (ConfigError, StoreError, UsageError, SecurityError) as e:
+    except GazelabError as e:
         print(f"gazelab {args.verb}: {e}", file=sys.stderr)
-        return 2
+        return e.exit_code
     except Exception as e:     # noqa: BLE001 - only Zenoh's own errors (a bad or busy endpoint) are the user's
-        if type(e).__name__ != "ZError":
+        if not _is_zenoh_error(e):
             raise
         where = (f"--listen {args.listen}" if args.verb == "router" else f"--router {args.router}"
                  if getattr(args, "router", None) else f"--connect {getattr(args, 'connect', '')}")

@@ -28,13 +28,14 @@ from dataclasses import dataclass
 from orchestrator.store import config_hash, open_store, store_trial
 from orchestrator.sweep import Sweep, value_label
 from protocol.config import ConfigError, TrialConfig
+from protocol.errors import GazelabError
 
 
 class SweepExists(ConfigError):
     """The sweep's name already has trials in the store and --resume was not given."""
 
 
-class SweepBroken(RuntimeError):
+class SweepBroken(GazelabError, RuntimeError):
     """Worker processes kept dying: the sweep stops, keeping what is stored."""
 
 

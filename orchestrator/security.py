@@ -21,6 +21,7 @@ import stat
 from pathlib import Path
 
 from protocol import keys
+from protocol.errors import GazelabError
 
 USERS = ("orchestrator", "sim", "perception", "memory", "arm", "gaze")
 DICTIONARY = "users.txt"
@@ -30,8 +31,9 @@ TOKEN = "gazelab/@workers/{kind}/*"
 RESULTS = keys.results_all()
 
 
-class SecurityError(RuntimeError):
+class SecurityError(GazelabError, RuntimeError):
     """Secrets that cannot be made or trusted; the message says which file and why."""
+    exit_code = 2
 
 
 def _private(path: Path, mode: int):

@@ -16,6 +16,8 @@ import sqlite3
 import time
 from pathlib import Path
 
+from protocol.errors import GazelabError
+
 SCHEMA_VERSION = 3          # PRAGMA user_version; 0 with a trials table = a store from before versions
 
 SCHEMA = """
@@ -94,8 +96,9 @@ _BASE_COLUMNS = {"trial_id", "sweep", "task", "strategy", "threshold_cm", "noise
                  "status", "config", "summary"}
 
 
-class StoreError(RuntimeError):
+class StoreError(GazelabError, RuntimeError):
     """The results store cannot be opened or written; the message says where and why."""
+    exit_code = 2
 
 
 TRIAL_COLUMNS = ("trial_id", "sweep", "task", "strategy", "threshold_cm", "noise", "fov_h", "fov_v", "seed",

@@ -40,7 +40,7 @@ def models_error(config: TrialConfig) -> str | None:
     """Why this trial cannot start: a learnt model made for another robot description (the
     message names the file and the command that relearns it), or None."""
     from robots.description import ModelMismatch, robot_named
-    from services.runtime.models import check_models
+    from services.models import check_models
     try:
         check_models(config, robot_named(config.robot))
     except ModelMismatch as e:

@@ -26,6 +26,7 @@ from protocol.messages import InvalidMessage, make, validate
 from services.runtime.bus import WORKER_RUNTIME, ZenohBus, zenoh_config
 from orchestrator.services import KIND_OF_ROLE, build
 from robots.description import DescriptionError, receive_description
+from protocol.errors import GazelabError
 
 
 BUSY_GRACE_S = 3.0      # how long an assignment that finds the worker busy waits for it to free up
@@ -41,7 +42,7 @@ def runtime_default():
     os.environ.setdefault("ZENOH_RUNTIME", WORKER_RUNTIME)
 
 
-class AssignmentError(ValueError):
+class AssignmentError(GazelabError, ValueError):
     """An assignment this worker refuses; str() is the reason it reports."""
 
 

@@ -24,12 +24,13 @@ import numpy as np
 
 from protocol import schema
 from protocol.messages import SCHEMA_VERSION, InvalidMessage, show
+from protocol.errors import GazelabError
 
 NDARRAY_EXT = 1
 _ALLOWED = {s: np.dtype(s) for s in ("<f8", "<f4", "<i8", "<i4", "<u8", "<u4", "|u1", "|i1", "|b1", "<i2", "<u2")}
 
 
-class DecodeError(ValueError):
+class DecodeError(GazelabError, ValueError):
     """Bytes that are not a gazelab payload."""
 
 

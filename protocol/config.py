@@ -11,6 +11,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from protocol.errors import GazelabError
+
 TASKS = ("pickplace", "johansson")     # Sec. 1.2 / 4 (two arms, objects appear) and Sec. 5 (one arm, the bar)
 STRATEGIES = ("unc", "ru", "rug", "random", "roundrobin", "oracle")
 # "oracle" is not in the paper: an upper bound in which memory holds the true positions (Dirac
@@ -37,8 +39,9 @@ FRAMES = ("detections", "images")
 FOV_CHOICES_HINT = "e.g. 60x40, 50x35, 40x30, 35x25, 25x20"
 
 
-class ConfigError(ValueError):
+class ConfigError(GazelabError, ValueError):
     """A trial configuration that cannot run; the message is one line for the user."""
+    exit_code = 2
 
 
 SEED_END = 2 ** 63                 # seeds in [0, 2^63): SQLite's INTEGER and numpy's SeedSequence

@@ -12,6 +12,8 @@ from __future__ import annotations
 import reprlib
 from typing import Any
 
+from protocol.errors import GazelabError
+
 from protocol.schema import (  # noqa: F401 - the names the services spell
     ACTIONS,
     ARM_POSITIONS,
@@ -31,7 +33,7 @@ from protocol.schema import (  # noqa: F401 - the names the services spell
 SCHEMAS = MESSAGES
 
 
-class InvalidMessage(ValueError):
+class InvalidMessage(GazelabError, ValueError):
     """A payload that does not match its schema; str() says which field and why."""
 
 

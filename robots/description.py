@@ -14,14 +14,17 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from protocol.errors import GazelabError
+
 DEFAULT_ROBOT = Path(__file__).with_name("gazebot.toml")
 ROBOTS_DIR = DEFAULT_ROBOT.parent
 
 ACTIONS = ("moveToObject", "moveToTable", "moveToContainer", "graspObject", "releaseObject", "noAction")
 
 
-class DescriptionError(ValueError):
+class DescriptionError(GazelabError, ValueError):
     """A robot description that cannot be used; the message says which field and why."""
+    exit_code = 2
 
 
 class ModelMismatch(DescriptionError):

@@ -15,12 +15,15 @@ from __future__ import annotations
 import functools
 from importlib.metadata import entry_points
 
+from protocol.errors import GazelabError
+
 GROUP = "gazelab.drivers"
 DEFAULT_DRIVER = "sapien"
 
 
-class UnknownDriver(LookupError):
+class UnknownDriver(GazelabError, LookupError):
     """A driver name no installed package registers; the message lists the ones there are."""
+    exit_code = 2
 
 
 @functools.lru_cache(maxsize=1)

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from robots.description import load_robot
-from robots.sapien_sim.minjerk import MinJerkPath, min_jerk
+from robots.minjerk import MinJerkPath, min_jerk
 from robots.sapien_sim.world import World
 
 ROBOT = load_robot()

@@ -30,7 +30,7 @@ import numpy as np
 
 from robots.camera import project
 from robots.description import ACTIONS, Robot
-from robots.sapien_sim.minjerk import MinJerkPath     # pure Python: the arms' motion profile
+from robots.minjerk import MinJerkPath     # pure Python: the arms' motion profile
 
 DESCENT_FRACTION = 0.4       # as the SAPIEN world: the magnet closes / the hand lets go this far into the action
 TABLE_POINT = (0.22, 0.15)   # moveToTable goal (x, |y|), as the SAPIEN world

@@ -45,7 +45,7 @@ warnings.filterwarnings("ignore", message="Failed to find system libvulkan")
 import sapien  # noqa: E402
 from sapien import physx  # noqa: E402
 
-from .minjerk import MinJerkPath  # noqa: E402
+from robots.minjerk import MinJerkPath  # noqa: E402
 
 DESCENT_FRACTION = 0.4       # grasp: share of the duration spent coming down to the grasp site
 RELEASE_RISE = 0.03          # release: the hand rises this far after letting go, m

@@ -30,7 +30,7 @@ warnings.filterwarnings("ignore", message="Failed to find system libvulkan")
 import sapien  # noqa: E402  (after the warnings filter: sapien warns about libvulkan at import)
 from sapien import physx  # noqa: E402
 
-from .minjerk import MinJerkPath  # noqa: E402
+from robots.minjerk import MinJerkPath  # noqa: E402
 
 PRISM_SIDES = 32            # an object is a 32-sided prism standing on its end (a cylinder to 0.1 mm)
 DESCENT_FRACTION = 0.4      # grasp/release: share of the duration spent descending to the magnet/drop point

@@ -20,7 +20,7 @@ from protocol import keys
 from services.arm.johansson_qmdp import select
 from services.arm.qlearning import default_qtable
 from services.arm.smdp import JOHANSSON_START, JohanssonWorld, johansson_stays_put
-from services.runtime.models import check_models
+from services.models import check_models
 from services.arm.service import ArmRole
 
 

@@ -14,7 +14,7 @@ from services.arm.qlearning import default_qtable
 from services.arm.qmdp import discrete_state, select_action
 from services.arm.smdp import stays_put
 from services.memory import particle_filter as pf
-from services.runtime.models import check_models
+from services.models import check_models
 from services.runtime.service import Service
 
 

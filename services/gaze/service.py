@@ -16,7 +16,7 @@ from protocol import keys
 from protocol.messages import ARMS
 from services.gaze.search import with_visual_search
 from services.gaze.strategies import GazeInput, fixation_point, make_strategy
-from services.runtime.models import check_models
+from services.models import check_models
 from services.runtime.service import SeqBuffer, Service
 
 

@@ -34,6 +34,7 @@ import numpy as np
 
 from robots.camera import pixel_rays, project
 from robots.description import Robot
+from protocol.errors import GazelabError
 
 HUE_TOL = 5.0          # degrees; the palette's hues are 15 degrees apart (robots/sapien_sim/render.py)
 MIN_SAT = 0.5
@@ -52,7 +53,7 @@ class Blob(NamedTuple):
     raw_v: float
 
 
-class ImageError(ValueError):
+class ImageError(GazelabError, ValueError):
     """An image frame that cannot be decoded."""
 
 

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from robots.description import Robot, check_made_for
 
-ROOT = Path(__file__).resolve().parents[2]       # the repository (services/runtime/models.py)
+ROOT = Path(__file__).resolve().parents[1]       # the repository (services/models.py)
 
 MODEL_STRATEGIES = ("unc", "ru", "rug")       # the gaze models of Sec. 3.5: they read the OM and the Q-table
 
