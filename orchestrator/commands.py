@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 from protocol.config import ConfigError, TrialConfig, parse_fov
+from orchestrator.installed import check_installed
 
 
 def parse_settings(items) -> dict:
@@ -36,7 +37,7 @@ def _config(args, **over) -> TrialConfig:
     for name in ("driver", "clock"):            # trial only: a sweep runs the default driver in sim time
         if getattr(args, name, None) is not None:
             kw[name] = getattr(args, name)
-    return TrialConfig(**{**kw, **parse_settings(getattr(args, "set", None)), **over})
+    return check_installed(TrialConfig(**{**kw, **parse_settings(getattr(args, "set", None)), **over}))
 
 
 QTABLE_TASKS = ("pickplace", "johansson")    # the SMDPs `learn qtable` knows (services/arm/smdp.TASKS)
@@ -424,8 +425,8 @@ def cmd_conformance(args) -> int:
     if settings.get("frames", "detections") != "detections":
         raise ConfigError("the conformance suite reads detection frames; image frames are checked against them by "
                           "the test suite (tests/test_frames.py)")
-    config = TrialConfig(**{"seed": args.seed, "duration_s": args.duration, "clock": args.clock, **settings,
-                            **({"driver": name} if registered else {})})
+    config = check_installed(TrialConfig(**{"seed": args.seed, "duration_s": args.duration, "clock": args.clock,
+                                            **settings, **({"driver": name} if registered else {})}))
     where = ("in this process" if registered and not args.process else
              "as `gazelab serve sim` over Zenoh" if registered else "over Zenoh")
     print(f"conformance of driver {name!r} ({where}, {config.clock} clock): 3 trials of {config.duration_s:g} s (seed {config.seed}): arm_decisions after_fixation, on_action_end, and one left unanswered", flush=True)

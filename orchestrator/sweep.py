@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from protocol.config import STRATEGIES, SWITCHES, ConfigError, TrialConfig, parse_fov
+from orchestrator.installed import check_installed
 
 DEFAULT_TRIALS = 15          # Sec. 4: 15 trials of 5 minutes per strategy
 DEFAULT_DURATION_S = 300.0
@@ -66,8 +67,9 @@ class Sweep:
             for exp in self.experiments:
                 for cell in exp.cells():
                     for strategy in exp.strategies:
-                        out.append(TrialConfig(**{"duration_s": self.duration_s, **cell}, strategy=strategy,
-                                               seed=self.seed_base + i, sweep=self.name, experiment=exp.name))
+                        out.append(check_installed(TrialConfig(
+                            **{"duration_s": self.duration_s, **cell}, strategy=strategy,
+                            seed=self.seed_base + i, sweep=self.name, experiment=exp.name)))
         return out
 
 
@@ -165,7 +167,7 @@ def _setting(key: str, value):
         ok = isinstance(value, type(default))
     if not ok:
         raise ConfigError(f"{key} must be a {type(default).__name__}, got {value!r}")
-    TrialConfig(**{key: value})          # the dataclass's own checks (range, choices)
+    check_installed(TrialConfig(**{key: value}))   # the dataclass's own checks (range, choices), the installed ones
     return value
 
 

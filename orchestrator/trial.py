@@ -13,6 +13,7 @@ from protocol.config import TrialConfig
 from protocol.messages import InvalidMessage, make
 from orchestrator.collector import Collector
 from orchestrator.services import build, roles
+from orchestrator.installed import check_installed
 from robots.description import description_message, robot_named
 from services.runtime.bus import LocalBus
 
@@ -50,6 +51,7 @@ def models_error(config: TrialConfig) -> str | None:
 
 def run_local(config: TrialConfig, trial_id: str | None = None) -> TrialResult:
     trial_id = trial_id or new_trial_id()
+    check_installed(config)
     if (why := models_error(config)) is not None:
         return TrialResult({**_failed_summary(trial_id, config, why, 0.0), "rejected": {}}, [], [], "local")
     bus = LocalBus()
@@ -89,6 +91,7 @@ def run_on_workers(bus, workers: dict[str, tuple[str, str]], config: TrialConfig
                    trial_timeout_s: float | None = None) -> TrialResult:
     """Run one trial on assigned Zenoh workers (role -> (kind, worker id)), watching their liveliness."""
     trial_id = trial_id or new_trial_id()
+    check_installed(config)
     if (why := models_error(config)) is not None:
         return TrialResult({**_failed_summary(trial_id, config, why, 0.0), "rejected": {}}, [], [], "zenoh")
     robot = description_message(robot_named(config.robot), config.robot)     # the description by content

@@ -151,21 +151,15 @@ class TrialConfig:
             raise ConfigError("sweep must be a name of at most 200 characters")
         if self.clock not in CLOCKS:
             raise ConfigError(f"--clock must be one of {', '.join(CLOCKS)}, got {self.clock!r}")
-        from robots.registry import driver_names
-        if self.driver not in driver_names():
-            raise ConfigError(f"unknown driver {self.driver!r}; installed drivers: {', '.join(driver_names()) or 'none'}")
-        from robots.description import DescriptionError, known_robots, robot_named
-        if not isinstance(self.robot, str) or (self.robot and self.robot not in known_robots()):
-            raise ConfigError(f"robot must name a shipped robot description ({', '.join(known_robots())}), "
-                              f"got {self.robot!r}")
-        try:
-            (h0, v0), (h1, v1) = robot_named(self.robot).camera.fov_range()
-        except DescriptionError as e:
-            raise ConfigError(str(e)) from None
+        if not isinstance(self.robot, str):
+            raise ConfigError(f"robot must be the name of a shipped robot description, got {self.robot!r}")
         if not (isinstance(self.fov, (tuple, list)) and len(self.fov) == 2):
             raise ConfigError(f"--fov must be two angles HxV, got {self.fov!r}")
-        _in("--fov horizontal angle", self.fov[0], h0, h1, unit=" degrees (the camera's range)")
-        _in("--fov vertical angle", self.fov[1], v0, v1, unit=" degrees (the camera's range)")
+        _in("--fov horizontal angle", self.fov[0], 0, 180, lo_open=True, hi_open=True, unit=" degrees")
+        _in("--fov vertical angle", self.fov[1], 0, 180, lo_open=True, hi_open=True, unit=" degrees")
+        # the driver, the robot and the field of view within its camera's range are checked
+        # against what is installed where a trial is built (orchestrator/trial.py, check_installed):
+        # the protocol knows neither the driver registry nor the robot descriptions
 
     @property
     def threshold_m(self) -> float:

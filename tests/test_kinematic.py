@@ -3,6 +3,7 @@ trials of the unchanged services against each driver."""
 import numpy as np
 import pytest
 
+from orchestrator.installed import check_installed
 from orchestrator.trial import run_local, run_zenoh
 from protocol.config import ConfigError, TrialConfig
 from robots.description import robot_named
@@ -101,7 +102,7 @@ def test_released_off_the_table_an_object_falls_and_on_it_it_stays():
 
 def test_the_driver_is_chosen_by_name_and_an_unknown_name_is_refused():
     with pytest.raises(ConfigError, match="unknown driver 'nosuch'"):
-        TrialConfig(driver="nosuch")
+        check_installed(TrialConfig(driver="nosuch"))   # where a trial is built: the CLI, a sweep, run_local
 
 
 @pytest.mark.parametrize("setting, why", [({"task": "johansson"}, "pick & place task only"),

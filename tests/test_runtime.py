@@ -1,6 +1,7 @@
 """The driver runtime, the drivers' registry, the orchestrator's scoring and the wall clock."""
 import pytest
 
+from orchestrator.installed import check_installed
 from orchestrator.scoring import score, with_score
 from orchestrator.trial import run_local, run_trial
 from protocol.config import ConfigError, TrialConfig
@@ -60,7 +61,7 @@ def test_the_sim_role_is_built_through_the_registry(monkeypatch):
     res = run_local(TrialConfig(driver="traced", seed=2, duration_s=20), trial_id="ttraced")
     assert built == ["ttraced"] and res.summary["status"] == "completed"
     with pytest.raises(ConfigError, match="unknown driver 'nope'; installed drivers: sapien, traced"):
-        TrialConfig(driver="nope")
+        check_installed(TrialConfig(driver="nope"))
 
 
 def test_sapien_is_registered_by_entry_point():
