@@ -31,9 +31,9 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from protocol import keys
-from protocol.codec import DecodeError, decode, encode
+from protocol.codec import DecodeError, decode, encode, validate
 from protocol.config import TrialConfig
-from protocol.messages import ARMS, InvalidMessage, make, validate
+from protocol.messages import ARMS, InvalidMessage, make
 from robots.camera import look_at, pixel_rays, project
 from robots.description import Robot, robot_named
 

@@ -20,9 +20,9 @@ import socket
 import time
 
 from protocol import keys
-from protocol.codec import DecodeError, decode, encode
+from protocol.codec import DecodeError, decode, encode, validate
 from protocol.config import ConfigError, TrialConfig
-from protocol.messages import InvalidMessage, make, validate
+from protocol.messages import InvalidMessage, make
 from services.runtime.bus import WORKER_RUNTIME, ZenohBus, zenoh_config
 from orchestrator.services import KIND_OF_ROLE, build
 from robots.description import DescriptionError, receive_description

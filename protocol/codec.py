@@ -267,8 +267,18 @@ def receive(data: bytes, expected: str | tuple[str, ...]) -> dict:
 
 
 def check(msg: dict, expected: str | tuple[str, ...]) -> dict:
-    """Validate a message map against the same schemas (messages.validate); returns it."""
+    """Validate a message map against the same schemas (`validate`, without its map check); returns it."""
     return _reader(expected).check(msg)
+
+
+def validate(msg: Any, expected: str | tuple[str, ...]) -> dict:
+    """Check a message map against its schema; returns it, or raises InvalidMessage saying what was wrong.
+
+    For a map built or decoded in this process (checked as it is, with msgspec.convert). Received
+    bytes go through codec.receive, which decodes and checks them in one pass."""
+    if not isinstance(msg, dict):
+        raise InvalidMessage(f"payload must be a map, got {type(msg).__name__}")
+    return check(msg, expected)
 
 
 # -- saying what was wrong (only on failure) -------------------------------------------------------

@@ -3,15 +3,13 @@
 
 Every payload is a map with `v` (the schema version) and `type`. The schemas themselves are the
 typed definitions of protocol/schema.py; a received payload is decoded and checked against them
-in one pass by `protocol.codec.receive`. `validate(msg, expected_type)` checks a map built or
-decoded here the same way and raises `InvalidMessage` saying what was wrong; services count and
-report what fails, and go on.
+in one pass by `protocol.codec.receive`; `protocol.codec.validate(msg, expected_type)` checks a
+map built or decoded here the same way and raises `InvalidMessage` saying what was wrong; services
+count and report what fails, and go on.
 """
 from __future__ import annotations
 
 import reprlib
-from typing import Any
-
 from protocol.errors import GazelabError
 
 from protocol.schema import (  # noqa: F401 - the names the services spell
@@ -51,14 +49,3 @@ def show(x) -> str:
 def make(type_: str, **fields) -> dict:
     """A message of the given type with the current schema version."""
     return {"v": SCHEMA_VERSION, "type": type_, **fields}
-
-
-def validate(msg: Any, expected: str | tuple[str, ...]) -> dict:
-    """Check a message map against its schema; returns it, or raises InvalidMessage saying what was wrong.
-
-    For a map built or decoded in this process (checked as it is, with msgspec.convert). Received
-    bytes go through codec.receive, which decodes and checks them in one pass."""
-    from protocol.codec import check
-    if not isinstance(msg, dict):
-        raise InvalidMessage(f"payload must be a map, got {type(msg).__name__}")
-    return check(msg, expected)

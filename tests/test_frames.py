@@ -16,7 +16,8 @@ import cv2
 
 from orchestrator import cli
 from protocol.config import ConfigError, TrialConfig
-from protocol.messages import InvalidMessage, make, validate
+from protocol.messages import InvalidMessage, make
+from protocol.codec import validate
 from robots.camera import look_at, project
 from robots.description import load_robot
 from services.perception import detect

@@ -20,9 +20,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from protocol import keys
-from protocol.codec import DecodeError, decode, encode
+from protocol.codec import DecodeError, decode, encode, validate
 from protocol.config import TrialConfig
-from protocol.messages import SCHEMAS, InvalidMessage, make, validate
+from protocol.messages import SCHEMAS, InvalidMessage, make
 from services.runtime.service import Service
 
 EVENT = dict(seq=3, t=1.5, kind="frame", acting=["left"], frame=True, commands={"left": 2, "right": -1},

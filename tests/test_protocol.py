@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from protocol import keys
-from protocol.codec import DecodeError, decode, encode
+from protocol.codec import DecodeError, decode, encode, receive, validate
 from protocol.config import ConfigError, TrialConfig, parse_fov
-from protocol.messages import InvalidMessage, make, validate
+from protocol.messages import InvalidMessage, make
 
 
 def beliefs_msg(**over):
@@ -116,13 +116,11 @@ def test_a_message_without_its_type_is_rejected():
         validate(m, "beliefs")
     with pytest.raises(InvalidMessage, match="schema version"):        # the version is checked first
         validate({k: v for k, v in m.items() if k != "v"}, "beliefs")
-    from protocol.codec import receive
     with pytest.raises(InvalidMessage, match="where beliefs was expected"):  # nor a type no message has
         receive(encode(make("\x00")), "beliefs")
 
 
 def test_open_maps_take_string_keys_only_at_every_depth():
-    from protocol.codec import receive
     rec = {"seq": 0, "t": 0.0, "source": "trial", "kind": "start", "data": {"a": [{"b": 1}]}}
     assert receive(encode(make("log", records=[rec])), "log")["records"][0]["data"] == {"a": [{"b": 1}]}
     rec["data"] = {"a": [{1: 1}]}
@@ -131,7 +129,6 @@ def test_open_maps_take_string_keys_only_at_every_depth():
 
 
 def test_received_maps_keep_absent_fields_absent_and_integers_integers():
-    from protocol.codec import receive
     m = make("gaze_command", seq=2, target=[0, 1, 0.5], landmark=None, strategy="rug")
     got = receive(encode(m), "gaze_command")
     assert got == m and "search" not in got and got["landmark"] is None

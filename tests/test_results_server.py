@@ -14,9 +14,8 @@ from orchestrator.results_server import answer
 from orchestrator.security import acl
 from orchestrator.store import open_readonly, open_store, store_trial
 from protocol import keys
-from protocol.codec import decode, encode
+from protocol.codec import decode, encode, validate
 from protocol.config import TrialConfig
-from protocol.messages import validate
 
 
 def put(con, seed, strategy, placed, sweep="s1", experiment="noise", noise=1.0, status="completed"):

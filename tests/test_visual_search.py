@@ -100,7 +100,8 @@ def test_a_trial_with_visual_search_logs_search_fixations_when_an_arm_knows_no_o
 
 
 def test_gaze_command_may_say_it_is_a_search():
-    from protocol.messages import InvalidMessage, make, validate
+    from protocol.messages import InvalidMessage, make
+    from protocol.codec import validate
     base = dict(seq=3, target=[0.4, 0.2, 0.02], landmark=None, strategy="rug")
     validate(make("gaze_command", **base), "gaze_command")                    # absent: not a search
     validate(make("gaze_command", search=True, **base), "gaze_command")
