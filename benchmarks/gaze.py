@@ -18,7 +18,8 @@ import numpy as np
 
 from protocol.config import TrialConfig
 from robots.description import load_robot
-from services.gaze.strategies import GazeInput, make_strategy
+from services.gaze.registry import make_strategy
+from services.gaze.strategies import GazeInput
 
 # (landmarks, particles, imagined observations, imagined update): the size, the defaults,
 # and the size with the imagined posteriors kept weighted instead of resampled

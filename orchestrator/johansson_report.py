@@ -28,6 +28,7 @@ import pandas as pd
 from orchestrator import johansson_claims as jc
 from orchestrator import stats
 from orchestrator.claims import NAMES, fmt_p
+from orchestrator.figures import COLOURS, png
 from orchestrator.johansson import HUMAN_SEQUENCE, PHASES
 
 TASK = "johansson"
@@ -159,8 +160,6 @@ def profile_figure(jd: Johansson) -> bytes:
     """Fig. 8b-f: one panel per strategy, the fixation probability of each landmark over its phases."""
     from matplotlib.figure import Figure
 
-    from orchestrator.report import _png
-
     strategies = jd.strategies
     fig = Figure(figsize=(8.0, 1.9 * len(strategies) + 0.6))
     axes = np.atleast_1d(fig.subplots(len(strategies), 1))
@@ -191,14 +190,12 @@ def profile_figure(jd: Johansson) -> bytes:
     axes[-1].set_xlabel("time (s): each phase at its median duration for the strategy")
     axes[0].legend(fontsize=7, ncol=5, loc="upper center", bbox_to_anchor=(0.5, 1.55 if len(axes) > 1 else 1.4))
     fig.tight_layout()
-    return _png(fig)
+    return png(fig)
 
 
 def distance_figure(jd: Johansson) -> bytes:
     """Fig. 8g: mean Levenshtein distance to gbotos per strategy, 95% CI."""
     from matplotlib.figure import Figure
-
-    from orchestrator.report import COLOURS, _png
 
     fig = Figure(figsize=(5.2, 3.4))
     ax = fig.subplots()
@@ -211,7 +208,7 @@ def distance_figure(jd: Johansson) -> bytes:
     ax.set_ylabel(f"Levenshtein distance to {HUMAN_SEQUENCE}")
     ax.set_title("(g) mean and 95% CI per strategy", fontsize=9, loc="left")
     ax.grid(alpha=0.3, axis="y")
-    return _png(fig)
+    return png(fig)
 
 
 # -- tables -------------------------------------------------------------------------------

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import base64
 import html
-import io
 import json
 import re
 from dataclasses import dataclass, field
@@ -19,16 +18,15 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from orchestrator import analyze, claims, stats
+from orchestrator import analyze, claims, johansson_report, stats
 from orchestrator.claims import NAMES, PAPER_STRATEGIES, fmt_p
+from orchestrator.figures import COLOURS, png
 
 # the varied variable of a named experiment (otherwise inferred; docs/choices.md "The report and gazelab analyze")
 VARIABLE = {"sensitivity": "threshold_cm", "noise": "noise", "fov": "fov"}
 AXIS = {"threshold_cm": "reach/grasp threshold (cm)", "noise": "observation-noise factor",
         "fov": "field of view (degrees, H x V)"}
 REFERENCE = "oracle"                  # an upper bound, not in the paper: shown, never tested
-COLOURS = {"unc": "tab:blue", "ru": "tab:orange", "rug": "tab:red", "random": "tab:green",
-           "roundrobin": "tab:purple", "oracle": "0.45"}
 _NOT_CONDITIONS = {"strategy", "seed", "sweep", "experiment"}
 
 
@@ -146,14 +144,6 @@ def fixed_conditions(exp: Experiment) -> str:
 
 
 # -- figures ------------------------------------------------------------------------------
-def _png(fig) -> bytes:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    FigureCanvasAgg(fig)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    return buf.getvalue()
-
-
 def performance_figure(exp: Experiment) -> bytes:
     """Fig. 4b/5b/6b: top, objects placed (mean, 95% CI) per strategy over the values;
     bottom, each strategy's mean over its best mean (the CI scaled alike)."""
@@ -191,7 +181,7 @@ def performance_figure(exp: Experiment) -> bytes:
     bottom.set_xticks(xs, exp.values, rotation=20 if long else 0, ha="right" if long else "center")
     bottom.set_xlabel(exp.axis)
     top.set_title(f"{exp.title}: mean and 95% CI per strategy", fontsize=10)
-    return _png(fig)
+    return png(fig)
 
 
 # -- the document -------------------------------------------------------------------------
@@ -341,7 +331,6 @@ def build(exps: list[Experiment], header: dict, johansson=None) -> list:
                         "mean over its best mean; its differences are tested by a bootstrap (2000 resamples of the "
                         "trials in every cell)." if exps or johansson is None else "")))
     if johansson is not None:
-        from orchestrator import johansson_report
         doc += johansson_report.section(johansson)
     return doc
 

@@ -14,21 +14,13 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from protocol.errors import GazelabError
+from robots.errors import DescriptionError, ModelMismatch  # noqa: F401 - spelled robots.description.* by their users
+from robots.tasks import landmark_height as task_landmark_height
 
 DEFAULT_ROBOT = Path(__file__).with_name("gazebot.toml")
 ROBOTS_DIR = DEFAULT_ROBOT.parent
 
 ACTIONS = ("moveToObject", "moveToTable", "moveToContainer", "graspObject", "releaseObject", "noAction")
-
-
-class DescriptionError(GazelabError, ValueError):
-    """A robot description that cannot be used; the message says which field and why."""
-    exit_code = 2
-
-
-class ModelMismatch(DescriptionError):
-    """A learnt model (observation model, Q-table, search model) made for another robot description."""
 
 
 @dataclass(frozen=True)
@@ -143,8 +135,7 @@ class Robot:
             return self.objects.length / 2
         if kind == "container":
             return self.containers.size[2] / 2
-        from robots.tasks import landmark_height
-        h = landmark_height(kind)
+        h = task_landmark_height(kind)
         if h is None:
             raise KeyError(f"no landmark kind {kind!r}: object, container or a task's landmark")
         return h

@@ -1,7 +1,8 @@
 """Random and Round Robin over the landmarks in visual memory (Sec. 4)."""
 import numpy as np
 
-from services.gaze.strategies import GazeInput, RandomGaze, RoundRobinGaze, make_strategy
+from services.gaze.registry import make_strategy
+from services.gaze.strategies import GazeInput, RandomGaze, RoundRobinGaze
 
 
 def inp(ids):

@@ -5,7 +5,8 @@ import pytest
 from protocol.config import TrialConfig
 from robots.description import load_robot
 from services.gaze.models import RU, RUG, Unc, arm_view
-from services.gaze.strategies import Choice, GazeInput, make_strategy
+from services.gaze.registry import make_strategy
+from services.gaze.strategies import Choice, GazeInput
 
 ROBOT = load_robot()
 CFG = TrialConfig(threshold_cm=1.0, particles=300, lookahead_forgetting="off")

@@ -7,7 +7,8 @@ from robots.description import load_robot
 from services.arm.qlearning import default_qtable
 from services.gaze.search import (PAPER_FOVS, VisualSearch, default_search_model, gain, least_recently_seen,
                                   search_regions, state_with_objects, with_visual_search)
-from services.gaze.strategies import GazeInput, make_strategy
+from services.gaze.registry import make_strategy
+from services.gaze.strategies import GazeInput
 
 ACTS = ("moveToObject", "moveToTable", "moveToContainer", "graspObject", "releaseObject", "noAction")
 NOW = {"moveToTable", "releaseObject", "noAction", "moveToContainer"}

@@ -11,7 +11,7 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from robots.description import DescriptionError
+from robots.errors import DescriptionError
 
 JOHANSSON_FILE = Path(__file__).with_name("johansson.toml")
 LANDMARK_IDS = ("grasp_site", "bar_tip", "obstacle", "target", "support")   # services/arm/smdp.LANDMARKS

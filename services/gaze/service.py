@@ -15,7 +15,8 @@ import numpy as np
 from protocol import keys
 from protocol.messages import ARMS
 from services.gaze.search import with_visual_search
-from services.gaze.strategies import GazeInput, fixation_point, make_strategy
+from services.gaze.registry import make_strategy
+from services.gaze.strategies import GazeInput, fixation_point
 from services.models import check_models
 from services.runtime.service import SeqBuffer, Service
 

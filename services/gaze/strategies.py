@@ -5,7 +5,7 @@ This module holds the interface and the two baselines of Sec. 4 (the models of S
 `models.py`):
   Random      fixates uniformly at random one of the landmarks in visual memory;
   Round Robin loops through the landmarks in visual memory, fixating them one by one.
-Every strategy sees the same `GazeInput` and returns a `Choice`.
+Every strategy sees the same `GazeInput` and returns a `Choice`; `registry.py` finds one by name.
 """
 from __future__ import annotations
 
@@ -112,15 +112,3 @@ class OracleGaze(Strategy):
 
     def choose(self, inp):
         return Choice(None)
-
-
-def strategies() -> dict[str, type[Strategy]]:
-    from services.gaze.models import RU, RUG, Unc
-    return {c.name: c for c in (Unc, RU, RUG, RandomGaze, RoundRobinGaze, OracleGaze)}
-
-
-def make_strategy(name: str, rng: np.random.Generator, **kw) -> Strategy:
-    table = strategies()
-    if name not in table:
-        raise ValueError(f"unknown strategy {name!r}; choose one of: {', '.join(table)}")
-    return table[name](rng, **kw)
