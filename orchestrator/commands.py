@@ -283,11 +283,12 @@ def cmd_learn(args) -> int:
         om.save(out)
         what = f"observation model: {om.n_bins} densities"
     elif args.what == "search":
-        from services.gaze.learn_search import TRIALS_PER_FOV, learn_search
+        from orchestrator.search_trials import learn_search_in_sim
+        from services.gaze.learn_search import TRIALS_PER_FOV
         from services.gaze.search import DEFAULT_PATH
         if args.trials is not None and args.trials < 1:
             raise ConfigError("--trials must be >= 1")
-        model = learn_search(robot, seed=args.seed, trials=args.trials or TRIALS_PER_FOV, progress=progress)
+        model = learn_search_in_sim(robot, seed=args.seed, trials=args.trials or TRIALS_PER_FOV, progress=progress)
         out = Path(args.out or DEFAULT_PATH.name)
         model.save(out)
         what = f"visual search model: P(obj_new | vm) and P(obj_seeing | p_vs) for {len(model.fovs)} FoVs"

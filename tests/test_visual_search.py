@@ -117,9 +117,9 @@ def test_cli_rejects_a_bad_visual_search_and_learns_a_small_model(tmp_path):
     p = subprocess.run([sys.executable, "-m", "orchestrator.cli", "trial", "--visual-search", "maybe"],
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1
-    from services.gaze.learn_search import learn_search
+    from orchestrator.search_trials import learn_search_in_sim
     from services.gaze.search import SearchModel
-    m = learn_search(load_robot(), seed=3, trials=1, duration_s=30, fovs=[(60, 40), (25, 20)])
+    m = learn_search_in_sim(load_robot(), seed=3, trials=1, duration_s=30, fovs=[(60, 40), (25, 20)])
     m.save(tmp_path / "s.json")
     back = SearchModel.load(tmp_path / "s.json")
     assert back.meta["seed"] == 3 and np.allclose(back.p_new, m.p_new)
