@@ -40,7 +40,7 @@ def _config(args, **over) -> TrialConfig:
     return check_installed(TrialConfig(**{**kw, **parse_settings(getattr(args, "set", None)), **over}))
 
 
-QTABLE_TASKS = ("pickplace", "johansson")    # the SMDPs `learn qtable` knows (services/arm/smdp.TASKS)
+QTABLE_TASKS = ("pickplace", "johansson")    # the SMDPs `learn qtable` knows (robots/tasks/smdp.TASKS)
 NOT_STORED = 3      # exit status: the trial ran to its end but its row could not be written
 
 

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 from rapidfuzz.distance import Levenshtein
 
-from services.arm.smdp import LANDMARKS
+from robots.tasks.smdp import LANDMARKS
 
 HUMAN_SEQUENCE = "gbotos"     # Sec. 5.2: grasp site, bar tip, obstacle, target, obstacle, support
 PHASES = ("reach", "load & lift", "target switch", "replace & unload", "reset")

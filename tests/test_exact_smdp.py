@@ -12,7 +12,7 @@ from services.arm.exact_smdp import (HiddenState, action_discounts, build_model,
                                      occupancy, reference_policy, start_return, transition)
 from services.arm.learning_env import PickPlaceLearningEnv
 from services.arm.qlearning import EPSILON, RULE, default_qtable
-from services.arm.smdp import PICKPLACE, PickPlaceWorld
+from robots.tasks.smdp import PICKPLACE, PickPlaceWorld
 
 ROBOT = load_robot()
 

@@ -14,7 +14,7 @@ from robots.description import load_robot
 from services.arm.exact_smdp import SMDP, expected_discount, solve
 from services.arm.learning_env import JohanssonLearningEnv
 from services.arm.qlearning import GAMMA, QTable, default_qtable, learn_qtable
-from services.arm.smdp import (BAR_PATH, JOHANSSON, JOHANSSON_START, LANDMARKS, TASKS, JohanssonWorld,
+from robots.tasks.smdp import (BAR_PATH, JOHANSSON, JOHANSSON_START, LANDMARKS, TASKS, JohanssonWorld,
                                johansson_effect, johansson_landmarks, johansson_stays_put, sample_duration)
 
 ROBOT = load_robot()

@@ -16,7 +16,7 @@ from robots.description import load_robot
 from robots.sapien_sim.johansson_world import JohanssonTaskWorld
 from robots.tasks import johansson_layout
 from services.arm.qlearning import default_qtable
-from services.arm.smdp import BAR_PATH, JOHANSSON, johansson_landmarks
+from robots.tasks.smdp import BAR_PATH, JOHANSSON, johansson_landmarks
 
 ROBOT = load_robot()
 STRATEGIES = ("unc", "ru", "rug", "random", "roundrobin")

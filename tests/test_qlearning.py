@@ -12,7 +12,7 @@ from services.arm.exact_smdp import Reference, reference_policy
 from services.arm.learning_env import PickPlaceLearningEnv
 from services.arm.qlearning import (ALPHA, EPISODES, EPSILON, RULE, QTable, default_qtable, learn_qtable,
                                     q_learning)
-from services.arm.smdp import PICKPLACE, PICKPLACE_START, PickPlaceWorld, pickplace_effect
+from robots.tasks.smdp import PICKPLACE, PICKPLACE_START, PickPlaceWorld, pickplace_effect
 
 ROBOT = load_robot()
 CLOSE = 0.1          # |Q - Q_exact| allowed after the decaying phase (measured, seeds 0-7: at most 0.041)

@@ -6,7 +6,7 @@ import pytest
 
 from services.arm.qlearning import QTable, default_qtable
 from services.arm.qmdp import discrete_state, expected_value, select_action, success_probability
-from services.arm.smdp import PICKPLACE
+from robots.tasks.smdp import PICKPLACE
 
 THR = 0.01
 J = 2000

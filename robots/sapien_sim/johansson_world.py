@@ -5,7 +5,7 @@ the table, the support surface, the obstacle and the target switch (static boxes
 dynamic box resting on the support; kinematic while held) and the right hand (a kinematic sphere
 on minimum-jerk paths). The geometry is the task description, `robots/tasks/johansson.toml`.
 It executes the eleven actions of Sec. 5.1 with the transition semantics of
-`services.arm.smdp.johansson_effect` and location uncertainty on top, as the pick & place world
+`robots.tasks.smdp.johansson_effect` and location uncertainty on top, as the pick & place world
 does for its six (docs/choices.md, "Johansson's task"):
 
 * A move is aimed at the belief mean of the landmark it depends on (`target_xy`; which landmark:
@@ -39,7 +39,7 @@ import numpy as np
 from robots.camera import project
 from robots.description import Robot
 from robots.tasks import MOVING, JohanssonLayout, johansson_layout
-from services.arm.smdp import JOHANSSON, JOHANSSON_ACTIONS, JOHANSSON_START, JohanssonWorld as SMDPWorld, johansson_effect
+from robots.tasks.smdp import JOHANSSON, JOHANSSON_ACTIONS, JOHANSSON_START, JohanssonWorld as SMDPWorld, johansson_effect
 
 warnings.filterwarnings("ignore", message="Failed to find system libvulkan")
 import sapien  # noqa: E402

@@ -1,6 +1,9 @@
-"""Task descriptions beside the robot's: the geometry of a task's workspace (Johansson's, Sec. 5, Fig. 7b).
+"""Task descriptions beside the robot's: each task's rules as an SMDP (`smdp.py`: states,
+actions, durations, what an action does; Sec. 3.1, 5.1), which the arm's science learns and plans
+on and the simulated worlds enact, and the geometry of a task's workspace (Johansson's, Sec. 5,
+Fig. 7b).
 
-Owns loading and validating `johansson.toml` into a frozen `JohanssonLayout`, and the heights of
+This module owns loading and validating `johansson.toml` into a frozen `JohanssonLayout`, and the heights of
 its landmark kinds (`landmark_height`), which perception's range, the gaze's fixation point and the
 world read. Units: metres, robot frame (robots/gazebot.toml).
 """
@@ -14,7 +17,7 @@ from pathlib import Path
 from robots.errors import DescriptionError
 
 JOHANSSON_FILE = Path(__file__).with_name("johansson.toml")
-LANDMARK_IDS = ("grasp_site", "bar_tip", "obstacle", "target", "support")   # services/arm/smdp.LANDMARKS
+LANDMARK_IDS = ("grasp_site", "bar_tip", "obstacle", "target", "support")   # robots/tasks/smdp.LANDMARKS
 MOVING = ("grasp_site", "bar_tip")          # they move with the bar
 POSITIONS = ("onBar", "onPos1", "onPos2", "onPos3", "onTarget", "onPos4", "onPos5", "onPos6", "onSupport")
 

@@ -51,7 +51,7 @@ from scipy.stats import norm
 
 from robots.description import ACTIONS, Robot
 
-from .smdp import PICKPLACE
+from robots.tasks.smdp import PICKPLACE
 
 ARM_POSITIONS = ("onObject", "onTable", "onContainer", "outsideTable")
 MAX_OBJECTS = 10            # Sec. 3.3

@@ -27,7 +27,7 @@ import numpy as np
 
 from .qlearning import QTable
 from .qmdp import expected_value, greedy, success_probability
-from .smdp import JOHANSSON_ACTIONS, johansson_landmarks
+from robots.tasks.smdp import JOHANSSON_ACTIONS, johansson_landmarks
 
 AT_HAND = {"graspBar": ("onBar", "grasp_site"), "releaseBar": ("onSupport", "support")}
 

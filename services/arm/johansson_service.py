@@ -19,7 +19,7 @@ import numpy as np
 from protocol import keys
 from services.arm.johansson_qmdp import select
 from services.arm.qlearning import default_qtable
-from services.arm.smdp import JOHANSSON_START, JohanssonWorld, johansson_stays_put
+from robots.tasks.smdp import JOHANSSON_START, JohanssonWorld, johansson_stays_put
 from services.models import check_models
 from services.arm.service import ArmRole
 

@@ -46,7 +46,7 @@ import numpy as np
 
 from robots.description import Robot
 
-from .smdp import (JOHANSSON, JOHANSSON_START, PICKPLACE, PICKPLACE_START, JohanssonWorld, PickPlaceWorld, TaskSMDP,
+from robots.tasks.smdp import (JOHANSSON, JOHANSSON_START, PICKPLACE, PICKPLACE_START, JohanssonWorld, PickPlaceWorld, TaskSMDP,
                    duration_sampler, johansson_effect, johansson_stays_put, pickplace_effect)
 
 MAX_OBJECTS = 10          # Sec. 3.3: "the number of objects appearing on the table is limited to 10"

@@ -23,7 +23,7 @@ import numpy as np
 from robots.description import Robot
 
 from .learning_env import JOHANSSON_RULE, JohanssonLearningEnv, PickPlaceLearningEnv, fill_unvisited
-from .smdp import TASKS, TaskSMDP
+from robots.tasks.smdp import TASKS, TaskSMDP
 
 FORMAT = "gazelab-qtable"
 FORMAT_VERSION = 1

@@ -12,7 +12,7 @@ import numpy as np
 from protocol import keys
 from services.arm.qlearning import default_qtable
 from services.arm.qmdp import discrete_state, select_action
-from services.arm.smdp import stays_put
+from robots.tasks.smdp import stays_put
 from services.memory import particle_filter as pf
 from services.models import check_models
 from services.runtime.service import Service

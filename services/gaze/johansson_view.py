@@ -14,7 +14,7 @@ import numpy as np
 
 from services.arm.johansson_qmdp import action_values, at_hand, probabilities, used_landmarks
 from services.arm.qmdp import success_probability
-from services.arm.smdp import JOHANSSON_START, JohanssonWorld, johansson_effect
+from robots.tasks.smdp import JOHANSSON_START, JohanssonWorld, johansson_effect
 
 
 @dataclass(frozen=True)

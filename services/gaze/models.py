@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from services.arm.qmdp import action_values, best_value, success_probability
-from services.arm.smdp import PickPlaceWorld, pickplace_effect
+from robots.tasks.smdp import PickPlaceWorld, pickplace_effect
 from services.gaze.strategies import Choice, GazeInput, Strategy
 from services.memory import particle_filter as pf
 from services.memory.visual_memory import forgetting_steps
