@@ -275,7 +275,7 @@ class World:
         PNG, and the legend of the landmarks' hues; the renderer is made at the first picture."""
         pan, tilt = self.head
         if self.frames == "images":
-            from services.perception.detect import encode   # only image trials load OpenCV and the renderer
+            from protocol.image import encode   # only image trials load OpenCV and the renderer
             from .render import Renderer
             if self._renderer is None:
                 self._renderer = Renderer(self.robot)

@@ -32,9 +32,9 @@ from typing import NamedTuple
 import cv2
 import numpy as np
 
+from protocol.image import ImageError, decode, encode  # noqa: F401 - the frame's image, as perception reads it
 from robots.camera import pixel_rays, project
 from robots.description import Robot
-from protocol.errors import GazelabError
 
 HUE_TOL = 5.0          # degrees; the palette's hues are 15 degrees apart (robots/sapien_sim/render.py)
 MIN_SAT = 0.5
@@ -51,30 +51,6 @@ class Blob(NamedTuple):
     pixels: int
     raw_u: float        # the mask's own centroid
     raw_v: float
-
-
-class ImageError(GazelabError, ValueError):
-    """An image frame that cannot be decoded."""
-
-
-def decode(image: dict) -> np.ndarray:
-    """(H, W, 3) uint8 RGB from a frame's `image` {encoding: "png", width, height, data}."""
-    if image.get("encoding") != "png":
-        raise ImageError(f"image encoding {image.get('encoding')!r} not supported (png only)")
-    bgr = cv2.imdecode(np.frombuffer(image["data"], dtype=np.uint8), cv2.IMREAD_COLOR)
-    if bgr is None:
-        raise ImageError("image data is not a PNG OpenCV can decode")
-    if bgr.shape[:2] != (image["height"], image["width"]):
-        raise ImageError(f"image is {bgr.shape[1]}x{bgr.shape[0]}, the frame says {image['width']}x{image['height']}")
-    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
-
-
-def encode(rgb: np.ndarray) -> dict:
-    """A frame's `image` field for an (H, W, 3) uint8 RGB picture: lossless PNG."""
-    ok, buf = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 1])
-    if not ok:
-        raise ImageError("OpenCV could not encode the picture as PNG")
-    return {"encoding": "png", "width": int(rgb.shape[1]), "height": int(rgb.shape[0]), "data": buf.tobytes()}
 
 
 def masks(rgb: np.ndarray, legend: list[dict]) -> dict[str, tuple[np.ndarray, int, int]]:
