@@ -25,6 +25,7 @@ from pathlib import Path
 
 from orchestrator.security import client_auth, make_secrets
 from orchestrator.services import KIND_OF_ROLE, ROLES
+from services.runtime.bus import zenoh_config
 
 
 def free_port() -> int:
@@ -77,7 +78,6 @@ class LocalCluster:
 
     def session_config(self, lease_ms: int | None = None):
         """The Zenoh config of this cluster's orchestrator: a client logged in as `orchestrator`."""
-        from services.runtime.bus import zenoh_config
         if not self.secure:
             return zenoh_config(connect=self.endpoint, lease_ms=lease_ms)
         return zenoh_config(connect=self.endpoint, lease_ms=lease_ms, mode="client",

@@ -30,12 +30,16 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from orchestrator.cluster import free_port
+from orchestrator.security import client_auth, make_secrets
+from orchestrator.services import build
 from protocol import keys
 from protocol.codec import DecodeError, decode, encode, validate
 from protocol.config import TrialConfig
 from protocol.messages import ARMS, InvalidMessage, make
 from robots.camera import look_at, pixel_rays, project
 from robots.description import Robot, robot_named
+from services.runtime.bus import LocalBus, ZenohBus, zenoh_config
 
 EPS = 1e-6              # s: sim-time equalities
 ANGLE_TOL = 0.5         # degrees: the head's odometry vs. the commanded fixation
@@ -519,7 +523,6 @@ class Player:
                          not bad, "; ".join(bad[:3])))
         return out
 
-
     def timeout_checks(self) -> list[Check]:
         """The timeout phase: the player stopped answering at event `mute_from`."""
         limit = self.config.response_timeout_s
@@ -568,9 +571,6 @@ def _clock(config) -> str:
 def run_local(config: TrialConfig, make_driver=None) -> list[Check]:
     """Play against a driver built in this process: `make_driver(trial, config, bus, robot)`, by
     default the registered one that `config.driver` names (orchestrator/services.py)."""
-    from orchestrator.services import build
-    from services.runtime.bus import LocalBus
-
     out = []
     for i, (label, cfg) in enumerate(phases(config)):
         bus, trial, robot = LocalBus(), f"conformance-{i}", robot_named(config.robot)
@@ -627,10 +627,6 @@ def run_zenoh(config: TrialConfig, command: str | None = None, timeout_s: float 
     GAZELAB_ROUTER and GAZELAB_SECRETS); by default `gazelab serve sim`, which builds the driver
     that config.driver names."""
     import zenoh
-
-    from orchestrator.cluster import free_port
-    from orchestrator.security import client_auth, make_secrets
-    from services.runtime.bus import ZenohBus, zenoh_config
 
     secrets = str(make_secrets(tempfile.mkdtemp(prefix="gazelab-conformance-")))
     endpoint = f"tcp/127.0.0.1:{free_port()}"

@@ -31,7 +31,15 @@ import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
 
-from orchestrator.services import KIND_OF_ROLE, KINDS, ROLES
+from orchestrator import results_server
+from orchestrator.runner import Outcome, default_workers, plan
+from orchestrator.services import KIND_OF_ROLE, KINDS, ROLES, roles as task_roles
+from orchestrator.store import config_hash, open_readonly, open_store, record_attempt, store_trial
+from orchestrator.trial import TrialResult, _failed_summary, new_trial_id, run_on_workers
+from protocol import keys
+from protocol.codec import encode
+from protocol.config import TrialConfig
+from services.runtime.bus import ZenohBus, zenoh_config
 
 NEEDED = {k: sum(1 for r in ROLES if KIND_OF_ROLE[r] == k) for k in KINDS}   # workers of each kind per trial
 POOL_LEASE_MS = 1000          # the orchestrator's and the local pool's lease: a frozen worker is seen within ~1 s
@@ -47,8 +55,6 @@ def default_sets(cores: int | None = None, available_mb: float | None = None) ->
     """Sets of six workers (trials at once) of a local pool: TRIALS_PER_CORE per core this
     process may use, but no more than half the available memory holds (SET_MEMORY_MB each), and
     at least one."""
-    from orchestrator.runner import default_workers
-
     if cores is None:
         cores = default_workers()           # the cores this process may use
     if available_mb is None:
@@ -211,15 +217,6 @@ def run_pool_sweep(sweep, db: str, connect: str, auth=None, concurrency: int | N
     import zenoh
     from tqdm import tqdm
 
-    from orchestrator import results_server
-    from orchestrator.runner import Outcome, plan
-    from orchestrator.services import roles as task_roles
-    from orchestrator.store import config_hash, open_readonly, open_store, record_attempt, store_trial
-    from orchestrator.trial import new_trial_id
-    from protocol import keys
-    from protocol.codec import encode
-    from services.runtime.bus import zenoh_config
-
     con = open_store(db)
     p = plan(con, sweep, resume, db)
     out = Outcome(stored_before=p.stored)
@@ -346,10 +343,6 @@ def run_pool_sweep(sweep, db: str, connect: str, auth=None, concurrency: int | N
 
 def _run_attempt(session, a: Attempt, events, join_timeout_s: float):
     """One attempt on its workers, on this thread with a bus of its own; the result goes to the main thread."""
-    from orchestrator.trial import TrialResult, _failed_summary, run_on_workers
-    from protocol.config import TrialConfig
-    from services.runtime.bus import ZenohBus
-
     config = TrialConfig.from_dict(a.cfg)
     try:
         a.result = run_on_workers(ZenohBus(session), a.workers, config, a.trial_id,

@@ -15,9 +15,11 @@ import sqlite3
 import statistics
 import time
 
+from orchestrator.store import open_readonly
 from protocol import keys
 from protocol.codec import DecodeError, encode, receive
 from protocol.messages import InvalidMessage, make
+from services.runtime.bus import zenoh_config
 
 OWN = ("sweep", "experiment", "seed", "strategy")      # a trial's identity in its sweep, not a setting varied
 
@@ -96,9 +98,6 @@ def serve(db: str, connect: str, auth=None, seconds: float | None = None) -> int
     """Answer gazelab/@results/** until SIGTERM/SIGINT/SIGHUP (or `seconds`)."""
     import zenoh
 
-    from orchestrator.store import open_readonly
-    from services.runtime.bus import zenoh_config
-
     con = open_readonly(db)                      # StoreError (exit 2) before joining the router
     asked: "queue.Queue" = queue.Queue()
     stop = {"flag": False}
@@ -131,8 +130,6 @@ def serve(db: str, connect: str, auth=None, seconds: float | None = None) -> int
 def fetch(key: str, connect: str, auth=None, timeout: float = 5.0) -> dict:
     """The decoded `results` reply to `key`; TimeoutError if none came (no server, or not allowed)."""
     import zenoh
-
-    from services.runtime.bus import zenoh_config
 
     conf = zenoh_config(connect=connect, auth=auth, mode="client" if auth else "peer")
     conf.insert_json5("connect/timeout_ms", "5000")           # a router that is not there is an error, not a wait

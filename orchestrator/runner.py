@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 from orchestrator.store import config_hash, open_store, store_trial
 from orchestrator.sweep import Sweep, value_label
+from orchestrator.trial import _failed_summary, new_trial_id, run_local, run_zenoh
 from protocol.config import ConfigError, TrialConfig
 from protocol.errors import GazelabError
 
@@ -89,7 +90,6 @@ def _init_worker(cpus, transport: str, parent: int):
 
 def run_one(cfg: dict, transport: str):
     """One trial in a worker: (config, summary, events); a trial that raises comes back as failed."""
-    from orchestrator.trial import _failed_summary, new_trial_id, run_local, run_zenoh
     t0 = time.perf_counter()
     trial_id = new_trial_id()
     config = TrialConfig.from_dict(cfg)
@@ -199,7 +199,6 @@ def run_sweep(sweep: Sweep, db: str, workers: int | None = None, transport: str 
                     pool.shutdown(wait=False, cancel_futures=True)
                     restarts += 1
                     if len(lost) == 1:
-                        from orchestrator.trial import _failed_summary, new_trial_id
                         record(cfg, _failed_summary(new_trial_id(), TrialConfig.from_dict(cfg),
                                                     "the worker process running this trial died (killed by the OS "
                                                     "or a crash in native code)", 0.0), [])

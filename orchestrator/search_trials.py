@@ -16,9 +16,9 @@ from protocol import keys
 from protocol.codec import decode, encode, receive
 from protocol.config import TrialConfig
 from protocol.messages import ARMS, make
-from robots.description import Robot
+from robots.description import Robot, load_robot
 from services.gaze.learn_search import learn_search
-from services.gaze.search import SearchModel
+from services.gaze.search import DEFAULT_PATH, SearchModel
 from services.memory import particle_filter as pf
 from services.runtime.bus import LocalBus
 
@@ -72,8 +72,6 @@ def learn_search_in_sim(robot: Robot, **kw) -> SearchModel:
 
 def main() -> None:
     """Regenerate the shipped search model with the defaults."""
-    from robots.description import load_robot
-    from services.gaze.search import DEFAULT_PATH
     model = learn_search_in_sim(load_robot())
     DEFAULT_PATH.parent.mkdir(parents=True, exist_ok=True)
     model.save(DEFAULT_PATH)

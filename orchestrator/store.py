@@ -16,6 +16,7 @@ import sqlite3
 import time
 from pathlib import Path
 
+from orchestrator.johansson import table_row
 from protocol.errors import GazelabError
 
 SCHEMA_VERSION = 3          # PRAGMA user_version; 0 with a trials table = a store from before versions
@@ -259,7 +260,6 @@ def johansson_row(config: dict, summary: dict, events: list[dict]) -> tuple | No
     event log), None for another task's trial or a trial that did not run (no sim time)."""
     if config.get("task") != "johansson" or summary.get("sim_time_s") is None:
         return None
-    from orchestrator.johansson import table_row
     r = table_row(summary["trial_id"], events, float(summary["sim_time_s"]), bool(summary.get("task_done")))
     return tuple(json.dumps(r[c], allow_nan=False) if c in ("phases", "fixation_log") else r[c]
                  for c in JOHANSSON_COLUMNS)

@@ -7,6 +7,7 @@ import time
 import uuid
 from dataclasses import dataclass
 
+from orchestrator.cluster import LocalCluster
 from protocol import keys
 from protocol.codec import DecodeError, encode, receive
 from protocol.config import TrialConfig
@@ -14,8 +15,9 @@ from protocol.messages import InvalidMessage, make
 from orchestrator.collector import Collector
 from orchestrator.services import build, roles
 from orchestrator.installed import check_installed
-from robots.description import description_message, robot_named
-from services.runtime.bus import LocalBus
+from robots.description import ModelMismatch, description_message, robot_named
+from services.models import check_models
+from services.runtime.bus import LocalBus, ZenohBus
 
 
 @dataclass
@@ -40,8 +42,6 @@ def _failed_summary(trial_id: str, config: TrialConfig, error: str, wall: float)
 def models_error(config: TrialConfig) -> str | None:
     """Why this trial cannot start: a learnt model made for another robot description (the
     message names the file and the command that relearns it), or None."""
-    from robots.description import ModelMismatch, robot_named
-    from services.models import check_models
     try:
         check_models(config, robot_named(config.robot))
     except ModelMismatch as e:
@@ -195,9 +195,6 @@ def wait_for_workers(bus, workers: dict[str, tuple[str, str]], timeout_s: float,
 def run_zenoh(config: TrialConfig, trial_id: str | None = None, lease_ms: int = 3000, cpu="auto") -> TrialResult:
     """A trial on its own local cluster (router + one process per role) on one core (`cpu`)."""
     import zenoh
-
-    from orchestrator.cluster import LocalCluster
-    from services.runtime.bus import ZenohBus
 
     with LocalCluster(lease_ms=lease_ms, cpu=cpu) as cluster:
         with zenoh.open(cluster.session_config(lease_ms)) as session:

@@ -12,6 +12,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from robots.description import Robot, check_made_for
+from services.arm.qlearning import RULE, default_qtable, qtable_path
+from services.gaze.search import DEFAULT_PATH, default_search_model
+from services.perception.observation_model import default_model, shipped_path
 
 ROOT = Path(__file__).resolve().parents[1]       # the repository (services/models.py)
 
@@ -44,7 +47,6 @@ def _robot_flag(config) -> str:
 
 def qtable_model(config) -> Model:
     """The task's Q-table (pick & place: of the trial's episode rule; Johansson's has one)."""
-    from services.arm.qlearning import RULE, default_qtable, qtable_path
     task, rule = config.task, config.learning_rule
     path = shown(qtable_path(task, rule))
     flag = "" if rule == RULE or task != "pickplace" else " --rule " + rule
@@ -53,14 +55,12 @@ def qtable_model(config) -> Model:
 
 
 def om_model(config) -> Model:
-    from services.perception.observation_model import default_model, shipped_path
     mode, path = config.range_mode, shown(shipped_path(config.range_mode))
     return Model("om", path, f"gazelab learn om{'' if mode == 'support_plane' else ' --range-mode ' + mode}"
                              f"{_robot_flag(config)} --out {path}", lambda: default_model(mode))
 
 
 def search_model(config) -> Model:
-    from services.gaze.search import DEFAULT_PATH, default_search_model
     path = shown(DEFAULT_PATH)
     return Model("search", path, f"gazelab learn search{_robot_flag(config)} --out {path}", default_search_model)
 

@@ -38,10 +38,12 @@ import numpy as np
 
 from protocol.messages import ARMS
 from robots.camera import look_at, project
+from services.arm.qlearning import default_qtable
 from services.arm.qmdp import available_actions as qmdp_available, greedy
 from services.gaze.models import arm_view
 from services.gaze.strategies import Choice, GazeInput, Strategy, fixation_point
 from services.memory import particle_filter as pf
+from services.perception.observation_model import default_model, geometry
 
 FORMAT_VERSION = 1
 DATA_DIR = Path(__file__).parent / "data"
@@ -196,7 +198,6 @@ class VisualSearch(Strategy):
     reads_arms = True               # Eq. (9) needs each arm's state, whatever the strategy
 
     def __init__(self, inner: Strategy, robot, config, model: SearchModel | None = None, qtable=None):
-        from services.arm.qlearning import default_qtable
         super().__init__(config.rng("gaze.search"))
         self.inner = inner
         self.name = inner.name
@@ -229,7 +230,6 @@ class VisualSearch(Strategy):
         """dist(uniform cloud over the table) - E[dist after one observation at the centre of view],
         with the memory's own update (Sec. 3.4.1); computed once, with a fixed generator."""
         if self._spread_drop is None:
-            from services.perception.observation_model import default_model, geometry
             om = default_model(self.config.range_mode)
             rng = np.random.default_rng(0)
             t, head = self.robot.table, np.asarray(self.robot.head.position, float)

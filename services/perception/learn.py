@@ -16,9 +16,9 @@ from typing import Callable
 import numpy as np
 
 from robots.camera import camera_axes, camera_config, look_at, project
-from robots.description import Robot
+from robots.description import Robot, load_robot
 from services.perception.observation_model import DEFAULT_EDGES, ObservationModel, fit
-from services.perception.observation_model import geometry as om_geometry
+from services.perception.observation_model import geometry as om_geometry, shipped_path
 from services.perception.triangulation import PerceptionParams, triangulate
 
 OM_VERSION = 1
@@ -115,8 +115,6 @@ def learn_om(robot: Robot, params: PerceptionParams = PerceptionParams(), sample
 
 def main() -> None:
     """Regenerate the shipped OMs (both range modes) with the defaults."""
-    from robots.description import load_robot
-    from services.perception.observation_model import shipped_path
     for mode in ("support_plane", "belief"):
         om = learn_om(load_robot(), PerceptionParams(range_mode=mode))
         path = shipped_path(mode)
