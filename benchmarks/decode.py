@@ -30,7 +30,7 @@ def capture() -> dict[str, tuple[str, bytes]]:
     """One representative payload of each kind, as a trial publishes it: name -> (type, bytes)."""
     import msgpack
 
-    from orchestrator.trial import run_local
+    from orchestrator.run.trial import run_local
     from protocol.config import TrialConfig
     from services.runtime import bus as busmod
 

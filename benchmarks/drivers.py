@@ -15,13 +15,13 @@ import argparse
 import statistics
 import time
 
-from orchestrator import services
-from orchestrator.trial import run_local
+from orchestrator.run import services
+from orchestrator.run.trial import run_local
 from protocol.config import TrialConfig
 
 
 def timed_build():
-    """orchestrator.services.build, with the sim role's handlers timed (wall seconds)."""
+    """orchestrator.run.services.build, with the sim role's handlers timed (wall seconds)."""
     spent = {"sim": 0.0}
     build = services.build
 
@@ -49,7 +49,7 @@ def main():
     p.add_argument("--seeds", type=int, default=3)
     p.add_argument("--duration", type=float, default=300.0)
     args = p.parse_args()
-    import orchestrator.trial as trial_mod
+    import orchestrator.run.trial as trial_mod
     for driver in ("sapien", "kinematic"):        # imports and first-call costs out of the figures
         run_local(TrialConfig(duration_s=10, driver=driver))
     print(f"{'strategy':<11} {'driver':<10} {'wall s':>8} {'sim role s':>10} {'placed':>7}   (median of {args.seeds} seeds, "

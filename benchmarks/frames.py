@@ -77,7 +77,7 @@ def per_frame(scenes: int) -> None:
 
 
 def trials(duration: float, repeat: int) -> None:
-    from orchestrator.trial import run_local
+    from orchestrator.run.trial import run_local
     wall = {"detections": [], "images": []}
     fix = {}
     for _ in range(repeat):

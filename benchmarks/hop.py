@@ -36,7 +36,7 @@ def node(index: int, n: int, rounds: int, size: int, work: bool, shm: bool, endp
     """One process of the ring: forward what arrives on ring/<index> to ring/<index + 1>, set up
     as `gazelab serve --cpu` sets up a worker (its pinning, runtimes and direct bus)."""
     from orchestrator.cli import pin_cpu
-    from orchestrator.worker import runtime_default
+    from orchestrator.run.worker import runtime_default
     pin_cpu(cpu)
     runtime_default()
     import zenoh
@@ -74,7 +74,7 @@ def node(index: int, n: int, rounds: int, size: int, work: bool, shm: bool, endp
 
 
 def ring(n: int, rounds: int, size: int, work: bool, shm: bool, cpu: int) -> float:
-    from orchestrator.cluster import free_port
+    from orchestrator.run.cluster import free_port
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     router = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "router", "--listen", endpoint,
                                "--cpu", str(cpu), "--insecure"], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

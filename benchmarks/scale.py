@@ -30,7 +30,7 @@ from pathlib import Path
 warnings.filterwarnings("ignore")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from orchestrator.sweep import named  # noqa: E402
+from orchestrator.run.sweep import named  # noqa: E402
 
 
 @dataclass
@@ -118,9 +118,9 @@ def rate_of(out, concurrency: int) -> Rate:
 def run_local(concurrency: int, sweep) -> Rate:
     """The sweep on a fresh local pool of `concurrency` sets of workers (router and workers started
     here, as `gazelab up` does; the start-up is in `overall`, not in `steady`)."""
-    from orchestrator.cluster import LocalCluster
-    from orchestrator.pool import POOL_LEASE_MS, run_pool_sweep
-    from orchestrator.security import client_auth
+    from orchestrator.run.cluster import LocalCluster
+    from orchestrator.run.pool import POOL_LEASE_MS, run_pool_sweep
+    from orchestrator.run.security import client_auth
 
     with tempfile.TemporaryDirectory() as d, LocalCluster(lease_ms=POOL_LEASE_MS, cpu=None, sets=concurrency) as pool:
         cpu = CpuSampler(p.pid for p in pool.procs.values()).start()
@@ -156,7 +156,7 @@ def run_containers(concurrency: int, sweep, image: str = "gazelab:latest") -> Ra
     import uuid
     from types import SimpleNamespace
 
-    from orchestrator.security import make_secrets
+    from orchestrator.run.security import make_secrets
 
     repo = Path(__file__).resolve().parents[1]
     compose = ["docker-compose"] if shutil.which("docker-compose") else ["docker", "compose"]
@@ -261,7 +261,7 @@ def main():
                 boxed[c] = run_containers(c, sweep)
         rounds.append(this)
     print("(cores busy and CPU per trial: the router's, the workers' and the orchestrator's CPU over the steady part)")
-    from orchestrator.runner import default_workers
+    from orchestrator.run.runner import default_workers
 
     cores = default_workers()               # the cores this process may use
     if 1 in rows:
@@ -272,7 +272,7 @@ def main():
             print(f"  at {c} at once a trial takes {rows[c].cpu_per_trial:.2f} CPU s: every core busy would give "
                   f"{best:.1f} trials/min, {best / rows[1].steady_tpm:.2f}x one at once "
                   f"(measured: {rows[c].steady_tpm / rows[1].steady_tpm:.2f}x, the cores {rows[c].cores_busy / cores:.0%} busy)")
-    from orchestrator.pool import default_sets
+    from orchestrator.run.pool import default_sets
     pool = default_sets()
     if 1 in rows and pool in rows and pool != 2:
         print(f"the default local pool (`gazelab up`: {pool} trials at once here, two per core): "

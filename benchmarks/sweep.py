@@ -20,8 +20,8 @@ from pathlib import Path
 warnings.filterwarnings("ignore")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from orchestrator.runner import run_sweep  # noqa: E402
-from orchestrator.sweep import named  # noqa: E402
+from orchestrator.run.runner import run_sweep  # noqa: E402
+from orchestrator.run.sweep import named  # noqa: E402
 
 
 def measure(sweep, workers: int, transport: str) -> dict:

@@ -22,7 +22,7 @@ warnings.filterwarnings("ignore")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from protocol.config import TrialConfig  # noqa: E402
-from orchestrator.trial import run_local, run_on_workers, wait_for_workers  # noqa: E402
+from orchestrator.run.trial import run_local, run_on_workers, wait_for_workers  # noqa: E402
 
 
 def process_cpu(pids) -> float | None:
@@ -48,7 +48,7 @@ def main():
 
     import zenoh
 
-    from orchestrator.cluster import LocalCluster
+    from orchestrator.run.cluster import LocalCluster
     from services.runtime.bus import ZenohBus, zenoh_config
 
     run_local(TrialConfig(strategy=a.strategy, seed=99, duration_s=10))      # imports, caches

@@ -208,7 +208,7 @@ def main():
     if problem:
         print(f"wake.py: {problem}", file=sys.stderr)
         return 2
-    from orchestrator.sweep import named
+    from orchestrator.run.sweep import named
     from scale import run_local
 
     sweep = named(a.sweep, trials=a.trials, duration_s=a.duration)

@@ -3,7 +3,7 @@
 #     docker stack deploy -c deploy/compose.yaml -c deploy/stack.yaml gazelab
 # * the network spans the nodes (overlay, encrypted), still internal;
 # * each secret is mounted as the containers' user, mode 0400: the swarm's default (root, 0444)
-#   is refused by orchestrator/security.py. Outside a swarm compose ignores these fields (with a
+#   is refused by orchestrator/run/security.py. Outside a swarm compose ignores these fields (with a
 #   warning), which is why they are here and not in compose.yaml;
 # * the router's name resolves to its task's address (endpoint_mode dnsrr), not to an IPVS VIP;
 # * the orchestrator runs once, on the manager, where GAZELAB_OUT is;

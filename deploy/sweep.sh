@@ -78,7 +78,7 @@ OUT=$(cd "$OUT" && pwd)
 if [ ! -f "$SECRETS/users.txt" ]; then
     mkdir -p -m 700 "$SECRETS"
     docker run --rm --network none --user "$(id -u):$(id -g)" -v "$(cd "$SECRETS" && pwd):/secrets" \
-        --entrypoint python "$IMAGE" -c "from orchestrator.security import make_secrets; make_secrets('/secrets')" \
+        --entrypoint python "$IMAGE" -c "from orchestrator.run.security import make_secrets; make_secrets('/secrets')" \
         || die "could not make the secrets in $SECRETS"
     echo "sweep.sh: made the router's secrets in $SECRETS"
 fi

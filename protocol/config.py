@@ -158,7 +158,7 @@ class TrialConfig:
         _in("--fov horizontal angle", self.fov[0], 0, 180, lo_open=True, hi_open=True, unit=" degrees")
         _in("--fov vertical angle", self.fov[1], 0, 180, lo_open=True, hi_open=True, unit=" degrees")
         # the driver, the robot and the field of view within its camera's range are checked
-        # against what is installed where a trial is built (orchestrator/trial.py, check_installed):
+        # against what is installed where a trial is built (orchestrator/run/trial.py, check_installed):
         # the protocol knows neither the driver registry nor the robot descriptions
 
     @property

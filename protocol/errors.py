@@ -1,6 +1,6 @@
 """The one error family: every error gazelab reports to its user derives from `GazelabError`,
 which carries the exit status the CLI ends with and a message of one line (str(e)). The CLI
-catches this base and no error by name (orchestrator/cli.py); whatever else escapes is a bug and
+catches this base and no error by name (orchestrator/cli/__init__.py); whatever else escapes is a bug and
 shows its traceback.
 
 exit_code 2 is the user's input (a bad argument, setting, file or store: the standard's "a bad CLI

@@ -118,7 +118,7 @@ def parse_worker_token(key: str) -> tuple[str, str]:
     return parts[2], parts[3]
 
 
-# -- results (orchestrator/results_server.py: answered from the results store) ---------------
+# -- results (orchestrator/results/server.py: answered from the results store) ---------------
 RESULTS = f"{ROOT}/@results"
 
 

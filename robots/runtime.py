@@ -28,7 +28,7 @@ The clock (`config.clock`):
 reads:  @control (start/stop), arm/<side>/command, gaze/command
 writes: sim/event (one message per event; a fixation's end carries the camera frame), sim/log,
         sim/summary (the run's status and times; the score is the orchestrator's, computed from
-        the log: orchestrator/scoring.py)
+        the log: orchestrator/measures/scoring.py)
 
 An arm that chose noAction is idle until the next frame (noAction's 0.01 s repeated would only
 poll an unchanged memory); it then acts again with the frame's event. With
@@ -390,7 +390,7 @@ class DriverRuntime(Service):
         return False
 
     def summary(self, status="completed", error=None) -> dict:
-        """What the robot's side knows of the run; the orchestrator adds the score (orchestrator/scoring.py)."""
+        """What the robot's side knows of the run; the orchestrator adds the score (orchestrator/measures/scoring.py)."""
         return {
             "trial_id": self.trial, **self.config.summary_fields(),
             "sim_time_s": round(self.t, 6), "events": self.seq + 1,

@@ -3,7 +3,7 @@ the compose router and publish on keys each login may and may not publish; print
 as one JSON line. Arguments: ENDPOINT SECRETS_DIR (a folder with every user's .cred)."""
 import json, sys, time
 import zenoh
-from orchestrator.security import client_auth
+from orchestrator.run.security import client_auth
 from services.runtime.bus import zenoh_config
 
 endpoint, secrets = sys.argv[1:3]

@@ -1,7 +1,7 @@
 """gazelab analyze's mechanism figures on a hand-made event log whose answers are counted by hand."""
 import pytest
 
-from orchestrator.analyze import by_strategy, figures, format_table, pool, trial_counts
+from orchestrator.report.analyze import by_strategy, figures, format_table, pool, trial_counts
 
 
 def _ev(seq, t, source, kind, **data):

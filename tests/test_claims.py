@@ -1,8 +1,8 @@
 """The paper's claims as data: each predicate on constructed trials whose verdict is known."""
 import pandas as pd
 
-from orchestrator import claims
-from orchestrator.claims import FAILS, HOLDS, NO_DATA, NOT_SIGNIFICANT, NOISES, THRESHOLDS
+from orchestrator.report import claims
+from orchestrator.report.claims import FAILS, HOLDS, NO_DATA, NOT_SIGNIFICANT, NOISES, THRESHOLDS
 
 OFFSETS = (-1.0, 0.0, 0.0, 0.0, 1.0)          # five trials per cell, sd 0.71 around the cell's mean
 

@@ -8,7 +8,8 @@ import sys
 
 import pytest
 
-from orchestrator import cli, store
+from orchestrator import cli
+from orchestrator.results import store
 
 FOUND = "found"       # a traceback, or accepted, when the issue was filed
 

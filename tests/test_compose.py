@@ -2,7 +2,7 @@
 a small sweep in containers (a router, two trials' worth of workers, the orchestrator); one sim
 worker's container is killed mid-sweep. Every trial of the grid is stored exactly once, and each
 one's event log equals the same seed's trial run by local processes on the host
-(orchestrator.trial.run_local). The compose router refuses a client without a login and drops
+(orchestrator.run.trial.run_local). The compose router refuses a client without a login and drops
 what a logged-in worker publishes on another kind's keys.
 
 Marker `docker`, like tests/test_docker.py (whose `image` fixture builds the images); skipped,
@@ -66,7 +66,7 @@ def compose(image):  # noqa: F811 - test_docker's fixture
 @pytest.fixture
 def project(compose, tmp_path):
     """A unique compose project over tmp_path's secrets and out folders, taken down at the end."""
-    from orchestrator.security import make_secrets
+    from orchestrator.run.security import make_secrets
 
     name = f"gazelabtest{uuid.uuid4().hex[:8]}"
     secrets = make_secrets(tmp_path / "secrets")
@@ -130,8 +130,8 @@ def test_sweep_in_containers_survives_a_killed_worker_and_equals_the_host(projec
     """deploy/sweep.sh runs the sweep (2 trials at once); a sim container is SIGKILLed once the
     first trial is stored. Then: each trial of the grid stored once, completed, and its event log
     the host's for the same seed."""
-    from orchestrator.store import open_store, trial_events
-    from orchestrator.trial import run_local
+    from orchestrator.results.store import open_store, trial_events
+    from orchestrator.run.trial import run_local
     from protocol.config import TrialConfig
 
     out, name = project["out"], project["name"]

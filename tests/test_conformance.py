@@ -1,8 +1,8 @@
-"""The conformance suite (orchestrator/conformance.py): both drivers pass, broken ones fail with
+"""The conformance suite (orchestrator/conformance/harness.py): both drivers pass, broken ones fail with
 the reason, and `gazelab conformance` prints it and exits non-zero on a FAIL."""
 import pytest
 
-from orchestrator.conformance import run_local, run_zenoh
+from orchestrator.conformance.harness import run_local, run_zenoh
 from protocol.config import TrialConfig
 from robots.kinematic.driver import KinematicDriver
 

@@ -3,8 +3,8 @@ import copy
 
 import pytest
 
-from orchestrator.trial import run_local
-from orchestrator.worker import AssignmentError, check_assignment
+from orchestrator.run.trial import run_local
+from orchestrator.run.worker import AssignmentError, check_assignment
 from protocol.config import TrialConfig
 from protocol.messages import make
 from robots import description as d
@@ -56,7 +56,7 @@ def test_a_trial_with_a_model_made_for_another_robot_fails_at_start_naming_the_f
     assert "services/arm/data/qtable-pickplace-v1.json" in s["error"]
     assert "gazelab learn qtable --task pickplace --robot gazebot-heavy" in s["error"]
     # a model strategy reads the observation model too; on the worker side the service refuses
-    from orchestrator.services import build
+    from orchestrator.run.services import build
     from robots.description import ModelMismatch
     from services.runtime.bus import LocalBus
     with pytest.raises(ModelMismatch, match="qtable-pickplace-v1.json"):

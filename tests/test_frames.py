@@ -288,7 +288,7 @@ def test_a_trial_with_image_frames_runs_end_to_end():
     """Memory learns of landmarks only from perception, which only sees the pictures: arms that
     reach for named objects and a gaze that scores candidates show the pictures were understood.
     Over Zenoh (one process per service) the trial is the same."""
-    from orchestrator.trial import run_local, run_zenoh
+    from orchestrator.run.trial import run_local, run_zenoh
     cfg = TrialConfig(strategy="rug", seed=3, duration_s=30.0, frames="images")
     res = run_local(cfg)
     s = res.summary

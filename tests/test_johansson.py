@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from orchestrator.johansson import (HUMAN_SEQUENCE, PHASES, action_phases, fixation_sequence, levenshtein,
+from orchestrator.measures.johansson import (HUMAN_SEQUENCE, PHASES, action_phases, fixation_sequence, levenshtein,
                                     merge_repeats, trial_measures)
 from robots.description import load_robot
 from services.arm.exact_smdp import SMDP, expected_discount, solve

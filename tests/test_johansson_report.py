@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from orchestrator import johansson_claims as jc
-from orchestrator import johansson_report as jr
-from orchestrator import stats
+from orchestrator.report import johansson_claims as jc
+from orchestrator.report import johansson as jr
+from orchestrator.report import stats
 from orchestrator.cli import main
-from orchestrator.johansson import levenshtein, merge_repeats
-from orchestrator.store import open_store, store_trial
-from orchestrator.sweep import JOHANSSON_DURATION_S, named
+from orchestrator.measures.johansson import levenshtein, merge_repeats
+from orchestrator.results.store import open_store, store_trial
+from orchestrator.run.sweep import JOHANSSON_DURATION_S, named
 from protocol.config import TASKS, TrialConfig
 from tests.helpers import verdicts
 
@@ -253,8 +253,8 @@ def test_phase_names_in_either_spelling():
 
 
 def test_the_sweeps_summary_table_for_johansson(tmp_path):
-    from orchestrator.runner import table
-    from orchestrator.store import open_readonly
+    from orchestrator.run.runner import table
+    from orchestrator.results.store import open_readonly
     db = tmp_path / "t.db"
     johansson_store(db, trials=3)
     con = open_readonly(db)
@@ -268,7 +268,7 @@ def test_the_sweeps_summary_table_for_johansson(tmp_path):
 @pytest.mark.slow
 def test_a_small_real_johansson_sweep_and_its_report(tmp_path):
     """Two trials per strategy of the real task, stored by the sweep, read back by the report."""
-    from orchestrator.runner import run_sweep
+    from orchestrator.run.runner import run_sweep
     db = tmp_path / "real.db"
     sw = named("johansson", trials=2, duration_s=120.0)
     out = run_sweep(sw, str(db), 2, "local", False, progress=False)

@@ -7,10 +7,10 @@ import sqlite3
 import numpy as np
 import pytest
 
-from orchestrator.johansson import HUMAN_SEQUENCE
-from orchestrator.services import build, roles
-from orchestrator.store import open_store, store_trial
-from orchestrator.trial import run_local
+from orchestrator.measures.johansson import HUMAN_SEQUENCE
+from orchestrator.run.services import build, roles
+from orchestrator.results.store import open_store, store_trial
+from orchestrator.run.trial import run_local
 from protocol.config import ConfigError, TrialConfig
 from robots.description import load_robot
 from robots.sapien_sim.johansson_world import JohanssonTaskWorld
@@ -149,7 +149,7 @@ def _comparable(res):
     ("roundrobin", 1, 300),      # ends when the bar is replaced (about 90 s)
 ])
 def test_zenoh_gives_the_same_johansson_trial_as_one_process(strategy, seed, duration):
-    from orchestrator.trial import run_zenoh
+    from orchestrator.run.trial import run_zenoh
     cfg = TrialConfig(task="johansson", strategy=strategy, seed=seed, duration_s=duration)
     a, b = run_local(cfg), run_zenoh(cfg)
     assert b.transport == "zenoh" and b.summary["status"] == "completed", b.summary

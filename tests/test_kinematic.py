@@ -3,8 +3,8 @@ trials of the unchanged services against each driver."""
 import numpy as np
 import pytest
 
-from orchestrator.installed import check_installed
-from orchestrator.trial import run_local, run_zenoh
+from orchestrator.run.installed import check_installed
+from orchestrator.run.trial import run_local, run_zenoh
 from protocol.config import ConfigError, TrialConfig
 from robots.description import robot_named
 from robots.interface import SimulatedRobot, missing_methods

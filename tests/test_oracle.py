@@ -3,7 +3,7 @@ import numpy as np
 
 from protocol.codec import decode
 from protocol.config import TrialConfig
-from orchestrator.trial import run_local
+from orchestrator.run.trial import run_local
 
 
 def _watch_events(monkeypatch):
@@ -58,7 +58,7 @@ def test_oracle_places_more_than_random_at_the_default_condition():
 def test_the_oracle_runs_with_visual_search_on_as_the_fov_sweep_asks():
     """The FoV experiment turns visual search on for every strategy; the oracle has nothing to
     search for and must still run (it once failed with KeyError 'oracle')."""
-    from orchestrator.trial import run_local
+    from orchestrator.run.trial import run_local
     from protocol.config import TrialConfig
     res = run_local(TrialConfig(strategy="oracle", seed=1, duration_s=30, fov=(25.0, 20.0), visual_search="on"))
     assert res.summary["status"] == "completed", res.summary["error"]

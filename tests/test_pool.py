@@ -1,4 +1,4 @@
-"""The worker pool (orchestrator/pool.py, docs/deploy.md 'The worker pool'): its bookkeeping with
+"""The worker pool (orchestrator/run/pool.py, docs/deploy.md 'The worker pool'): its bookkeeping with
 fakes, and (slow) sweeps across separate `gazelab serve` processes under faults: a worker
 SIGKILLed, another SIGSTOPped and continued, a worker restarted, the router restarted, the
 orchestrator SIGKILLed and resumed, results fetched over Zenoh while the sweep runs."""
@@ -13,9 +13,9 @@ import time
 
 import pytest
 
-from orchestrator.cluster import free_port
-from orchestrator.pool import NEEDED, SET_MEMORY_MB, TRIALS_PER_CORE, Pool, Retries, default_sets
-from orchestrator.services import ROLES
+from orchestrator.run.cluster import free_port
+from orchestrator.run.pool import NEEDED, SET_MEMORY_MB, TRIALS_PER_CORE, Pool, Retries, default_sets
+from orchestrator.run.services import ROLES
 
 
 # -- bookkeeping (fast) --------------------------------------------------------------------------
@@ -43,7 +43,7 @@ def test_a_trial_is_formed_from_one_idle_worker_per_role_and_only_from_a_full_se
 
 
 def test_a_one_arm_task_takes_one_arm_worker():
-    from orchestrator.services import roles
+    from orchestrator.run.services import roles
     pool = Pool()
     join_sets(pool, 1)
     ws = pool.form("tj", roles("johansson"))
@@ -80,7 +80,7 @@ def test_a_worker_whose_token_went_is_not_used_until_it_declares_it_again():
 
 
 def test_a_local_pool_has_two_sets_per_core_as_memory_allows(monkeypatch):
-    import orchestrator.pool as pool
+    import orchestrator.run.pool as pool
 
     assert TRIALS_PER_CORE == 2
     assert default_sets(cores=2, available_mb=20_000) == 4
@@ -106,7 +106,7 @@ def test_retries_count_faults_only_and_not_those_lost_to_a_router_outage():
 
 
 def test_the_router_watch_counts_each_time_the_session_lost_its_router():
-    from orchestrator.pool import RouterWatch
+    from orchestrator.run.pool import RouterWatch
 
     class Info:
         up = True
@@ -138,7 +138,7 @@ def test_the_router_watch_counts_each_time_the_session_lost_its_router():
 
 
 def test_an_old_store_gains_the_attempts_table(tmp_path):
-    from orchestrator.store import open_store, record_attempt
+    from orchestrator.results.store import open_store, record_attempt
     db = tmp_path / "old.db"
     con = sqlite3.connect(db)
     con.execute("CREATE TABLE trials (trial_id TEXT PRIMARY KEY, sweep TEXT, task TEXT, strategy TEXT, "
@@ -183,7 +183,7 @@ class Cluster:
     """A router and named workers as separate processes, each worker's stdout read into `lines`."""
 
     def __init__(self, tmp_path):
-        from orchestrator.security import make_secrets
+        from orchestrator.run.security import make_secrets
         self.secrets = str(make_secrets(tmp_path / "secrets"))
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.procs: dict[str, subprocess.Popen] = {}
@@ -278,8 +278,8 @@ def check_each_trial_once(db, n):
 @pytest.mark.slow
 @pytest.mark.timeout(240)
 def test_a_worker_killed_and_another_frozen_mid_trial_still_store_each_trial_once(cluster, tmp_path):
-    from orchestrator.store import trial_events
-    from orchestrator.trial import run_local
+    from orchestrator.results.store import trial_events
+    from orchestrator.run.trial import run_local
     from protocol.config import TrialConfig
 
     db = tmp_path / "r.db"

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from orchestrator import cli
-from orchestrator.trial import run_local
+from orchestrator.run.trial import run_local
 from protocol import document, schema
 from protocol.codec import DecodeError, encode, receive
 from protocol.config import TrialConfig

@@ -9,7 +9,7 @@ import sys
 import pytest
 
 from orchestrator.cli import main
-from orchestrator.store import open_store, store_trial
+from orchestrator.results.store import open_store, store_trial
 from protocol.config import TrialConfig
 from tests.helpers import verdicts
 
@@ -80,7 +80,7 @@ def test_report_of_a_constructed_store_gives_the_known_verdicts(tmp_path, capsys
 
 
 def _real_sweep(db):
-    from orchestrator.trial import run_local
+    from orchestrator.run.trial import run_local
 
     con = open_store(db)
     for s in ("rug", "roundrobin"):

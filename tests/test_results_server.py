@@ -1,4 +1,4 @@
-"""Results over Zenoh (orchestrator/results_server.py): the answers to each key kind, error replies
+"""Results over Zenoh (orchestrator/results/server.py): the answers to each key kind, error replies
 for bad keys, the access rule (only the orchestrator's login), and end to end through a router."""
 import json
 import os
@@ -9,10 +9,10 @@ import time
 import numpy as np
 import pytest
 
-from orchestrator.cluster import free_port
-from orchestrator.results_server import answer
-from orchestrator.security import acl
-from orchestrator.store import open_readonly, open_store, store_trial
+from orchestrator.run.cluster import free_port
+from orchestrator.results.server import answer
+from orchestrator.run.security import acl
+from orchestrator.results.store import open_readonly, open_store, store_trial
 from protocol import keys
 from protocol.codec import decode, encode, validate
 from protocol.config import TrialConfig
@@ -108,7 +108,7 @@ def gazelab(*args, **kw):
 def test_results_are_served_over_a_router_to_the_orchestrator_login_only(db, tmp_path):
     import zenoh
 
-    from orchestrator.security import client_auth, make_secrets
+    from orchestrator.run.security import client_auth, make_secrets
     from services.runtime.bus import zenoh_config
 
     secrets = str(make_secrets(tmp_path / "secrets"))

@@ -6,7 +6,7 @@ import subprocess
 
 import pytest
 
-from orchestrator.store import (ADDED_COLUMNS, SCHEMA_VERSION, StoreError, config_hash, open_readonly, open_store,
+from orchestrator.results.store import (ADDED_COLUMNS, SCHEMA_VERSION, StoreError, config_hash, open_readonly, open_store,
                                 store_trial)
 from protocol.config import TrialConfig
 

@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from orchestrator.cluster import free_port
+from orchestrator.run.cluster import free_port
 
 GAZELAB = [sys.executable, "-m", "orchestrator.cli"]
 
@@ -24,7 +24,7 @@ def test_router_connect_needs_insecure_and_says_why():
 
 @pytest.mark.slow
 def test_a_sweep_on_one_router_runs_on_the_workers_of_a_linked_router(tmp_path):
-    from orchestrator.trial import run_local
+    from orchestrator.run.trial import run_local
     from protocol.config import TrialConfig
 
     a, b = f"tcp/127.0.0.1:{free_port()}", f"tcp/127.0.0.1:{free_port()}"

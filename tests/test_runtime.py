@@ -1,9 +1,9 @@
 """The driver runtime, the drivers' registry, the orchestrator's scoring and the wall clock."""
 import pytest
 
-from orchestrator.installed import check_installed
-from orchestrator.scoring import score, with_score
-from orchestrator.trial import run_local, run_trial
+from orchestrator.run.installed import check_installed
+from orchestrator.measures.scoring import score, with_score
+from orchestrator.run.trial import run_local, run_trial
 from protocol.config import ConfigError, TrialConfig
 from robots import registry
 from robots.sapien_sim.driver import SapienDriver

@@ -13,7 +13,7 @@ import time
 
 import pytest
 
-from orchestrator.security import SecurityError, acl, client_auth, make_secrets, router_auth
+from orchestrator.run.security import SecurityError, acl, client_auth, make_secrets, router_auth
 from protocol.config import TrialConfig
 from tests.helpers import comparable
 
@@ -55,7 +55,7 @@ from services.runtime.bus import zenoh_config
 endpoint, trial, secrets, user = sys.argv[1:5]
 auth = None
 if user != "-":
-    from orchestrator.security import client_auth
+    from orchestrator.run.security import client_auth
     auth = client_auth(secrets, user)
     if len(sys.argv) > 5:
         auth["transport/auth/usrpwd/password"] = sys.argv[5]          # a wrong password
@@ -98,9 +98,9 @@ def attacked_trial(tmp_path, secure: bool, attackers):
     separate process; store it; return (stored summary, stored events, attackers' outputs)."""
     import zenoh
 
-    from orchestrator.cluster import LocalCluster
-    from orchestrator.store import open_store, store_trial, trial_events
-    from orchestrator.trial import run_on_workers, wait_for_workers
+    from orchestrator.run.cluster import LocalCluster
+    from orchestrator.results.store import open_store, store_trial, trial_events
+    from orchestrator.run.trial import run_on_workers, wait_for_workers
     from services.runtime.bus import ZenohBus
 
     with LocalCluster(lease_ms=1000, secure=secure) as cluster:
@@ -126,7 +126,7 @@ def attacked_trial(tmp_path, secure: bool, attackers):
 
 @pytest.mark.slow
 def test_forged_summary_commands_and_stop_change_nothing(tmp_path):
-    from orchestrator.trial import run_local
+    from orchestrator.run.trial import run_local
 
     undisturbed = run_local(CFG)
     assert undisturbed.summary["status"] == "completed"
@@ -140,7 +140,7 @@ def test_forged_summary_commands_and_stop_change_nothing(tmp_path):
 @pytest.mark.slow
 def test_without_access_control_the_same_attack_changes_the_trial(tmp_path):
     """The control: the attack above is one that works when the router checks nothing."""
-    from orchestrator.trial import run_local
+    from orchestrator.run.trial import run_local
 
     undisturbed = run_local(CFG)
     summary, events, said = attacked_trial(tmp_path, False, [["-"]])

@@ -4,7 +4,7 @@ import pandas as pd
 import pytest
 from scipy import stats as sps
 
-from orchestrator import stats
+from orchestrator.report import stats
 
 
 def frame(cells: dict, offsets=(-1.0, 0.0, 0.0, 0.0, 1.0)):

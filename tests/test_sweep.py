@@ -8,8 +8,8 @@ import time
 
 import pytest
 
-from orchestrator.store import config_hash, open_store, store_trial
-from orchestrator.sweep import EXPERIMENTS, load_toml, named, resolve
+from orchestrator.results.store import config_hash, open_store, store_trial
+from orchestrator.run.sweep import EXPERIMENTS, load_toml, named, resolve
 from protocol.config import STRATEGIES, ConfigError, TrialConfig
 
 
@@ -142,7 +142,7 @@ def test_cli_sweep_file_error_exits_2_with_one_line(tmp_path):
 
 
 def _fake_trial(con, cfg: TrialConfig, placed=1, status="completed"):
-    from orchestrator.trial import new_trial_id
+    from orchestrator.run.trial import new_trial_id
     s = {"trial_id": new_trial_id(), **cfg.summary_fields(), "objects_placed": placed, "fixations": 1,
          "sim_time_s": cfg.duration_s, "wall_s": 0.1, "status": status, "error": None}
     store_trial(con, cfg.to_dict(), s, [], "local")
@@ -246,9 +246,9 @@ def test_resume_after_ctrl_c_and_after_a_kill_loses_and_duplicates_no_trial(tmp_
 def test_a_failing_trial_is_stored_with_its_error_and_the_sweep_goes_on(tmp_path, monkeypatch):
     """A trial that raises inside its worker (injected: a sitecustomize in the workers' path makes
     seed 2 raise) is stored as failed with its error; the other trials run."""
-    from orchestrator.runner import run_sweep
+    from orchestrator.run.runner import run_sweep
     (tmp_path / "sitecustomize.py").write_text(
-        "import orchestrator.trial as t\n"
+        "import orchestrator.run.trial as t\n"
         "_run = t.run_local\n"
         "def run_local(config, *a, **kw):\n"
         "    if config.seed == 2:\n"

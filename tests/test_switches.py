@@ -3,7 +3,7 @@ trial setting, and each is wired: its alternative changes the trial."""
 import pytest
 
 from protocol.config import SWITCHES, ConfigError, TrialConfig
-from orchestrator.trial import run_local
+from orchestrator.run.trial import run_local
 
 
 def test_each_switch_takes_its_values_and_refuses_others():

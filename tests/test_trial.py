@@ -13,7 +13,7 @@ import pytest
 from protocol import keys
 from protocol.config import TrialConfig
 from protocol.messages import SCHEMA_VERSION
-from orchestrator.trial import run_local, run_zenoh
+from orchestrator.run.trial import run_local, run_zenoh
 from tests.helpers import comparable_result
 
 
@@ -191,8 +191,8 @@ def test_zenoh_processes_give_the_same_trial_as_one_process(strategy, extra):
 def test_killed_service_fails_the_trial_with_a_clear_error_within_seconds():
     import zenoh
 
-    from orchestrator.cluster import LocalCluster
-    from orchestrator.trial import run_on_workers, wait_for_workers
+    from orchestrator.run.cluster import LocalCluster
+    from orchestrator.run.trial import run_on_workers, wait_for_workers
     from services.runtime.bus import ZenohBus, zenoh_config
 
     with LocalCluster(lease_ms=1000) as cluster:
@@ -229,7 +229,7 @@ def test_killed_service_fails_the_trial_with_a_clear_error_within_seconds():
 
 @pytest.mark.parametrize("strategy, range_mode", [("roundrobin", "support_plane"), ("rug", "belief")])
 def test_each_service_subscribes_only_to_what_it_reads(strategy, range_mode):
-    from orchestrator.services import ROLES, build
+    from orchestrator.run.services import ROLES, build
     from services.runtime.bus import LocalBus
 
     cfg = TrialConfig(strategy=strategy, seed=1, range_mode=range_mode)

@@ -5,10 +5,10 @@ import sqlite3
 
 import pytest
 
-from orchestrator.collector import Collector
-from orchestrator.store import StoreError, open_store, store_trial
-from orchestrator.trial import run_local
-from orchestrator.worker import AssignmentError, check_assignment
+from orchestrator.run.collector import Collector
+from orchestrator.results.store import StoreError, open_store, store_trial
+from orchestrator.run.trial import run_local
+from orchestrator.run.worker import AssignmentError, check_assignment
 from protocol import keys
 from protocol.codec import decode, encode
 from protocol.config import TrialConfig
@@ -166,7 +166,9 @@ def test_a_store_that_stays_locked_names_the_trial(tmp_path, short):
 
 def test_a_trial_whose_row_cannot_be_written_is_printed_and_exits_3(tmp_path, monkeypatch, capsys):
     # found: the trial ran to its end, then a traceback, no JSON and no row
-    from orchestrator import cli, store, trial
+    from orchestrator import cli
+    from orchestrator.results import store
+    from orchestrator.run import trial
 
     db = tmp_path / "r.db"
     real = trial.run_trial
@@ -314,9 +316,9 @@ def test_no_orphans_when_the_orchestrator_is_ended(sig, tmp_path):
 ORCHESTRATOR = """
 import json, sys
 import zenoh
-from orchestrator.trial import run_on_workers
+from orchestrator.run.trial import run_on_workers
 from protocol.config import TrialConfig
-from orchestrator.security import client_auth
+from orchestrator.run.security import client_auth
 from services.runtime.bus import ZenohBus, zenoh_config
 endpoint, workers, secrets = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3]
 conf = zenoh_config(connect=endpoint, lease_ms=1000, mode="client", auth=client_auth(secrets, "orchestrator"))
@@ -332,8 +334,8 @@ def pool():
     """A router and six long-lived workers, as `gazelab router` and `gazelab serve` would run them."""
     import zenoh
 
-    from orchestrator.cluster import LocalCluster
-    from orchestrator.trial import wait_for_workers
+    from orchestrator.run.cluster import LocalCluster
+    from orchestrator.run.trial import wait_for_workers
     from services.runtime.bus import ZenohBus, zenoh_config
 
     with LocalCluster(lease_ms=1000, tied=False) as cluster:
@@ -352,7 +354,7 @@ def test_workers_of_a_killed_orchestrator_return_to_the_pool(pool, tmp_path):
     import sys
     import time
 
-    from orchestrator.trial import run_on_workers
+    from orchestrator.run.trial import run_on_workers
 
     cluster, session, bus = pool
     p = subprocess.Popen([sys.executable, "-c", ORCHESTRATOR, cluster.endpoint, json.dumps(cluster.workers), cluster.secrets],
@@ -378,7 +380,7 @@ def test_bad_assignments_leave_the_worker_up_and_idle(pool):
     # crash; a valid fake assignment kept a worker busy forever
     import time
 
-    from orchestrator.trial import run_on_workers
+    from orchestrator.run.trial import run_on_workers
 
     cluster, session, bus = pool
     bad = {"arm-left": assign(trial="tbad1", role="arm-left", config={"seed": -1}),

@@ -81,7 +81,7 @@ def test_visual_search_is_validated_and_off_by_default():
 
 @pytest.fixture(scope="module")
 def narrow_runs():
-    from orchestrator.trial import run_local
+    from orchestrator.run.trial import run_local
     cfg = dict(strategy="rug", fov=(25.0, 20.0), seed=1, duration_s=120)
     return {vs: run_local(TrialConfig(visual_search=vs, **cfg)) for vs in ("off", "on")}
 
@@ -117,7 +117,7 @@ def test_cli_rejects_a_bad_visual_search_and_learns_a_small_model(tmp_path):
     p = subprocess.run([sys.executable, "-m", "orchestrator.cli", "trial", "--visual-search", "maybe"],
                        capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1
-    from orchestrator.search_trials import learn_search_in_sim
+    from orchestrator.run.search_trials import learn_search_in_sim
     from services.gaze.search import SearchModel
     m = learn_search_in_sim(load_robot(), seed=3, trials=1, duration_s=30, fovs=[(60, 40), (25, 20)])
     m.save(tmp_path / "s.json")

@@ -3,7 +3,7 @@
 What is left here is the simulator's own: making the world (robots/sapien_sim/world.py, which
 implements the robot interface, detection camera included), the spawning and the oracle's ground truth
 (robots/tabletop.py, shared with the kinematic driver). The clock, the protocol and
-the log are the runtime's; the score is the orchestrator's (orchestrator/scoring.py).
+the log are the runtime's; the score is the orchestrator's (orchestrator/measures/scoring.py).
 """
 from __future__ import annotations
 

@@ -7,7 +7,7 @@ Owns the procedure behind data/search-v1.json:
   of objects in visual memory it may reach for (belief mean in its reach, not held: what
   `models.arm_view` counts) against whether the world holds an object on its side (not held)
   that memory does not. The trials are run by whoever calls (`count`: a config -> its counted
-  rows; the orchestrator's `orchestrator/search_trials.py` runs them in this process); this
+  rows; the orchestrator's `orchestrator/run/search_trials.py` runs them in this process); this
   module turns the rows into P = (new + 1) / (samples + 2) per (FoV, n) (Laplace's rule: a
   count never met gives 1/2, not 0/0).
 * P(obj_seeing | p_vs, obj_new): objects placed as the simulator spawns them (uniform over the

@@ -184,7 +184,7 @@ def zenoh_config(connect: str | None = None, listen: str | None = None, mode: st
     forever (connect.timeout_ms = -1); the router's gossip then links peers directly, which
     halves a message's latency (measured here: 550 -> 275 us round trip). A peer listens on an
     ephemeral loopback port unless `listen` says otherwise. `auth`: config entries to add
-    (orchestrator/security.py: a client's credentials, or a router's dictionary and access
+    (orchestrator/run/security.py: a client's credentials, or a router's dictionary and access
     control); an authenticated process is a client, so all its traffic passes the router's checks."""
     import json
 

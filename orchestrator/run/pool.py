@@ -8,10 +8,10 @@ failed attempt. Both are plain bookkeeping, tested with fakes.
 
 `run_pool_sweep` is the orchestrator of one sweep on a pool (docs/deploy.md, 'The worker pool'):
   * one thread per trial in flight, each with its own `ZenohBus` (its own inbox, pumped by that
-    thread: `orchestrator.trial.run_on_workers`) over the one shared session; as many trials at
+    thread: `orchestrator.run.trial.run_on_workers`) over the one shared session; as many trials at
     once as there are full sets of idle workers, at most `concurrency`;
   * the main thread alone writes the store (one connection) and answers gazelab/@results/**
-    from it (`orchestrator.results_server.answer`), so another process can follow the sweep;
+    from it (`orchestrator.results.server.answer`), so another process can follow the sweep;
   * an attempt lost to a worker (its liveliness token went: killed, frozen past its lease, cut
     off), a worker that did not join, or a trial past its wall-time limit is recorded in the
     store's `attempts` table with its reason and run again, as a new trial id, on other idle
@@ -31,11 +31,11 @@ import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
 
-from orchestrator import results_server
-from orchestrator.runner import Outcome, default_workers, plan
-from orchestrator.services import KIND_OF_ROLE, KINDS, ROLES, roles as task_roles
-from orchestrator.store import config_hash, open_readonly, open_store, record_attempt, store_trial
-from orchestrator.trial import TrialResult, _failed_summary, new_trial_id, run_on_workers
+from orchestrator.results import server as results_server
+from orchestrator.run.runner import Outcome, default_workers, plan
+from orchestrator.run.services import KIND_OF_ROLE, KINDS, ROLES, roles as task_roles
+from orchestrator.results.store import config_hash, open_readonly, open_store, record_attempt, store_trial
+from orchestrator.run.trial import TrialResult, _failed_summary, new_trial_id, run_on_workers
 from protocol import keys
 from protocol.codec import encode
 from protocol.config import TrialConfig

@@ -2,11 +2,11 @@
 
 The driver's summary says how the run went (status, times, events); the score (objects placed,
 fixations, ...) is the orchestrator's, computed from the event log when its end record comes
-(orchestrator/scoring.py) and written into that record and the summary.
+(orchestrator/measures/scoring.py) and written into that record and the summary.
 """
 from __future__ import annotations
 
-from orchestrator.scoring import score, with_score
+from orchestrator.measures.scoring import score, with_score
 from protocol import keys
 from protocol.codec import DecodeError, receive
 from protocol.messages import InvalidMessage

@@ -1,5 +1,5 @@
 """What every figure of the report shares: a colour per strategy and the PNG a figure becomes
-(orchestrator/report.py's Sec. 4 figures, orchestrator/johansson_report.py's Fig. 8)."""
+(orchestrator/report/document.py's Sec. 4 figures, orchestrator/report/johansson.py's Fig. 8)."""
 from __future__ import annotations
 
 import io

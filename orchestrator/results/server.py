@@ -15,7 +15,7 @@ import sqlite3
 import statistics
 import time
 
-from orchestrator.store import open_readonly
+from orchestrator.results.store import open_readonly
 from protocol import keys
 from protocol.codec import DecodeError, encode, receive
 from protocol.messages import InvalidMessage, make

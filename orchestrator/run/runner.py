@@ -12,7 +12,7 @@ A trial that raises is stored as failed with the error; the sweep goes on. Ctrl-
 workers (their trials under way are dropped, and rerun by --resume) and keeps what is stored.
 With transport "zenoh" each trial runs on its own local cluster of processes, the clusters of
 the N workers each pinned to a core of its own (benchmarks/sweep.py); `gazelab sweep --transport
-zenoh` runs on a worker pool instead (orchestrator/pool.py, which reuses `plan` and `Outcome`).
+zenoh` runs on a worker pool instead (orchestrator/run/pool.py, which reuses `plan` and `Outcome`).
 """
 from __future__ import annotations
 
@@ -25,9 +25,9 @@ import time
 import traceback
 from dataclasses import dataclass
 
-from orchestrator.store import config_hash, open_store, store_trial
-from orchestrator.sweep import Sweep, value_label
-from orchestrator.trial import _failed_summary, new_trial_id, run_local, run_zenoh
+from orchestrator.results.store import config_hash, open_store, store_trial
+from orchestrator.run.sweep import Sweep, value_label
+from orchestrator.run.trial import _failed_summary, new_trial_id, run_local, run_zenoh
 from protocol.config import ConfigError, TrialConfig
 from protocol.errors import GazelabError
 

@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from protocol.config import STRATEGIES, SWITCHES, ConfigError, TrialConfig, parse_fov
-from orchestrator.installed import check_installed
+from orchestrator.run.installed import check_installed
 
 DEFAULT_TRIALS = 15          # Sec. 4: 15 trials of 5 minutes per strategy
 DEFAULT_DURATION_S = 300.0

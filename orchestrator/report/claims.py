@@ -1,7 +1,7 @@
 """The paper's claims of Sec. 4.1.1, 4.2.1 and 4.3.1 as data, and their verdicts on measured trials.
 
 A `Claim` names its experiment, the paper's words, how it is tested, and a predicate: a
-function of the experiment's data frame (orchestrator.stats) that returns a `Verdict`:
+function of the experiment's data frame (orchestrator.report.stats) that returns a `Verdict`:
 
 * holds           -- every comparison goes the claimed way and is significant at the claim's level;
 * does not hold   -- some comparison goes the other way and is significant (p < .05);
@@ -22,7 +22,7 @@ from typing import Callable
 import numpy as np
 import pandas as pd
 
-from orchestrator import stats
+from orchestrator.report import stats
 
 HOLDS, FAILS, NOT_SIGNIFICANT, NO_DATA = "holds", "does not hold", "not significant", "no data"
 ALPHA = 0.05
@@ -171,7 +171,7 @@ def declines(direction: int, values) -> Callable[[pd.DataFrame], Verdict]:
 
 def most_robust(winners, others, values) -> Callable[[pd.DataFrame], Verdict]:
     """Each winner's robustness (mean proportion of its best case over `values`) exceeds each
-    other's; p from the bootstrap of the difference (orchestrator.stats.robustness_difference).
+    other's; p from the bootstrap of the difference (orchestrator.report.stats.robustness_difference).
     A strategy placing nothing at any value has no best case: no data if it is a winner, else
     it is left out of the comparisons (and named)."""
     def evaluate(df):

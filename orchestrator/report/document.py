@@ -1,10 +1,10 @@
 """The report a researcher reads: the paper's figures, statistics and claims for stored trials.
 
-`experiments` splits a table of trials (one row per stored trial, as orchestrator.report_cmd
+`experiments` splits a table of trials (one row per stored trial, as orchestrator.cli.report
 reads them) into the experiments of Sec. 4; `build` turns them into a document (a list of
 blocks: headings, paragraphs, tables, figures) and `write` renders it as report.md with PNG
 figures beside it and as a self-contained report.html (figures inline, base64 PNG). No I/O but
-`write`; no statistics here (orchestrator.stats, orchestrator.claims, orchestrator.analyze).
+`write`; no statistics here (orchestrator.report.stats, orchestrator.report.claims, orchestrator.report.analyze).
 """
 from __future__ import annotations
 
@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from orchestrator import analyze, claims, johansson_report, stats
-from orchestrator.claims import NAMES, PAPER_STRATEGIES, fmt_p
-from orchestrator.figures import COLOURS, png
+from orchestrator.report import analyze, claims, johansson as johansson_report, stats
+from orchestrator.report.claims import NAMES, PAPER_STRATEGIES, fmt_p
+from orchestrator.report.figures import COLOURS, png
 
 # the varied variable of a named experiment (otherwise inferred; docs/choices.md "The report and gazelab analyze")
 VARIABLE = {"sensitivity": "threshold_cm", "noise": "noise", "fov": "fov"}
@@ -265,7 +265,7 @@ def mechanism_block(exp: Experiment) -> list:
 def build(exps: list[Experiment], header: dict, johansson=None) -> list:
     """The document: a header, then per experiment its figure, tables, tests and claims, then
     the paper's claims whose experiment is not in the selection, then Johansson's task (Sec. 5,
-    orchestrator.johansson_report) if the selection holds its trials."""
+    orchestrator.report.johansson) if the selection holds its trials."""
     doc: list = [("h", 1, "gazelab report: Nunez-Varela & Wyatt (2013), Sec. 4"
                   + (" and 5" if johansson is not None and exps else "") if exps or johansson is None
                   else "gazelab report: Nunez-Varela & Wyatt (2013), Sec. 5")]

@@ -16,7 +16,7 @@ import sqlite3
 import time
 from pathlib import Path
 
-from orchestrator.johansson import table_row
+from orchestrator.measures.johansson import table_row
 from protocol.errors import GazelabError
 
 SCHEMA_VERSION = 3          # PRAGMA user_version; 0 with a trials table = a store from before versions
@@ -67,7 +67,7 @@ CREATE TABLE IF NOT EXISTS johansson (
     fixation_log TEXT
 );
 CREATE INDEX IF NOT EXISTS trials_cfg ON trials(sweep, strategy, threshold_cm, noise, fov_h, fov_v);
--- every attempt of a sweep's trial on a worker pool (orchestrator/pool.py): lost ones with their
+-- every attempt of a sweep's trial on a worker pool (orchestrator/run/pool.py): lost ones with their
 -- reason, run again or not; created by any writable open, so an older store gains it
 CREATE TABLE IF NOT EXISTS attempts (
     trial_id TEXT PRIMARY KEY,          -- this attempt's trial id (the stored trial's, if outcome is 'stored')

@@ -30,9 +30,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from orchestrator.cluster import free_port
-from orchestrator.security import client_auth, make_secrets
-from orchestrator.services import build
+from orchestrator.run.cluster import free_port
+from orchestrator.run.security import client_auth, make_secrets
+from orchestrator.run.services import build
 from protocol import keys
 from protocol.codec import DecodeError, decode, encode, validate
 from protocol.config import TrialConfig
@@ -570,7 +570,7 @@ def _clock(config) -> str:
 
 def run_local(config: TrialConfig, make_driver=None) -> list[Check]:
     """Play against a driver built in this process: `make_driver(trial, config, bus, robot)`, by
-    default the registered one that `config.driver` names (orchestrator/services.py)."""
+    default the registered one that `config.driver` names (orchestrator/run/services.py)."""
     out = []
     for i, (label, cfg) in enumerate(phases(config)):
         bus, trial, robot = LocalBus(), f"conformance-{i}", robot_named(config.robot)

@@ -24,7 +24,8 @@ from protocol.codec import DecodeError, decode, encode, validate
 from protocol.config import ConfigError, TrialConfig
 from protocol.messages import InvalidMessage, make
 from services.runtime.bus import WORKER_RUNTIME, ZenohBus, zenoh_config
-from orchestrator.services import KIND_OF_ROLE, build
+from orchestrator.run.installed import check_installed
+from orchestrator.run.services import KIND_OF_ROLE, build
 from robots.description import DescriptionError, receive_description
 from protocol.errors import GazelabError
 
@@ -64,7 +65,7 @@ def check_assignment(msg: dict, kind: str) -> tuple[str, str, TrialConfig]:
         except DescriptionError as e:
             raise AssignmentError(f"bad robot description: {e}") from None
     try:
-        config = TrialConfig.from_dict(msg["config"])
+        config = check_installed(TrialConfig.from_dict(msg["config"]))
     except ConfigError as e:
         raise AssignmentError(f"bad trial config: {e}") from None
     return msg["trial"], role, config

@@ -9,9 +9,9 @@ import functools
 
 import numpy as np
 
-from orchestrator.collector import Collector
-from orchestrator.services import ROLES, build
-from orchestrator.trial import new_trial_id
+from orchestrator.run.collector import Collector
+from orchestrator.run.services import ROLES, build
+from orchestrator.run.trial import new_trial_id
 from protocol import keys
 from protocol.codec import decode, encode, receive
 from protocol.config import TrialConfig

@@ -23,8 +23,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from orchestrator.security import client_auth, make_secrets
-from orchestrator.services import KIND_OF_ROLE, ROLES
+from orchestrator.run.security import client_auth, make_secrets
+from orchestrator.run.services import KIND_OF_ROLE, ROLES
 from services.runtime.bus import zenoh_config
 
 

@@ -1,8 +1,8 @@
 """The Johansson section of the report (Sec. 5.2-5.3, Fig. 8b-g): pure, from the stored measures.
 
 Input: one row per stored Johansson trial (`frame`), from the results store's `trials` joined
-with its `johansson` row (orchestrator.report_cmd.load_johansson; the measures are computed by
-orchestrator.johansson when the trial is stored). Output: document blocks of orchestrator.report
+with its `johansson` row (orchestrator.cli.report.load_johansson; the measures are computed by
+orchestrator.measures.johansson when the trial is stored). Output: document blocks of orchestrator.report.document
 (headings, paragraphs, tables, figures):
 
 * Fig. 8b-f: per strategy, the probability of fixating each landmark (g, b, o, t, s) across the
@@ -15,7 +15,7 @@ orchestrator.johansson when the trial is stored). Output: document blocks of orc
 * Fig. 8g: mean Levenshtein distance (merged sequence vs "gbotos") with t-based 95% CI.
 * the one-way ANOVA of the distance across strategies (Sec. 5.2), medians of fixations and task
   durations beside the paper's, the phases' median durations, and the claims of Sec. 5.2-5.3
-  (orchestrator.johansson_claims).
+  (orchestrator.report.johansson_claims).
 """
 from __future__ import annotations
 
@@ -25,11 +25,11 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from orchestrator import johansson_claims as jc
-from orchestrator import stats
-from orchestrator.claims import NAMES, fmt_p
-from orchestrator.figures import COLOURS, png
-from orchestrator.johansson import HUMAN_SEQUENCE, PHASES
+from orchestrator.report import johansson_claims as jc
+from orchestrator.report import stats
+from orchestrator.report.claims import NAMES, fmt_p
+from orchestrator.report.figures import COLOURS, png
+from orchestrator.measures.johansson import HUMAN_SEQUENCE, PHASES
 
 TASK = "johansson"
 LETTERS = "gbots"

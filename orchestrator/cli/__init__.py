@@ -352,47 +352,47 @@ def _run(args) -> int:
             signal.signal(sig, _on_terminate)
     try:
         if args.verb == "trial":
-            from orchestrator.commands import cmd_trial
+            from orchestrator.cli.commands import cmd_trial
             return cmd_trial(args)
         if args.verb == "sweep":
-            from orchestrator.commands import cmd_sweep
+            from orchestrator.cli.commands import cmd_sweep
             return cmd_sweep(args)
         if args.verb == "protocol":
-            from orchestrator.protocol_cmd import cmd_protocol
+            from orchestrator.cli.protocol import cmd_protocol
             if args.action == "tables" and args.messages:
                 raise UsageError("tables takes no MESSAGE (see gazelab protocol --help)")
             if args.action == "schema" and (args.write or args.check or args.file):
                 raise UsageError("--write, --check and --file are for tables, not schema (see gazelab protocol --help)")
             return cmd_protocol(args)
         if args.verb == "up":
-            from orchestrator.commands import cmd_up
+            from orchestrator.cli.commands import cmd_up
             return cmd_up(args)
         if args.verb in ("serve", "router") and args.cpu is not None:
             pin_cpu(args.cpu)
         if args.verb == "serve":
-            from orchestrator.security import client_auth
-            from orchestrator.worker import serve
+            from orchestrator.run.security import client_auth
+            from orchestrator.run.worker import serve
             auth = None if args.insecure else client_auth(os.path.expanduser(args.secrets), args.kind)
             return serve(args.kind, args.connect, args.id, args.lease_ms, parent=args.parent, auth=auth)
         if args.verb == "router":
-            from orchestrator.security import make_secrets, router_auth
-            from orchestrator.worker import run_router
+            from orchestrator.run.security import make_secrets, router_auth
+            from orchestrator.run.worker import run_router
             if args.connect and not args.insecure:
                 raise UsageError("--connect links routers that check no logins: add --insecure, on a "
                                  "network only you can reach (docs/deploy.md, 'Several hosts', says why)")
             auth = None if args.insecure else router_auth(make_secrets(os.path.expanduser(args.secrets)))
             return run_router(args.listen, parent=args.parent, auth=auth, connect=args.connect)
         if args.verb == "conformance":
-            from orchestrator.commands import cmd_conformance
+            from orchestrator.cli.commands import cmd_conformance
             return cmd_conformance(args)
         if args.verb == "learn":
-            from orchestrator.commands import cmd_learn
+            from orchestrator.cli.commands import cmd_learn
             return cmd_learn(args)
         if args.verb in ("report", "analyze"):
-            from orchestrator.report_cmd import cmd_analyze, cmd_report
+            from orchestrator.cli.report import cmd_analyze, cmd_report
             return (cmd_report if args.verb == "report" else cmd_analyze)(args)
         if args.verb == "results":
-            from orchestrator.commands import cmd_results
+            from orchestrator.cli.commands import cmd_results
             return cmd_results(args)
     except GazelabError as e:
         print(f"gazelab {args.verb}: {e}", file=sys.stderr)

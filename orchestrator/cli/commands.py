@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 from protocol.config import ConfigError, TrialConfig, parse_fov
-from orchestrator.installed import check_installed
+from orchestrator.run.installed import check_installed
 
 
 def parse_settings(items) -> dict:
@@ -45,11 +45,11 @@ NOT_STORED = 3      # exit status: the trial ran to its end but its row could no
 
 
 def cmd_trial(args) -> int:
-    from orchestrator.store import StoreError, check_writable, open_store, store_trial
-    from orchestrator.trial import run_trial
+    from orchestrator.results.store import StoreError, check_writable, open_store, store_trial
+    from orchestrator.run.trial import run_trial
 
     config = _config(args)                     # ConfigError -> exit 2, nothing stored
-    from orchestrator.trial import models_error
+    from orchestrator.run.trial import models_error
     if (why := models_error(config)) is not None:
         raise ConfigError(why)                 # a model made for another robot: exit 2, what to relearn
     if config.frames == "images" and args.transport == "local":
@@ -95,7 +95,7 @@ def cmd_trial(args) -> int:
 
 def _print_johansson(db, s: dict):
     """A Johansson trial's measures as stored (Sec. 5.2; the `johansson` table)."""
-    from orchestrator.store import open_readonly
+    from orchestrator.results.store import open_readonly
     con = open_readonly(db)
     try:
         row = con.execute("SELECT sequence, sequence_raw, distance, distance_raw, fixations, duration_s, completed, "
@@ -113,7 +113,7 @@ def _print_johansson(db, s: dict):
 
 
 def _resolve_sweep(name, args):
-    from orchestrator.sweep import resolve
+    from orchestrator.run.sweep import resolve
 
     # unset options are absent (argparse.SUPPRESS): the sweep's own defaults apply
     return resolve(name, trials=getattr(args, "trials", None), duration_s=getattr(args, "duration", None),
@@ -122,8 +122,8 @@ def _resolve_sweep(name, args):
 
 def _report_sweep(sweep, args, out) -> int:
     """Print what a sweep did and its table; the exit status."""
-    from orchestrator.runner import table
-    from orchestrator.store import open_readonly
+    from orchestrator.run.runner import table
+    from orchestrator.results.store import open_readonly
 
     con = open_readonly(args.db)
     lines = table(con, sweep)
@@ -155,8 +155,8 @@ def _pool_args_check(args):
 
 
 def cmd_sweep(args) -> int:
-    from orchestrator.runner import SweepBroken, run_sweep
-    from orchestrator.store import check_writable
+    from orchestrator.run.runner import SweepBroken, run_sweep
+    from orchestrator.results.store import check_writable
 
     sweep = _resolve_sweep(args.name, args)
     _pool_args_check(args)
@@ -180,8 +180,8 @@ def cmd_sweep(args) -> int:
 def _local_pool(args, most: int | None = None):
     """A router and a local pool of workers (one set of six per trial at once; by default two sets
     per core: pool.default_sets), with per-run secrets."""
-    from orchestrator.cluster import LocalCluster
-    from orchestrator.pool import POOL_LEASE_MS, default_sets
+    from orchestrator.run.cluster import LocalCluster
+    from orchestrator.run.pool import POOL_LEASE_MS, default_sets
 
     sets = getattr(args, "workers", None) or default_sets()
     if most is not None:
@@ -208,8 +208,8 @@ class _Announced:
 
 def _sweep_on_router(sweep, args, endpoint, local=None):
     """The sweep on the pool of workers joined to `endpoint` (`local`: the LocalCluster that is that pool)."""
-    from orchestrator.pool import run_pool_sweep
-    from orchestrator.security import client_auth
+    from orchestrator.run.pool import run_pool_sweep
+    from orchestrator.run.security import client_auth
 
     if local is not None:
         auth = client_auth(local.secrets, "orchestrator")
@@ -222,7 +222,7 @@ def _sweep_on_router(sweep, args, endpoint, local=None):
 
 def cmd_up(args) -> int:
     """`gazelab up [SWEEP ...]`: a router and a local pool on this machine, then each sweep on it."""
-    from orchestrator.store import check_writable
+    from orchestrator.results.store import check_writable
 
     sweeps = [_resolve_sweep(name, args) for name in (getattr(args, "sweeps", None) or ["quick"])]
     _pool_args_check(args)
@@ -283,7 +283,7 @@ def cmd_learn(args) -> int:
         om.save(out)
         what = f"observation model: {om.n_bins} densities"
     elif args.what == "search":
-        from orchestrator.search_trials import learn_search_in_sim
+        from orchestrator.run.search_trials import learn_search_in_sim
         from services.gaze.learn_search import TRIALS_PER_FOV
         from services.gaze.search import DEFAULT_PATH
         if args.trials is not None and args.trials < 1:
@@ -312,8 +312,8 @@ def cmd_learn(args) -> int:
 def _results_over_zenoh(args) -> int:
     """`results serve`: answer gazelab/@results/** from --db; `results fetch KEY`: print the JSON reply
     (exit 1 if it is an error reply, or none came)."""
-    from orchestrator import results_server
-    from orchestrator.security import client_auth
+    from orchestrator.results import server as results_server
+    from orchestrator.run.security import client_auth
     from protocol import keys
 
     if args.action == "fetch" and not (args.arg or "").startswith(keys.RESULTS + "/"):
@@ -333,7 +333,7 @@ def _results_over_zenoh(args) -> int:
 def cmd_results(args) -> int:
     import sqlite3
 
-    from orchestrator.store import open_readonly
+    from orchestrator.results.store import open_readonly
 
     if args.action in ("serve", "fetch"):
         return _results_over_zenoh(args)
@@ -374,7 +374,7 @@ def cmd_results(args) -> int:
                 j.update(phases=json.loads(j["phases"]), fixation_log=json.loads(j["fixation_log"]))
                 print("johansson: " + json.dumps(j, sort_keys=True))
         elif args.action == "export":
-            from orchestrator.export import export
+            from orchestrator.results.export import export
             try:
                 written = export(con, args.format, args.out, events=args.events, sweep=args.sweep)
             except ImportError as e:
@@ -402,8 +402,8 @@ def cmd_results(args) -> int:
 
 
 def cmd_conformance(args) -> int:
-    """`gazelab conformance`: the checks of orchestrator/conformance.py, one line each."""
-    from orchestrator import conformance
+    """`gazelab conformance`: the checks of orchestrator/conformance/harness.py, one line each."""
+    from orchestrator.conformance import harness as conformance
     from robots.registry import driver_names
 
     DRIVERS = driver_names()

@@ -7,14 +7,14 @@ import time
 import uuid
 from dataclasses import dataclass
 
-from orchestrator.cluster import LocalCluster
+from orchestrator.run.cluster import LocalCluster
 from protocol import keys
 from protocol.codec import DecodeError, encode, receive
 from protocol.config import TrialConfig
 from protocol.messages import InvalidMessage, make
-from orchestrator.collector import Collector
-from orchestrator.services import build, roles
-from orchestrator.installed import check_installed
+from orchestrator.run.collector import Collector
+from orchestrator.run.services import build, roles
+from orchestrator.run.installed import check_installed
 from robots.description import ModelMismatch, description_message, robot_named
 from services.models import check_models
 from services.runtime.bus import LocalBus, ZenohBus

@@ -1,8 +1,8 @@
 """The paper's claims about Johansson's task (Sec. 5.2, 5.3) as data, and their verdicts on measured trials.
 
-The pattern of orchestrator.claims: a `Claim` names where the paper says it, its words, how it
+The pattern of orchestrator.report.claims: a `Claim` names where the paper says it, its words, how it
 is tested, and a predicate of the measured trials (one row per trial: strategy, sequence,
-distance, fixations, task duration, completed, phases, fixation_log; orchestrator.johansson_report.
+distance, fixations, task duration, completed, phases, fixation_log; orchestrator.report.johansson.
 frame) that returns a `claims.Verdict` -- holds, does not hold, not significant, no data -- with
 the same rules: a claim of several comparisons holds only if every one goes its way at its level
 (p = the largest), does not hold if one goes the other way at p < .05 (p = the smallest of those).
@@ -31,8 +31,8 @@ import numpy as np
 import pandas as pd
 from scipy import stats as sps
 
-from orchestrator import stats
-from orchestrator.claims import ALPHA, FAILS, HOLDS, NAMES, NO_DATA, NOT_SIGNIFICANT, Verdict, _combine, _p, fmt_p
+from orchestrator.report import stats
+from orchestrator.report.claims import ALPHA, FAILS, HOLDS, NAMES, NO_DATA, NOT_SIGNIFICANT, Verdict, _combine, _p, fmt_p
 
 HUMAN_ORDER = "gbots"          # the order in which "gbotos" first visits the five landmarks
 LANDMARK_LETTERS = "gbots"

@@ -1,5 +1,5 @@
 """The verbs `gazelab report` and `gazelab analyze`: read a results store (read-only), select
-trials, hand them to orchestrator.report / orchestrator.analyze, print or write the result.
+trials, hand them to orchestrator.report.document / orchestrator.report.analyze, print or write the result.
 
 The store is opened with SQLite's URI mode=ro, so neither verb can change it, and both work
 while a sweep is writing (WAL). Bad input (missing store, unknown sweep, bad --where SQL, an
@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from orchestrator.store import StoreError
+from orchestrator.results.store import StoreError
 
 
 class SelectionError(StoreError):
@@ -82,9 +82,9 @@ JOHANSSON_COLUMNS = ("sequence", "sequence_raw", "distance", "distance_raw", "fi
 
 
 def load_johansson(con: sqlite3.Connection, trials: pd.DataFrame):
-    """The Johansson measures of the selected Johansson trials (orchestrator.johansson_report.frame),
+    """The Johansson measures of the selected Johansson trials (orchestrator.report.johansson.frame),
     NULL measures where the store has no `johansson` table or row."""
-    from orchestrator import johansson_report as jr
+    from orchestrator.report import johansson as jr
 
     t = trials[trials.task == jr.TASK][["trial_id", "strategy", "seed", "status", "duration_s", "error", "threshold_cm",
                                         "noise", "fov_h", "fov_v"]]
@@ -109,8 +109,8 @@ def load_johansson(con: sqlite3.Connection, trials: pd.DataFrame):
 
 def mechanisms(con, trials: pd.DataFrame) -> dict[str, dict]:
     """analyze's figures per strategy for the completed trials of `trials`."""
-    from orchestrator import analyze
-    from orchestrator.report import strategy_order
+    from orchestrator.report import analyze
+    from orchestrator.report.document import strategy_order
 
     done = trials[trials.status == "completed"]
     events = load_events(con, done.trial_id)
@@ -120,7 +120,7 @@ def mechanisms(con, trials: pd.DataFrame) -> dict[str, dict]:
 
 
 def cmd_analyze(args) -> int:
-    from orchestrator import analyze
+    from orchestrator.report import analyze
 
     con = connect_ro(args.db)
     try:
@@ -147,7 +147,7 @@ def cmd_analyze(args) -> int:
 
 
 def cmd_report(args) -> int:
-    from orchestrator import report
+    from orchestrator.report import document as report
 
     out = Path(args.out)
     if out.exists() and not out.is_dir():
