@@ -35,7 +35,7 @@ def _payload(size: int, work: bool) -> bytes:
 def node(index: int, n: int, rounds: int, size: int, work: bool, shm: bool, endpoint: str, cpu: int) -> None:
     """One process of the ring: forward what arrives on ring/<index> to ring/<index + 1>, set up
     as `gazelab serve --cpu` sets up a worker (its pinning, runtimes and direct bus)."""
-    from orchestrator.cli import pin_cpu
+    from orchestrator.cli.serve import pin_cpu
     from orchestrator.run.worker import runtime_default
     pin_cpu(cpu)
     runtime_default()

@@ -11,7 +11,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from protocol.errors import GazelabError
+from protocol.errors import ConfigError  # noqa: F401 - spelled protocol.config.ConfigError by its users
 
 TASKS = ("pickplace", "johansson")     # Sec. 1.2 / 4 (two arms, objects appear) and Sec. 5 (one arm, the bar)
 STRATEGIES = ("unc", "ru", "rug", "random", "roundrobin", "oracle")
@@ -37,11 +37,6 @@ CLOCKS = ("sim", "wall")           # robots/runtime.py: discrete-event sim time,
 # centroids as the simulator projects them, or RGB images that perception segments itself
 FRAMES = ("detections", "images")
 FOV_CHOICES_HINT = "e.g. 60x40, 50x35, 40x30, 35x25, 25x20"
-
-
-class ConfigError(GazelabError, ValueError):
-    """A trial configuration that cannot run; the message is one line for the user."""
-    exit_code = 2
 
 
 SEED_END = 2 ** 63                 # seeds in [0, 2^63): SQLite's INTEGER and numpy's SeedSequence

@@ -18,3 +18,8 @@ class GazelabError(Exception):
 class UsageError(GazelabError):
     """Bad input from the user (an argument, a file): printed as one line, exit status 2."""
     exit_code = 2
+
+
+class ConfigError(GazelabError, ValueError):
+    """A trial configuration that cannot run (protocol/config.py); the message is one line for the user."""
+    exit_code = 2

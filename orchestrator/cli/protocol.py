@@ -2,14 +2,44 @@
 printed or written. The documents themselves are the protocol's; the verb is the CLI's."""
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 
 from protocol.errors import UsageError
-from protocol.document import PROTOCOL_MD, json_schema, message_names, rewrite, tables
+
+def register(sub) -> None:
+    pr = sub.add_parser("protocol", formatter_class=argparse.RawDescriptionHelpFormatter,
+                        help="the wire protocol as data: JSON Schema, PROTOCOL.md's field tables",
+                        description="The message schemas of protocol/schema.py, for a driver written in another "
+                                    "language (docs/robot-driver.md).\n\n"
+                                    "  schema  JSON Schema (draft 2020-12) of every message, or of the MESSAGE types named,\n"
+                                    "          for a message in JSON-able form (msgpack decoded, numpy arrays as nested\n"
+                                    "          lists). Printed, or --out FILE (one document), or --out DIR/ (one\n"
+                                    "          <type>.schema.json per message and protocol.schema.json).\n"
+                                    "  tables  the markdown field tables; --write puts them into protocol/PROTOCOL.md\n"
+                                    "          between its markers, --check exits 1 if the file differs.\n\n"
+                                    "examples:\n"
+                                    "  gazelab protocol schema --out schemas/\n"
+                                    "  gazelab protocol schema event arm_command gaze_command > driver.schema.json\n"
+                                    "  gazelab protocol tables --write")
+    pr.add_argument("action", choices=("schema", "tables"), help="schema | tables")
+    pr.add_argument("messages", nargs="*", metavar="MESSAGE",
+                    help="schema: message types (default: all of control, assign, ..., results)")
+    pr.add_argument("--out", default=None, help="schema: a FILE, or a DIR/ for one file per message (default: print)")
+    pr.add_argument("--write", action="store_true", help="tables: rewrite the tables in PROTOCOL.md")
+    pr.add_argument("--check", action="store_true", help="tables: exit 1 if PROTOCOL.md's tables are not what the schemas give")
+    pr.add_argument("--file", default=None, help="tables: the markdown file (default: protocol/PROTOCOL.md)")
+    pr.set_defaults(run=cmd_protocol)
+
 
 def cmd_protocol(args) -> int:
     """`gazelab protocol schema [--out DIR|FILE] [MESSAGE ...]` and `gazelab protocol tables [--write|--check]`."""
+    from protocol.document import PROTOCOL_MD, json_schema, message_names, rewrite, tables
+    if args.action == "tables" and args.messages:
+        raise UsageError("tables takes no MESSAGE (see gazelab protocol --help)")
+    if args.action == "schema" and (args.write or args.check or args.file):
+        raise UsageError("--write, --check and --file are for tables, not schema (see gazelab protocol --help)")
     if args.action == "schema":
         names = args.messages or None
         try:

@@ -1,126 +1,40 @@
-"""The verbs `gazelab report` and `gazelab analyze`: read a results store (read-only), select
-trials, hand them to orchestrator.report.document / orchestrator.report.analyze, print or write the result.
-
-The store is opened with SQLite's URI mode=ro, so neither verb can change it, and both work
-while a sweep is writing (WAL). Bad input (missing store, unknown sweep, bad --where SQL, an
-empty selection, an unwritable --out) raises SelectionError: one line, exit 2.
-"""
+"""`gazelab report` and `gazelab analyze`: the paper's figures, statistics and claims, and the
+mechanism figures, of stored trials (orchestrator/report/)."""
 from __future__ import annotations
 
 import json
-import sqlite3
 import sys
 import time
 from pathlib import Path
 
-import pandas as pd
-
-from orchestrator.results.store import StoreError
+from orchestrator.cli.args import fmt, selection_args
 
 
-class SelectionError(StoreError):
-    """The store or the selection of trials cannot be read as asked; one line for the user."""
-
-TRIAL_COLUMNS = ("trial_id", "sweep", "experiment", "task", "strategy", "threshold_cm", "noise", "fov_h", "fov_v", "seed",
-                 "duration_s", "status", "objects_placed", "error", "config", "created")
-
-
-def connect_ro(path: str) -> sqlite3.Connection:
-    p = Path(path)
-    if not p.exists():
-        raise SelectionError(f"--db {path} does not exist; run a sweep first (gazelab sweep quick --db {path})")
-    if p.is_dir():
-        raise SelectionError(f"--db {path} is a directory; give the results store's file")
-    try:
-        con = sqlite3.connect(p.resolve().as_uri() + "?mode=ro", uri=True, timeout=30)
-        con.execute("SELECT count(*) FROM trials").fetchone()
-    except sqlite3.Error as e:
-        raise SelectionError(f"--db {path} is not a readable gazelab results store ({e})") from None
-    return con
-
-
-def select_trials(con: sqlite3.Connection, sweep: str | None = None, where: str | None = None) -> pd.DataFrame:
-    """The stored trials (any status) of `sweep` matching the SQL condition `where` on table trials."""
-    have = {r[1] for r in con.execute("PRAGMA table_info(trials)")}
-    cols = ", ".join(c if c in have else f"'' AS {c}" for c in TRIAL_COLUMNS)
-    sql, args = f"SELECT {cols} FROM trials WHERE 1", []
-    if sweep is not None:
-        sweeps = [r[0] for r in con.execute("SELECT DISTINCT sweep FROM trials ORDER BY sweep")]
-        if sweep not in sweeps:
-            raise SelectionError(f"no sweep {sweep!r} in the store; stored sweeps: "
-                             f"{', '.join(repr(s) for s in sweeps) or 'none'}")
-        sql += " AND sweep = ?"
-        args.append(sweep)
-    if where:
-        sql += f" AND ({where})"
-    try:
-        rows = con.execute(sql + " ORDER BY created, trial_id", args).fetchall()
-    except sqlite3.Error as e:
-        raise SelectionError(f"bad --where {where!r}: {e}") from None
-    if not rows:
-        what = [f"sweep {sweep!r}"] if sweep is not None else []
-        what += [f"--where {where!r}"] if where else []
-        raise SelectionError(f"no trials match {' and '.join(what) or 'in the store'}")
-    return pd.DataFrame(rows, columns=list(TRIAL_COLUMNS))
-
-
-def load_events(con: sqlite3.Connection, trial_ids) -> dict[str, list[dict]]:
-    """trial id -> its event records in seq order (spawn records left out: no figure uses them)."""
-    out: dict[str, list[dict]] = {t: [] for t in trial_ids}
-    ids = list(out)
-    for i in range(0, len(ids), 500):
-        chunk = ids[i:i + 500]
-        rows = con.execute(f"SELECT trial_id, seq, t, source, kind, data FROM events WHERE trial_id IN "
-                           f"({','.join('?' * len(chunk))}) AND kind != 'spawned' ORDER BY trial_id, seq", chunk)
-        for tid, seq, t, src, kind, data in rows:
-            out[tid].append({"seq": seq, "t": t, "source": src, "kind": kind, "data": json.loads(data)})
-    return out
-
-
-JOHANSSON_COLUMNS = ("sequence", "sequence_raw", "distance", "distance_raw", "fixations", "duration_s", "completed",
-                     "phases", "fixation_log")
-
-
-def load_johansson(con: sqlite3.Connection, trials: pd.DataFrame):
-    """The Johansson measures of the selected Johansson trials (orchestrator.report.johansson.frame),
-    NULL measures where the store has no `johansson` table or row."""
-    from orchestrator.report import johansson as jr
-
-    t = trials[trials.task == jr.TASK][["trial_id", "strategy", "seed", "status", "duration_s", "error", "threshold_cm",
-                                        "noise", "fov_h", "fov_v"]]
-    t = t.rename(columns={"duration_s": "limit_s"}).reset_index(drop=True)
-    have = {r[1] for r in con.execute("PRAGMA table_info(johansson)")}
-    rows = []
-    if have:
-        cols = [c for c in JOHANSSON_COLUMNS if c in have]
-        ids = list(t.trial_id)
-        for i in range(0, len(ids), 500):
-            chunk = ids[i:i + 500]
-            rows += con.execute(f"SELECT trial_id, {', '.join(cols)} FROM johansson WHERE trial_id IN "
-                                f"({','.join('?' * len(chunk))})", chunk).fetchall()
-        m = pd.DataFrame(rows, columns=["trial_id", *cols])
-    else:
-        m = pd.DataFrame(columns=["trial_id"])
-    for c in JOHANSSON_COLUMNS:
-        if c not in m:
-            m[c] = None
-    return jr.Johansson(jr.frame(t.merge(m, on="trial_id", how="left")))
-
-
-def mechanisms(con, trials: pd.DataFrame) -> dict[str, dict]:
-    """analyze's figures per strategy for the completed trials of `trials`."""
-    from orchestrator.report import analyze
-    from orchestrator.report.document import strategy_order
-
-    done = trials[trials.status == "completed"]
-    events = load_events(con, done.trial_id)
-    forget = [json.loads(c).get("forget_after_s") for c in done.config]
-    figs = analyze.by_strategy((s, events[t], f) for s, t, f in zip(done.strategy, done.trial_id, forget))
-    return {s: figs[s] for s in strategy_order(figs)}
+def register(sub) -> None:
+    rp = sub.add_parser("report", formatter_class=fmt, help="the paper's figures, statistics and claims for stored trials",
+                        description="Write report.html (self-contained) and report.md with PNG figures: per experiment "
+                                    "the Fig. 4b/5b/6b panels, means and 95% CIs, the two-way ANOVA, RUG's t-tests, "
+                                    "the mechanism figures and the verdicts on the paper's claims (Sec. 4); for trials of "
+                                    "Johansson's task (gazelab sweep johansson) its own section: the fixation "
+                                    "probabilities over the action phases (Fig. 8b-f), the Levenshtein distances "
+                                    "(Fig. 8g), the one-way ANOVA, medians beside the paper's and the claims of "
+                                    "Sec. 5.2-5.3.")
+    selection_args(rp)
+    rp.add_argument("--out", required=True, help="folder for report.html, report.md and the figures")
+    an = sub.add_parser("analyze", formatter_class=fmt, help="mechanism figures of stored trials, per strategy",
+                        description="For stored trials grouped by strategy: fresh looks at reach/grasp targets, "
+                                    "P(success), real success rates, idle arm time, fixations on containers and repeated, "
+                                    "gaze allocation between arms.")
+    selection_args(an)
+    an.add_argument("--where", default=None, help="an SQL condition on table trials, e.g. \"threshold_cm = 1.0\"")
+    an.add_argument("--json", action="store_true", help="print the figures as JSON")
+    rp.set_defaults(run=cmd_report)
+    an.set_defaults(run=cmd_analyze)
 
 
 def cmd_analyze(args) -> int:
     from orchestrator.report import analyze
+    from orchestrator.report.selection import SelectionError, connect_ro, mechanisms, select_trials
 
     con = connect_ro(args.db)
     try:
@@ -148,6 +62,7 @@ def cmd_analyze(args) -> int:
 
 def cmd_report(args) -> int:
     from orchestrator.report import document as report
+    from orchestrator.report.selection import SelectionError, connect_ro, load_johansson, mechanisms, select_trials
 
     out = Path(args.out)
     if out.exists() and not out.is_dir():

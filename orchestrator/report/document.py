@@ -1,6 +1,6 @@
 """The report a researcher reads: the paper's figures, statistics and claims for stored trials.
 
-`experiments` splits a table of trials (one row per stored trial, as orchestrator.cli.report
+`experiments` splits a table of trials (one row per stored trial, as orchestrator.report.selection
 reads them) into the experiments of Sec. 4; `build` turns them into a document (a list of
 blocks: headings, paragraphs, tables, figures) and `write` renders it as report.md with PNG
 figures beside it and as a self-contained report.html (figures inline, base64 PNG). No I/O but

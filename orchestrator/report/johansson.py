@@ -1,7 +1,7 @@
 """The Johansson section of the report (Sec. 5.2-5.3, Fig. 8b-g): pure, from the stored measures.
 
 Input: one row per stored Johansson trial (`frame`), from the results store's `trials` joined
-with its `johansson` row (orchestrator.cli.report.load_johansson; the measures are computed by
+with its `johansson` row (orchestrator.report.selection.load_johansson; the measures are computed by
 orchestrator.measures.johansson when the trial is stored). Output: document blocks of orchestrator.report.document
 (headings, paragraphs, tables, figures):
 

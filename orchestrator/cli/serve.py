@@ -1,0 +1,71 @@
+"""`gazelab serve KIND` and `gazelab router`: a long-lived worker joined to a router, and the router."""
+from __future__ import annotations
+
+import os
+
+from orchestrator.cli.args import DEFAULT_SECRETS, MAX_LEASE_MS, MIN_LEASE_MS, endpoint, fmt, ranged, worker_id
+from protocol.errors import UsageError
+
+
+def register(sub) -> None:
+    sv = sub.add_parser("serve", formatter_class=fmt, help="run one long-lived worker joined to a router",
+                        description="A worker process: declares its liveliness and serves trials as assigned.")
+    sv.add_argument("kind", choices=("sim", "perception", "memory", "arm", "gaze"), help="service kind")
+    sv.add_argument("--connect", type=endpoint, default="tcp/127.0.0.1:7447", help="router endpoint")
+    sv.add_argument("--id", type=worker_id, default=None, help="worker id: letters, digits, _ . - (default: kind-host-pid)")
+    sv.add_argument("--lease-ms", type=ranged(int, MIN_LEASE_MS, MAX_LEASE_MS), default=1000,
+                    help=f"Zenoh lease, in [{MIN_LEASE_MS}, {MAX_LEASE_MS}] ms: how soon a frozen worker is seen gone "
+                         "(and its trial run again elsewhere); longer across a slow network (docs/deploy.md)")
+    sv.add_argument("--cpu", type=int, default=None, help="run on this CPU only, as a batch task (the local cluster puts a trial's processes on one core)")
+    sv.add_argument("--parent", type=int, default=None, help="exit once process PARENT is no longer this one's parent (the local cluster sets it)")
+    sv.add_argument("--secrets", default=DEFAULT_SECRETS, help="folder of the router's secrets (0700): this worker logs in with its kind's KIND.cred (docs/security.md)")
+    sv.add_argument("--insecure", action="store_true", help="join a router that asks no credentials (benchmarks; never on a shared host)")
+    r = sub.add_parser("router", formatter_class=fmt, help="run a Zenoh router",
+                       description="A Zenoh router (the same Zenoh runtime in router mode).")
+    r.add_argument("--listen", type=endpoint, default="tcp/127.0.0.1:7447", help="endpoint to listen on")
+    r.add_argument("--connect", type=endpoint, action="append", default=[], metavar="ENDPOINT",
+                   help="another router to link to (repeatable): workers and sweeps on either then reach each other; "
+                        "only with --insecure, as Zenoh's access rules cannot follow a link between routers (docs/deploy.md)")
+    r.add_argument("--cpu", type=int, default=None, help="run on this CPU only")
+    r.add_argument("--parent", type=int, default=None, help="exit once process PARENT is no longer this one's parent")
+    r.add_argument("--secrets", default=DEFAULT_SECRETS, help="folder (0700) of the users' secrets and the router's dictionary; made if missing (docs/security.md)")
+    r.add_argument("--insecure", action="store_true", help="ask no credentials and check no access rules (benchmarks; never on a shared host)")
+    sv.set_defaults(run=cmd_serve)
+    r.set_defaults(run=cmd_router)
+
+
+def cmd_serve(args) -> int:
+    from orchestrator.run.security import client_auth
+    from orchestrator.run.worker import serve
+    if args.cpu is not None:
+        pin_cpu(args.cpu)
+    auth = None if args.insecure else client_auth(os.path.expanduser(args.secrets), args.kind)
+    return serve(args.kind, args.connect, args.id, args.lease_ms, parent=args.parent, auth=auth)
+
+
+def cmd_router(args) -> int:
+    from orchestrator.run.security import make_secrets, router_auth
+    from orchestrator.run.worker import run_router
+    if args.cpu is not None:
+        pin_cpu(args.cpu)
+    if args.connect and not args.insecure:
+        raise UsageError("--connect links routers that check no logins: add --insecure, on a "
+                         "network only you can reach (docs/deploy.md, 'Several hosts', says why)")
+    auth = None if args.insecure else router_auth(make_secrets(os.path.expanduser(args.secrets)))
+    return run_router(args.listen, parent=args.parent, auth=auth, connect=args.connect)
+
+
+def pin_cpu(cpu: int):
+    """Keep this process (and the threads it will start) on one CPU, as a batch task.
+
+    The processes of a trial pass one message along at a time; on a shared core, SCHED_BATCH
+    keeps a woken receiver from preempting the sender while it finishes its handler, which
+    saves a switch per hop (measured: 2700 -> 560 preemptions per 300 s trial, docs/results.md)."""
+    allowed = sorted(os.sched_getaffinity(0))
+    if cpu not in allowed:
+        raise UsageError(f"--cpu {cpu} is not one of the CPUs this process may use ({', '.join(map(str, allowed))})")
+    os.sched_setaffinity(0, {cpu})
+    try:
+        os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
+    except (AttributeError, OSError):      # not Linux, or a sandbox that forbids it: pinned only
+        pass
