@@ -35,6 +35,7 @@ def register(sub) -> None:
 def cmd_conformance(args) -> int:
     """`gazelab conformance`: the checks of orchestrator/conformance/harness.py, one line each."""
     from orchestrator.conformance import harness as conformance
+    from orchestrator.conformance.checks import Check
     from orchestrator.run.installed import check_installed
     from protocol.config import TrialConfig
     from robots.registry import driver_names
@@ -70,7 +71,7 @@ def cmd_conformance(args) -> int:
         else:
             checks = conformance.run_zenoh(config, None if registered else name, timeout_s=args.timeout)
     except RuntimeError as e:
-        checks = [conformance.Check("the driver joins the router", False, str(e))]
+        checks = [Check("the driver joins the router", False, str(e))]
     for c in checks:
         print(f"{'PASS' if c.ok else 'FAIL'}  {c.name}{'' if c.ok and not c.reason else ': ' + c.reason}")
     n_bad = sum(not c.ok for c in checks)

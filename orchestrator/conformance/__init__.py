@@ -1,3 +1,4 @@
-"""The conformance suite of a robot driver (docs/robot-driver.md): scripted services play the
-pick & place task against the driver and check what it sends (`harness`: the scripted player, the
-checks of a recording and the runs in this process or over Zenoh)."""
+"""The conformance suite of a robot driver (docs/robot-driver.md): the scripted player that plays
+the services' side of pick & place against the driver and records what it hears (`player`), the
+checks as pure functions of that recording (`checks`), and the runs, in this process or over
+Zenoh (`harness`)."""
