@@ -23,7 +23,6 @@ failed attempt. Both are plain bookkeeping, tested with fakes.
 """
 from __future__ import annotations
 
-import json
 import queue
 import sys
 import threading
@@ -214,131 +213,167 @@ def run_pool_sweep(sweep, db: str, connect: str, auth=None, concurrency: int | N
     `auth`: the orchestrator's login (security.client_auth), None for a router without logins.
     `concurrency`: most trials at once (None: as many as the pool has full sets of workers).
     `check`: called in the main loop (a local pool restarts its dead workers; raises if it cannot)."""
-    import zenoh
-    from tqdm import tqdm
+    return PoolSweep(sweep, db, connect, auth=auth, concurrency=concurrency, retries=retries, resume=resume,
+                     progress=progress, lease_ms=lease_ms, join_timeout_s=join_timeout_s, on_start=on_start,
+                     check=check).run()
 
-    con = open_store(db)
-    p = plan(con, sweep, resume, db)
-    out = Outcome(stored_before=p.stored)
-    if not p.todo:
-        con.close()
+
+class PoolSweep:
+    """One sweep on a pool of workers, in named steps: `run` plans it (what the store still lacks),
+    joins the router (`_open`), then loops: `_launch` as many trials as idle full sets of workers
+    allow, wait for an event (a trial done on its thread, or a query for the results), `_answer`
+    a query or `_settle` a finished attempt (stored, or run again on other workers: `Retries`)."""
+
+    def __init__(self, sweep, db: str, connect: str, auth=None, concurrency: int | None = None, retries: int = 2,
+                 resume: bool = False, progress: bool = True, lease_ms: int = POOL_LEASE_MS,
+                 join_timeout_s: float = 60.0, on_start=None, check=None):
+        self.sweep, self.db, self.connect, self.auth = sweep, db, connect, auth
+        self.concurrency, self.resume, self.progress, self.lease_ms = concurrency, resume, progress, lease_ms
+        self.join_timeout_s, self.on_start, self.check = join_timeout_s, on_start, check
+        self.pool = Pool()
+        self.book = Retries(retries)
+        self.events: "queue.Queue[tuple]" = queue.Queue()
+        self.inflight: dict[str, Attempt] = {}
+        self.todo: list[tuple[dict, str]] = []
+        self.retried = 0
+        self.waiting_said = False
+
+    # -- the steps ------------------------------------------------------------------------------
+    def run(self):
+        import zenoh
+        from tqdm import tqdm
+
+        self.con = open_store(self.db)
+        p = plan(self.con, self.sweep, self.resume, self.db)
+        self.out = out = Outcome(stored_before=p.stored)
+        if not p.todo:
+            self.con.close()
+            return out
+        self.todo = [(c, config_hash(c)) for c in p.todo]
+        self.concurrency = self.concurrency or len(self.todo)
+        self.t0 = time.perf_counter()
+        with zenoh.open(self._session_config()) as session:
+            self.session = session
+            self.watch = RouterWatch(session).start()
+            live = session.liveliness().declare_subscriber(f"{keys.ROOT}/@workers/*/*",
+                                                           lambda s: self._on_token(s, zenoh), history=True)
+            qbl = session.declare_queryable(keys.results_all(), lambda q: self.events.put(("query", q)))
+            self.ro = open_readonly(self.db)
+            self.bar = tqdm(total=len(self.todo), desc=f"sweep {self.sweep.name}"
+                            + (f" ({p.stored} stored before)" if p.stored else ""),
+                            unit="trial", file=sys.stderr, disable=not self.progress, dynamic_ncols=True,
+                            smoothing=0.1)
+            self.bar.set_postfix(failed=0, retried=0)
+            if self.on_start is not None:
+                self.on_start()
+            try:
+                while self.todo or self.inflight:
+                    self._loop_once()
+            except KeyboardInterrupt:
+                out.interrupted = True          # the session closes below: the workers drop the trials under way
+            finally:
+                out.wall_s = time.perf_counter() - self.t0
+                out.retried = self.retried
+                self.bar.close()
+                self.watch.stop()
+                for h in (qbl, live):
+                    try:
+                        h.undeclare()
+                    except Exception:  # noqa: BLE001
+                        pass
+                self.ro.close()
+                self.con.close()
         return out
-    todo = [(c, config_hash(c)) for c in p.todo]
-    concurrency = concurrency or len(todo)
-    pool = Pool()
-    book = Retries(retries)
-    events: "queue.Queue[tuple]" = queue.Queue()
-    inflight: dict[str, Attempt] = {}
 
-    def on_token(sample):
+    def _session_config(self):
+        conf = zenoh_config(connect=self.connect, lease_ms=self.lease_ms, auth=self.auth,
+                            mode="client" if self.auth else "peer")
+        # a router that is not there at the start is an error (exit 2, one line); once joined, the
+        # session reconnects to a router that went away for as long as it takes
+        conf.insert_json5("connect/timeout_ms", str(CONNECT_TIMEOUT_MS))
+        return conf
+
+    def _on_token(self, sample, zenoh):
         try:
             kind, wid = keys.parse_worker_token(sample.key_expr)
         except IndexError:
             return
-        (pool.left if sample.kind == zenoh.SampleKind.DELETE else pool.joined)(kind, wid)
+        (self.pool.left if sample.kind == zenoh.SampleKind.DELETE else self.pool.joined)(kind, wid)
 
-    conf = zenoh_config(connect=connect, lease_ms=lease_ms, auth=auth, mode="client" if auth else "peer")
-    # a router that is not there at the start is an error (exit 2, one line); once joined, the
-    # session reconnects to a router that went away for as long as it takes
-    conf.insert_json5("connect/timeout_ms", str(CONNECT_TIMEOUT_MS))
-    bar = None
-    t0 = time.perf_counter()
-    with zenoh.open(conf) as session:
-        watch = RouterWatch(session).start()
-        live = session.liveliness().declare_subscriber(f"{keys.ROOT}/@workers/*/*", on_token, history=True)
-        qbl = session.declare_queryable(keys.results_all(), lambda q: events.put(("query", q)))
-        ro = open_readonly(db)
-        bar = tqdm(total=len(todo), desc=f"sweep {sweep.name}" + (f" ({p.stored} stored before)" if p.stored else ""),
-                   unit="trial", file=sys.stderr, disable=not progress, dynamic_ncols=True, smoothing=0.1)
-        bar.set_postfix(failed=0, retried=0)
-        if on_start is not None:
-            on_start()
-        waiting_said = False
-        retried = 0
-
-        def launch(cfg, chash):
-            tid = new_trial_id()
-            workers = pool.form(tid, task_roles(cfg.get("task", "pickplace")))
-            if workers is None:
-                return False
-            a = Attempt(cfg, chash, tid, workers, watch.outages, time.perf_counter())
-            inflight[tid] = a
-            threading.Thread(target=_run_attempt, args=(session, a, events, join_timeout_s),
-                             daemon=True, name=f"trial-{tid}").start()
-            return True
-
-        def answer(q):
-            try:
-                q.reply(str(q.key_expr), encode(results_server.answer(ro, str(q.key_expr))))
-            except Exception:  # noqa: BLE001 - a querier gone or a reply refused: the next query still gets one
-                pass
-            finally:
-                q.drop()
-
+    def _loop_once(self):
+        if self.check is not None:
+            for line in self.check():
+                _say(line, self.bar)
+        while (self.todo and len(self.inflight) < self.concurrency and self.watch.connected
+               and self._launch(*self.todo[0])):
+            self.todo.pop(0)
+            self.waiting_said = False
+        if self.todo and not self.inflight and not self.waiting_said:
+            why = "the router" if not self.watch.connected else "a full set of idle workers"
+            _say(f"gazelab sweep {self.sweep.name}: waiting for {why} ({self.pool.describe()}; a trial needs "
+                 + ", ".join(f"{n} {k}" for k, n in NEEDED.items()) + ")", self.bar)
+            self.waiting_said = True
         try:
-            while todo or inflight:
-                if check is not None:
-                    for line in check():
-                        _say(line, bar)
-                while todo and len(inflight) < concurrency and watch.connected and launch(*todo[0]):
-                    todo.pop(0)
-                    waiting_said = False
-                if todo and not inflight and not waiting_said:
-                    why = "the router" if not watch.connected else "a full set of idle workers"
-                    _say(f"gazelab sweep {sweep.name}: waiting for {why} ({pool.describe()}; a trial needs "
-                         + ", ".join(f"{n} {k}" for k, n in NEEDED.items()) + ")", bar)
-                    waiting_said = True
-                try:
-                    ev = events.get(timeout=0.1)
-                except queue.Empty:
-                    continue
-                if ev[0] == "query":
-                    answer(ev[1])
-                    continue
-                a: Attempt = inflight.pop(ev[1])
-                pool.free(a.workers)
-                res = a.result
-                fault = getattr(res, "fault", None)
-                # the workers' tokens go the moment the router does, often before the watch's next
-                # poll: a lost attempt looks at the router itself before it is judged
-                outage = watch.outages != a.outages or not (watch.check() if fault else watch.connected)
-                verdict = book.decide(a.chash, fault, outage)
-                wall = time.perf_counter() - a.t0
-                record_attempt(con, sweep.name, a.chash, a.trial_id, a.workers,
-                               None if fault is None else (f"router outage: {fault}" if outage else fault),
-                               {"store": "stored", "retry": "retried", "retry-free": "retried"}[verdict], wall)
-                if verdict != "store":
-                    todo.insert(0, (a.cfg, a.chash))
-                    retried += 1
-                    bar.set_postfix(failed=out.failed, retried=retried)
-                    _say(f"trial {a.trial_id} (seed {a.cfg['seed']}, {a.cfg['strategy']}) lost: {fault}; "
-                         + ("the router was away: run again, not counted as a retry" if verdict == "retry-free"
-                            else f"run again on other workers (retry {book.used[a.chash]} of {book.limit})"), bar)
-                    continue
-                store_trial(con, a.cfg, res.summary, res.events, "zenoh")
-                out.stored_at.append(time.perf_counter() - t0)
-                out.ran += 1
-                if res.summary["status"] != "completed":
-                    out.failed += 1
-                else:
-                    out.sim_s += res.summary.get("sim_time_s") or 0.0
-                bar.set_postfix(failed=out.failed, retried=retried)
-                bar.update(1)
-        except KeyboardInterrupt:
-            out.interrupted = True          # the session closes below: the workers drop the trials under way
+            ev = self.events.get(timeout=0.1)
+        except queue.Empty:
+            return
+        if ev[0] == "query":
+            self._answer(ev[1])
+        else:
+            self._settle(self.inflight.pop(ev[1]))
+
+    def _launch(self, cfg, chash) -> bool:
+        """Start a trial on a full set of idle workers, on a thread of its own; False if there is none."""
+        tid = new_trial_id()
+        workers = self.pool.form(tid, task_roles(cfg.get("task", "pickplace")))
+        if workers is None:
+            return False
+        a = Attempt(cfg, chash, tid, workers, self.watch.outages, time.perf_counter())
+        self.inflight[tid] = a
+        threading.Thread(target=_run_attempt, args=(self.session, a, self.events, self.join_timeout_s),
+                         daemon=True, name=f"trial-{tid}").start()
+        return True
+
+    def _answer(self, q):
+        try:
+            q.reply(str(q.key_expr), encode(results_server.answer(self.ro, str(q.key_expr))))
+        except Exception:  # noqa: BLE001 - a querier gone or a reply refused: the next query still gets one
+            pass
         finally:
-            out.wall_s = time.perf_counter() - t0
-            out.retried = retried
-            bar.close()
-            watch.stop()
-            for h in (qbl, live):
-                try:
-                    h.undeclare()
-                except Exception:  # noqa: BLE001
-                    pass
-            ro.close()
-            con.close()
-    return out
+            q.drop()
+
+    def _settle(self, a: Attempt):
+        """A finished attempt: its workers free again, the attempt recorded, the trial stored or queued again."""
+        out, watch = self.out, self.watch
+        self.pool.free(a.workers)
+        res = a.result
+        fault = getattr(res, "fault", None)
+        # the workers' tokens go the moment the router does, often before the watch's next
+        # poll: a lost attempt looks at the router itself before it is judged
+        outage = watch.outages != a.outages or not (watch.check() if fault else watch.connected)
+        verdict = self.book.decide(a.chash, fault, outage)
+        wall = time.perf_counter() - a.t0
+        record_attempt(self.con, self.sweep.name, a.chash, a.trial_id, a.workers,
+                       None if fault is None else (f"router outage: {fault}" if outage else fault),
+                       {"store": "stored", "retry": "retried", "retry-free": "retried"}[verdict], wall)
+        if verdict != "store":
+            self.todo.insert(0, (a.cfg, a.chash))
+            self.retried += 1
+            self.bar.set_postfix(failed=out.failed, retried=self.retried)
+            _say(f"trial {a.trial_id} (seed {a.cfg['seed']}, {a.cfg['strategy']}) lost: {fault}; "
+                 + ("the router was away: run again, not counted as a retry" if verdict == "retry-free"
+                    else f"run again on other workers (retry {self.book.used[a.chash]} of {self.book.limit})"),
+                 self.bar)
+            return
+        store_trial(self.con, a.cfg, res.summary, res.events, "zenoh")
+        out.stored_at.append(time.perf_counter() - self.t0)
+        out.ran += 1
+        if res.summary["status"] != "completed":
+            out.failed += 1
+        else:
+            out.sim_s += res.summary.get("sim_time_s") or 0.0
+        self.bar.set_postfix(failed=out.failed, retried=self.retried)
+        self.bar.update(1)
 
 
 def _run_attempt(session, a: Attempt, events, join_timeout_s: float):
