@@ -1,6 +1,22 @@
-"""What several test modules share: a trial with what differs between two runs of it left out
-(its id, wall time, the count of rejected messages), and the verdicts of a report's claims."""
+"""What several test modules share: the one way a test runs the `gazelab` command in its own
+process (`gazelab`, `GAZELAB`), a trial with what differs between two runs of it left out (its
+id, wall time, the count of rejected messages), and the verdicts of a report's claims. Fixtures
+are in conftest.py; sample messages in samples.py; constructed results stores in stores.py."""
 import re
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+GAZELAB = [sys.executable, "-m", "orchestrator.cli"]    # the `gazelab` command, as a child process
+IMAGE = "gazelab:latest"          # the container image deploy/build.sh builds (conftest.py, `image`)
+BUILD_TIMEOUT_S = 1800
+
+
+def gazelab(*args, cwd=None, timeout: float = 300, env=None) -> subprocess.CompletedProcess:
+    """`gazelab ARGS...` in a process of its own; its exit status and output, as text."""
+    return subprocess.run([*GAZELAB, *map(str, args)], capture_output=True, text=True, cwd=cwd, timeout=timeout,
+                          env=env)
 
 STRIP = ("trial_id", "wall_s", "rejected")   # rejected: counted, not part of the trial
 

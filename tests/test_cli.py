@@ -1,14 +1,8 @@
 """The command line: --help on every verb, the results store verbs, the learning verbs."""
 import json
-import subprocess
-import sys
 
 import pytest
-
-
-def gazelab(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "orchestrator.cli", *args], capture_output=True, text=True,
-                          cwd=cwd, timeout=300)
+from tests.helpers import gazelab
 
 
 @pytest.mark.parametrize("verb", ["", "trial", "sweep", "serve", "router", "learn", "results"])

@@ -4,12 +4,12 @@ that already passed. Run in-process: nothing here starts a trial."""
 import signal
 import sqlite3
 import subprocess
-import sys
 
 import pytest
 
 from orchestrator import cli
 from orchestrator.results import store
+from tests.helpers import GAZELAB, gazelab
 
 FOUND = "found"       # a traceback, or accepted, when the issue was filed
 
@@ -178,9 +178,7 @@ def test_a_busy_endpoint_exits_2_with_one_line(tmp_path):
         s.bind(("127.0.0.1", 0))
         s.listen()
         port = s.getsockname()[1]
-        p = subprocess.run([sys.executable, "-m", "orchestrator.cli", "router", "--listen", f"tcp/127.0.0.1:{port}",
-                            "--secrets", str(tmp_path / "s")],
-                           capture_output=True, text=True, timeout=60)
+        p = gazelab("router", "--listen", f"tcp/127.0.0.1:{port}", "--secrets", tmp_path / "s", timeout=60)
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
     assert "Address already in use" in p.stderr
 
@@ -196,7 +194,7 @@ def test_output_into_a_closed_pipe_ends_quietly(tmp_path):
     store.store_trial(con, cfg.to_dict(), summary, events, "local")
     con.close()
     for verb in (["show", "tp"], ["list"], ["query", "SELECT * FROM events"]):
-        p = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "results", *verb, "--db", str(db)],
+        p = subprocess.Popen([*GAZELAB, "results", *verb, "--db", str(db)],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         p.stdout.close()                              # the reader is gone before anything is written
         err = p.stderr.read().decode()

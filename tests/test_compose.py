@@ -14,15 +14,13 @@ import os
 import shutil
 import sqlite3
 import subprocess
-import sys
 import time
 import uuid
 from pathlib import Path
 
 import pytest
 
-from test_docker import IMAGE, REPO, image  # noqa: F401 - the fixture that builds the images
-from tests.helpers import comparable
+from tests.helpers import IMAGE, REPO, comparable
 
 COMPOSE_FILE = REPO / "deploy" / "compose.yaml"
 SWEEP_SH = REPO / "deploy" / "sweep.sh"
@@ -56,7 +54,7 @@ def compose_cmd() -> list[str] | None:
 
 
 @pytest.fixture(scope="module")
-def compose(image):  # noqa: F811 - test_docker's fixture
+def compose(image):            # conftest.py's fixture: the images built
     cmd = compose_cmd()
     if cmd is None:
         pytest.skip("neither docker-compose nor the compose v2 plugin (`docker compose`) is installed")

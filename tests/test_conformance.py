@@ -5,6 +5,7 @@ import pytest
 from orchestrator.conformance.harness import run_local, run_zenoh
 from protocol.config import TrialConfig
 from robots.kinematic.driver import KinematicDriver
+from tests.helpers import gazelab
 
 CFG = TrialConfig(duration_s=40, seed=3)
 
@@ -81,10 +82,7 @@ def test_a_broken_driver_fails_with_the_reason(broken, check, words):
 
 
 def run_cli(*args):
-    import subprocess
-    import sys
-    return subprocess.run([sys.executable, "-m", "orchestrator.cli", "conformance", *args],
-                          capture_output=True, text=True, timeout=300)
+    return gazelab("conformance", *args)
 
 
 def test_cli_prints_each_check_and_exits_0_when_all_pass():

@@ -10,10 +10,8 @@ pyproject.toml needs no engine and is part of the fast suite.
 import json
 import os
 import re
-import shutil
 import sqlite3
 import subprocess
-import sys
 from importlib import metadata
 from pathlib import Path
 
@@ -21,11 +19,10 @@ import pytest
 from packaging.requirements import Requirement
 from packaging.utils import canonicalize_name
 
-REPO = Path(__file__).resolve().parents[1]
+from tests.helpers import BUILD_TIMEOUT_S, REPO, gazelab
+
 LOCK = REPO / "deploy" / "requirements.lock"
-IMAGE = "gazelab:latest"
 TRIAL = ["trial", "--json", "--strategy", "rug", "--seed", "3", "--duration", "60"]
-BUILD_TIMEOUT_S = 1800
 # The image's stand-in for what sapien asks for (deploy/requirements.lock's header).
 SWAPPED = {"opencv-python": "opencv-python-headless"}
 
@@ -60,30 +57,6 @@ def test_lock_pins_every_dependency_of_the_project_and_of_itself():
         for req in map(Requirement, dist.requires or []):
             if req.marker is None or req.marker.evaluate({"extra": ""}):
                 assert canonicalize_name(SWAPPED.get(req.name, req.name)) in pins, f"{name} needs {req}"
-
-
-def docker_ok() -> str | None:
-    if shutil.which("docker") is None:
-        return "no docker CLI on PATH"
-    p = subprocess.run(["docker", "info"], capture_output=True, text=True, timeout=60)
-    if p.returncode != 0:
-        return "no Docker engine answers ('docker info' failed: " + (p.stderr.strip().splitlines() or ["?"])[-1] + ")"
-    return None
-
-
-@pytest.fixture(scope="module")
-def image():
-    why = docker_ok()
-    if why:
-        pytest.skip(why)
-    cmd = [str(REPO / "deploy" / "build.sh")]
-    if os.environ.get("GAZELAB_DOCKER_REBUILD") == "1":
-        cmd.append("--force-base")
-    p = subprocess.run(cmd, capture_output=True, text=True, timeout=BUILD_TIMEOUT_S)
-    assert p.returncode == 0, f"deploy/build.sh failed:\n{p.stdout[-3000:]}\n{p.stderr[-3000:]}"
-    for tag in ("gazelab-base:bookworm", IMAGE):
-        assert subprocess.run(["docker", "image", "inspect", tag], capture_output=True).returncode == 0, tag
-    return IMAGE
 
 
 def docker_run(image, *args, mount=None, entrypoint=None):
@@ -131,8 +104,7 @@ def test_image_installs_the_lock_with_headless_opencv(image):
 def test_trial_in_a_container_equals_the_trial_on_the_host(image, tmp_path, transport):
     host_db, box = tmp_path / "host.db", tmp_path / "box"
     box.mkdir()
-    host = subprocess.run([sys.executable, "-m", "orchestrator.cli", *TRIAL, "--db", str(host_db)],
-                          capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    host = gazelab(*TRIAL, "--db", host_db, cwd=tmp_path)
     assert host.returncode == 0, host.stderr
     boxed = docker_run(image, *TRIAL, "--transport", transport, "--db", "/data/box.db", mount=box)
     assert boxed.returncode == 0, boxed.stderr

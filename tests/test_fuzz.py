@@ -10,7 +10,6 @@ than the payload's own size.
 from __future__ import annotations
 
 import copy
-import math
 import tracemalloc
 
 import msgpack
@@ -19,45 +18,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from protocol import keys
 from protocol.codec import DecodeError, decode, encode, validate
 from protocol.config import TrialConfig
 from protocol.messages import SCHEMAS, InvalidMessage, make
 from services.runtime.service import Service
+from tests.samples import BELIEF, CAMERA, EVENT, TYPES, VALID, paths, set_path  # noqa: F401 - the samples the tests vary
 
-EVENT = dict(seq=3, t=1.5, kind="frame", acting=["left"], frame=True, commands={"left": 2, "right": -1},
-             arm_results=[{"arm": "left", "action": "graspObject", "outcome": "success", "arm_position": "onObject",
-                           "hand_status": "grasping", "landmark": "obj-1", "offset_m": 0.01}],
-             world=[{"t": 1.0, "kind": "placed", "landmark": "obj-2", "container": "box-1"}],
-             truth=[{"landmark": "obj-1", "kind": "object", "xy": [0.1, 0.2]}])
-CAMERA = {"pan": 0.1, "tilt": -0.2, "fixation": [0.1, 0.2, 0.3], "fov": [60.0, 40.0],
-          "detections": [{"landmark": "obj-1", "kind": "object", "u": 10.0, "v": 20.0}]}
-BELIEF = {"id": "obj-1", "kind": "object", "particles": np.arange(20.0).reshape(10, 2), "last_seen": 1.0}
-
-# one valid message of every type in SCHEMAS
-VALID = {
-    "control": make("control", command="start"),
-    "assign": make("assign", trial="t1", role="sim", config={"seed": 1}),
-    "release": make("release", trial="t1"),
-    "ready": make("ready", service="sim", worker="w1"),
-    "event": make("event", **EVENT, camera=CAMERA),
-    "log": make("log", records=[{"seq": 1, "t": 0.5, "source": "sim", "kind": "fixation", "data": {"x": 1}}]),
-    "summary": make("summary", summary={"placed": 3}),
-    "observations": make("observations", seq=3, t=1.5, fixation=[0.1, 0.2, 0.3], event={k: v for k, v in EVENT.items()},
-                         observations=[{"landmark": "obj-1", "kind": "object", "omega": [0.1, 0.2],
-                                        "geometry": [1.0, 2.0, 3.0, 4.0, 5.0], "new": True}]),
-    "beliefs": make("beliefs", seq=3, t=1.5, frame=True, acting=["left"], arm_results=[],
-                    commands={"left": 2, "right": -1}, landmarks=[BELIEF]),
-    "arm_command": make("arm_command", seq=2, arm="left", action="moveToObject", landmark="obj-1", target=[0.1, 0.2],
-                        state={"armPosition": "onTable", "handStatus": "empty", "tableStatus": "objectsOnTable"},
-                        values={"moveToObject": 1.0}, hand_target=[0.1, 0.2], at_object=None, held=None, p_success=0.5),
-    "gaze_command": make("gaze_command", seq=2, target=[0.1, 0.2, 0.3], landmark="obj-1", strategy="rug",
-                         decision={"arms": {"left": {"landmark": "obj-1", "score": 0.5}, "right": None},
-                                   "allocated": "left", "search": False}, search=False),
-    "error": make("error", service="sim", error="x", fatal=False, count=1),
-    "results": make("results", key="gazelab/@results/trial/t1", ok=True, result={"trial_id": "t1"}, error=None),
-}
-TYPES = sorted(VALID)
 
 
 def test_every_message_type_has_a_valid_sample():
@@ -116,27 +82,6 @@ BAD_VALUES = [None, True, -1, 2**63, -2**63, 1.5, float("nan"), float("inf"), -f
               np.zeros(3, dtype=np.int64)]
 
 
-def _paths(x, path=()):
-    """Every field path in a message (maps and lists, down to the leaves)."""
-    if isinstance(x, dict):
-        for k, v in x.items():
-            yield path + (k,)
-            yield from _paths(v, path + (k,))
-    elif isinstance(x, list):
-        for i, v in enumerate(x):
-            yield path + (i,)
-            yield from _paths(v, path + (i,))
-
-
-def _set(msg, path, value):
-    m = copy.deepcopy(msg)
-    node = m
-    for p in path[:-1]:
-        node = node[p]
-    node[path[-1]] = value
-    return m
-
-
 def _is_valid(msg, typ) -> bool:
     try:
         validate(decode(encode(msg)), typ)
@@ -153,9 +98,9 @@ def test_wrong_types_in_every_field_are_rejected(sink):
     n = rejected = 0
     for typ in TYPES:
         dispatch = sink.dispatcher(typ)
-        for path in _paths(VALID[typ]):
+        for path in paths(VALID[typ]):
             for bad in BAD_VALUES:
-                msg = _set(VALID[typ], path, bad)
+                msg = set_path(VALID[typ], path, bad)
                 n += 1
                 rejected += feed(sink, dispatch, encode(msg), invalid=not _is_valid(msg, typ))
             # also a missing field
@@ -176,7 +121,7 @@ OPEN_MAPS = {"config", "summary", "data", "values"}     # schema `anymap`: any c
 def test_nan_and_inf_in_every_number_are_rejected(sink):
     for typ in TYPES:
         dispatch = sink.dispatcher(typ)
-        for path in _paths(VALID[typ]):
+        for path in paths(VALID[typ]):
             if OPEN_MAPS & set(path):
                 continue
             leaf = VALID[typ]
@@ -184,11 +129,11 @@ def test_nan_and_inf_in_every_number_are_rejected(sink):
                 leaf = leaf[p]
             if isinstance(leaf, float):
                 for bad in (float("nan"), float("inf"), -float("inf")):
-                    feed(sink, dispatch, encode(_set(VALID[typ], path, bad)), invalid=True)
+                    feed(sink, dispatch, encode(set_path(VALID[typ], path, bad)), invalid=True)
             if isinstance(leaf, np.ndarray):
                 arr = leaf.copy()
                 arr.flat[0] = np.nan
-                feed(sink, dispatch, encode(_set(VALID[typ], path, arr)), invalid=True)
+                feed(sink, dispatch, encode(set_path(VALID[typ], path, arr)), invalid=True)
 
 
 def _ext(dtype, shape, raw):
@@ -277,11 +222,11 @@ _values = st.recursive(_leaf, lambda inner: st.lists(inner, max_size=5) | st.dic
 def mutated(draw):
     typ = draw(st.sampled_from(TYPES))
     msg = VALID[typ]
-    paths = list(_paths(msg))
+    where = list(paths(msg))
     for _ in range(draw(st.integers(1, 3))):
-        path = draw(st.sampled_from(paths))
+        path = draw(st.sampled_from(where))
         try:
-            msg = _set(msg, path, draw(_values))
+            msg = set_path(msg, path, draw(_values))
         except (KeyError, IndexError, TypeError):
             pass                                  # an earlier mutation removed the path
     return typ, msg

@@ -2,8 +2,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -16,6 +14,7 @@ from services.arm.learning_env import JohanssonLearningEnv
 from services.arm.qlearning import GAMMA, QTable, default_qtable, learn_qtable
 from robots.tasks.smdp import (BAR_PATH, JOHANSSON, JOHANSSON_START, LANDMARKS, TASKS, JohanssonWorld,
                                johansson_effect, johansson_landmarks, johansson_stays_put, sample_duration)
+from tests.helpers import gazelab
 
 ROBOT = load_robot()
 CARRY = "graspingBar"
@@ -308,11 +307,6 @@ def test_phases_not_reached_are_none():
 
 
 # -- the CLI ----------------------------------------------------------------------------------
-
-def gazelab(*args):
-    return subprocess.run([sys.executable, "-m", "orchestrator.cli", *args], capture_output=True, text=True,
-                          timeout=300)
-
 
 def test_learn_qtable_for_johansson_and_a_bogus_task(tmp_path):
     q = tmp_path / "qj.json"

@@ -202,7 +202,7 @@ def test_claims_without_data_say_so():
 
 
 def test_a_mixed_store_reports_both_sections(tmp_path):
-    from tests.test_report import constructed_store
+    from tests.stores import constructed_store
     db = tmp_path / "m.db"
     constructed_store(db)
     johansson_store(db, trials=3, failed=False)

@@ -17,6 +17,7 @@ from robots.sapien_sim.johansson_world import JohanssonTaskWorld
 from robots.tasks import johansson_layout
 from services.arm.qlearning import default_qtable
 from robots.tasks.smdp import BAR_PATH, JOHANSSON, johansson_landmarks
+from tests.helpers import gazelab
 
 ROBOT = load_robot()
 STRATEGIES = ("unc", "ru", "rug", "random", "roundrobin")
@@ -161,11 +162,9 @@ def test_zenoh_gives_the_same_johansson_trial_as_one_process(strategy, seed, dur
 @pytest.mark.parametrize("strategy", STRATEGIES)
 def test_every_strategy_over_zenoh_stores_its_sequence_and_distance(strategy, tmp_path):
     import subprocess
-    import sys
     db = tmp_path / "z.db"
-    p = subprocess.run([sys.executable, "-m", "orchestrator.cli", "trial", "--task", "johansson", "--strategy", strategy,
-                        "--seed", "4", "--duration", "90", "--transport", "zenoh", "--db", str(db)],
-                       capture_output=True, text=True, timeout=600)
+    p = gazelab("trial", "--task", "johansson", "--strategy", strategy,
+                "--seed", "4", "--duration", "90", "--transport", "zenoh", "--db", db, timeout=600)
     assert p.returncode == 0, p.stdout + p.stderr
     assert "Levenshtein distance to the human gbotos" in p.stdout and "[zenoh]" in p.stdout
     con = sqlite3.connect(db)
@@ -180,11 +179,6 @@ def test_every_strategy_over_zenoh_stores_its_sequence_and_distance(strategy, tm
 
 def test_cli_trial_prints_the_measures_and_refuses_bad_input(tmp_path):
     import subprocess
-    import sys
-
-    def gazelab(*args):
-        return subprocess.run([sys.executable, "-m", "orchestrator.cli", *args], capture_output=True, text=True,
-                              timeout=300)
     db = tmp_path / "c.db"
     p = gazelab("trial", "--task", "johansson", "--strategy", "roundrobin", "--seed", "1", "--db", str(db))
     assert p.returncode == 0, p.stderr

@@ -7,7 +7,6 @@ import os
 import signal
 import sqlite3
 import subprocess
-import sys
 import threading
 import time
 
@@ -16,6 +15,7 @@ import pytest
 from orchestrator.run.cluster import free_port
 from orchestrator.run.pool import NEEDED, SET_MEMORY_MB, TRIALS_PER_CORE, Pool, Retries, default_sets
 from orchestrator.run.services import ROLES
+from tests.helpers import GAZELAB
 
 
 # -- bookkeeping (fast) --------------------------------------------------------------------------
@@ -176,7 +176,7 @@ ENV = dict(os.environ, PYTHONWARNINGS="ignore", OMP_NUM_THREADS="1", OPENBLAS_NU
 
 
 def gz(*args, **kw):
-    return subprocess.Popen([sys.executable, "-m", "orchestrator.cli", *args], env=ENV, text=True, **kw)
+    return subprocess.Popen([*GAZELAB, *args], env=ENV, text=True, **kw)
 
 
 class Cluster:

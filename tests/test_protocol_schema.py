@@ -16,7 +16,7 @@ from protocol.codec import DecodeError, encode, receive
 from protocol.config import TrialConfig
 from protocol.messages import InvalidMessage
 from services.runtime import bus as busmod
-from tests.test_fuzz import VALID, _paths, _set
+from tests.samples import VALID, paths, set_path
 
 
 @pytest.fixture(scope="module")
@@ -73,14 +73,14 @@ def test_the_schema_refuses_what_the_decoder_refuses(validator):
     n = refused = 0
     for typ, valid in VALID.items():
         base = receive(encode(valid), typ)             # arrays as numpy arrays, to encode; JSON-able to validate
-        for path in _paths(base):
+        for path in paths(base):
             leaf = base
             for p in path:
                 leaf = leaf[p]
             if isinstance(leaf, np.ndarray):
                 continue            # JSON has no array extension: its form of an array is nested lists
             for bad in JSON_BAD:
-                msg = _set(base, path, bad)
+                msg = set_path(base, path, bad)
                 try:
                     receive(encode(msg), typ)
                     accepted = True
@@ -142,7 +142,7 @@ def test_schema_command_writes_one_file_per_message(tmp_path, capsys):
 
 
 def test_an_image_frame_validates_with_its_png_as_base64(validator):
-    from tests.test_fuzz import CAMERA, EVENT
+    from tests.samples import CAMERA, EVENT
     from protocol.messages import make
     cam = {k: v for k, v in CAMERA.items() if k != "detections"}
     cam.update(image={"encoding": "png", "width": 2, "height": 1, "data": b"\x89PNG\r\n\x1a\n" + bytes(range(256))},

@@ -3,10 +3,8 @@ for bad keys, the access rule (only the orchestrator's login), and end to end th
 import json
 import os
 import subprocess
-import sys
 import time
 
-import numpy as np
 import pytest
 
 from orchestrator.run.cluster import free_port
@@ -16,6 +14,7 @@ from orchestrator.results.store import open_readonly, open_store, store_trial
 from protocol import keys
 from protocol.codec import decode, encode, validate
 from protocol.config import TrialConfig
+from tests.helpers import GAZELAB
 
 
 def put(con, seed, strategy, placed, sweep="s1", experiment="noise", noise=1.0, status="completed"):
@@ -100,7 +99,7 @@ def test_bad_results_arguments_exit_2_with_one_line(args, why, capsys):
 
 
 def gazelab(*args, **kw):
-    return subprocess.Popen([sys.executable, "-m", "orchestrator.cli", *args], stdout=subprocess.PIPE,
+    return subprocess.Popen([*GAZELAB, *args], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=dict(os.environ, PYTHONWARNINGS="ignore"), **kw)
 
 

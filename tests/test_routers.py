@@ -5,14 +5,13 @@ find no subject for the connecting side of a router link), which is refused othe
 import json
 import sqlite3
 import subprocess
-import sys
 import time
 
 import pytest
 
 from orchestrator.run.cluster import free_port
+from tests.helpers import GAZELAB
 
-GAZELAB = [sys.executable, "-m", "orchestrator.cli"]
 
 
 def test_router_connect_needs_insecure_and_says_why():

@@ -3,7 +3,6 @@ import os
 import signal
 import sqlite3
 import subprocess
-import sys
 import time
 
 import pytest
@@ -11,11 +10,7 @@ import pytest
 from orchestrator.results.store import config_hash, open_store, store_trial
 from orchestrator.run.sweep import EXPERIMENTS, load_toml, named, resolve
 from protocol.config import STRATEGIES, ConfigError, TrialConfig
-
-
-def gazelab(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "orchestrator.cli", *args], capture_output=True, text=True,
-                          timeout=timeout)
+from tests.helpers import GAZELAB, gazelab
 
 
 def cells(configs, experiment=None):
@@ -179,7 +174,7 @@ def _stored(db):
 
 
 def _start(f, db, *extra):
-    return subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "sweep", str(f), "--workers", "1",
+    return subprocess.Popen([*GAZELAB, "sweep", str(f), "--workers", "1",
                              "--db", str(db), "--quiet", *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
 

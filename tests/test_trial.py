@@ -3,8 +3,6 @@ import json
 import os
 import signal
 import sqlite3
-import subprocess
-import sys
 import threading
 import time
 
@@ -15,6 +13,7 @@ from protocol.config import TrialConfig
 from protocol.messages import SCHEMA_VERSION
 from orchestrator.run.trial import run_local, run_zenoh
 from tests.helpers import comparable_result
+from tests.helpers import gazelab
 
 
 @pytest.fixture(scope="module")
@@ -115,11 +114,6 @@ def test_malformed_message_is_counted_reported_and_the_trial_goes_on(monkeypatch
     assert errs and any("payload must be a map" in e["error"] for e in errs)
     assert any("seq" in e["error"] for e in errs)
     assert {e["service"] for e in errs} >= {"perception", "memory", "gaze"}
-
-
-def gazelab(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "orchestrator.cli", *args], capture_output=True, text=True,
-                          cwd=cwd, timeout=300)
 
 
 @pytest.mark.parametrize("args, why", [

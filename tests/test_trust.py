@@ -17,6 +17,7 @@ from services.runtime import bus as busmod
 from services.runtime.bus import LocalBus
 from services.runtime.service import SeqBuffer
 from tests.helpers import comparable_result
+from tests.helpers import GAZELAB
 
 
 CFG = TrialConfig(strategy="roundrobin", seed=2, duration_s=60, arm_decisions="on_action_end")   # arm events
@@ -294,7 +295,7 @@ def test_no_orphans_when_the_orchestrator_is_ended(sig, tmp_path):
     import sys
     import time
 
-    p = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "trial", "--transport", "zenoh", "--duration",
+    p = subprocess.Popen([*GAZELAB, "trial", "--transport", "zenoh", "--duration",
                           "900", "--db", str(tmp_path / "r.db")], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     deadline = time.monotonic() + 60
     while len(_children(p.pid)) < 7 and time.monotonic() < deadline:

@@ -9,6 +9,7 @@ from services.gaze.search import (PAPER_FOVS, VisualSearch, default_search_model
                                   search_regions, state_with_objects, with_visual_search)
 from services.gaze.registry import make_strategy
 from services.gaze.strategies import GazeInput
+from tests.helpers import gazelab
 
 ACTS = ("moveToObject", "moveToTable", "moveToContainer", "graspObject", "releaseObject", "noAction")
 NOW = {"moveToTable", "releaseObject", "noAction", "moveToContainer"}
@@ -112,10 +113,7 @@ def test_gaze_command_may_say_it_is_a_search():
 
 def test_cli_rejects_a_bad_visual_search_and_learns_a_small_model(tmp_path):
     import json
-    import subprocess
-    import sys
-    p = subprocess.run([sys.executable, "-m", "orchestrator.cli", "trial", "--visual-search", "maybe"],
-                       capture_output=True, text=True, timeout=120)
+    p = gazelab("trial", "--visual-search", "maybe", timeout=120)
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1
     from orchestrator.run.search_trials import learn_search_in_sim
     from services.gaze.search import SearchModel
