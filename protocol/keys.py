@@ -1,6 +1,7 @@
 """Key expressions (docs/architecture.md, 'Protocol'): gazelab/<trial>/<service>/<topic>.
 
 One trial's traffic lives under its own prefix, so it never reaches another trial's services.
+Who publishes and who reads each key is declared once, in protocol/graph.py.
 """
 from __future__ import annotations
 
@@ -46,24 +47,24 @@ def arm_tags(arm: str) -> str:       # an arm: the events it must answer
 
 
 # -- simulator / robot driver -------------------------------------------------------------
-def sim_event(t: str, tag: str) -> str:   # sim -> memory (arm events), perception (frame events)
+def sim_event(t: str, tag: str) -> str:   # an event of the trial (its tag: who must act on it)
     return f"{trial(t)}/sim/event/{tag}"
 
 
-def sim_log(t: str) -> str:         # sim -> results store: event-log records (fixations, actions, outcomes)
+def sim_log(t: str) -> str:         # event-log records (fixations, actions, outcomes)
     return f"{trial(t)}/sim/log"
 
 
-def sim_summary(t: str) -> str:     # sim -> orchestrator: the trial's scored summary at its end
+def sim_summary(t: str) -> str:     # the trial's scored summary at its end
     return f"{trial(t)}/sim/summary"
 
 
 # -- perception, memory, arms, gaze -------------------------------------------------------
-def observations(t: str) -> str:    # perception -> memory
+def observations(t: str) -> str:    # perception's triangulated observations
     return f"{trial(t)}/perception/observations"
 
 
-def beliefs(t: str, tag: str) -> str:     # memory -> perception, arms, gaze (after every event, its tag)
+def beliefs(t: str, tag: str) -> str:     # memory's beliefs after every event, under its tag
     return f"{trial(t)}/memory/beliefs/{tag}"
 
 
@@ -71,20 +72,20 @@ def belief_query(t: str) -> str:    # memory queryable: beliefs consistent with 
     return f"{trial(t)}/memory/query"
 
 
-def arm_command(t: str, arm: str) -> str:   # arm -> sim (and gaze: the arm's state and target)
+def arm_command(t: str, arm: str) -> str:   # an arm's command (its state, action and target)
     return f"{trial(t)}/arm/{_check(arm)}/command"
 
 
-def gaze_command(t: str) -> str:    # gaze -> sim: where to look next
+def gaze_command(t: str) -> str:    # where to look next
     return f"{trial(t)}/gaze/command"
 
 
 # -- control and errors -------------------------------------------------------------------
-def control(t: str) -> str:         # orchestrator -> all services of the trial: start / stop
+def control(t: str) -> str:         # start / stop
     return f"{trial(t)}/@control"
 
 
-def ready(t: str, service: str) -> str:   # service -> orchestrator: joined the trial
+def ready(t: str, service: str) -> str:   # a service joined the trial
     return f"{trial(t)}/@ready/{_check(service)}"
 
 
@@ -96,7 +97,7 @@ def orchestrator_token(t: str) -> str:   # liveliness token of the orchestrator 
     return f"{trial(t)}/@orchestrator"
 
 
-def errors(t: str) -> str:          # any service -> orchestrator: a rejected message or a failure
+def errors(t: str) -> str:          # a rejected message or a failure
     return f"{trial(t)}/@errors"
 
 
@@ -109,7 +110,7 @@ def workers(kind: str = "*") -> str:
     return f"{ROOT}/@workers/{kind}/*"
 
 
-def worker_assign(kind: str, worker_id: str) -> str:  # orchestrator -> worker: join a trial / leave it
+def worker_assign(kind: str, worker_id: str) -> str:  # join a trial / leave it
     return f"{worker_token(kind, worker_id)}/assign"
 
 

@@ -20,10 +20,10 @@ import secrets
 import stat
 from pathlib import Path
 
-from protocol import keys
+from protocol import graph, keys
 from protocol.errors import GazelabError
 
-USERS = ("orchestrator", "sim", "perception", "memory", "arm", "gaze")
+USERS = tuple(graph.GRAPH)      # orchestrator, sim, perception, memory, arm, gaze
 DICTIONARY = "users.txt"
 T = "gazelab/*"                    # any trial
 ASSIGN = "gazelab/@workers/{kind}/*/assign"
@@ -100,23 +100,10 @@ def router_auth(folder: str | Path) -> dict:
 
 
 # -- the rules -------------------------------------------------------------------------------
-# per user: what it publishes (put, ingress), what it reads (declares subscribers, gets the puts)
-PUBLISHES = {
-    "orchestrator": [f"{T}/@control", ASSIGN.format(kind="*")],
-    "sim": [f"{T}/sim/**", f"{T}/@ready/sim"],
-    "perception": [f"{T}/perception/**", f"{T}/@ready/perception"],
-    "memory": [f"{T}/memory/**", f"{T}/@ready/memory"],
-    "arm": [f"{T}/arm/*/command", f"{T}/@ready/arm-left", f"{T}/@ready/arm-right"],
-    "gaze": [f"{T}/gaze/**", f"{T}/@ready/gaze"],
-}
-READS = {
-    "orchestrator": [f"{T}/sim/log", f"{T}/sim/summary", f"{T}/@errors", f"{T}/@ready/*"],
-    "sim": [f"{T}/@control", f"{T}/arm/*/command", f"{T}/gaze/command"],
-    "perception": [f"{T}/sim/event/**", f"{T}/memory/beliefs/**"],
-    "memory": [f"{T}/sim/event/**", f"{T}/perception/observations"],
-    "arm": [f"{T}/memory/beliefs/**"],
-    "gaze": [f"{T}/memory/beliefs/**", f"{T}/arm/*/command"],
-}
+# per user: what it publishes (put, ingress), what it reads (declares subscribers, gets the puts),
+# from the service graph declared once in protocol/graph.py
+PUBLISHES = {u: graph.publishes(u) for u in USERS}
+READS = {u: graph.reads(u) for u in USERS}
 WORKERS = ("sim", "perception", "memory", "arm", "gaze")
 
 
@@ -149,7 +136,7 @@ def acl() -> dict:
                      rule("orchestrator-results", ["declare_queryable", "query", "reply"], ["ingress", "egress"],
                           [RESULTS])]
         else:
-            mine += [rule(f"{u}-errors", ["put"], ["ingress"], [f"{T}/@errors"]),
+            mine += [rule(f"{u}-errors", ["put"], ["ingress"], [graph.absolute(k) for k in graph.WORKERS_PUBLISH]),
                      rule(f"{u}-assigned", ["declare_subscriber"], ["ingress"], [ASSIGN.format(kind=u)]),
                      rule(f"{u}-assignments", ["put"], ["egress"], [ASSIGN.format(kind=u)]),
                      rule(f"{u}-token", ["liveliness_token"], ["ingress"], [TOKEN.format(kind=u)]),

@@ -1,0 +1,83 @@
+"""The service graph is declared once (protocol/graph.py): the router's access rules come from it,
+and every service's subscriptions and publications in a real trial lie within what the graph
+gives its kind."""
+import pytest
+import zenoh
+
+from orchestrator.run.collector import Collector
+from orchestrator.run.security import acl
+from orchestrator.run.services import KIND_OF_ROLE, build, roles
+from protocol import graph, keys
+from protocol.codec import encode
+from protocol.config import TrialConfig
+from protocol.messages import make
+from services.runtime.bus import LocalBus
+
+
+def within(key: str, exprs) -> bool:
+    return any(zenoh.KeyExpr(e).includes(zenoh.KeyExpr(key)) for e in exprs)
+
+
+def test_the_routers_rules_are_the_graphs():
+    a = acl()
+    rules = {r["id"]: r["key_exprs"] for r in a["rules"]}
+    assert [p["subjects"] for p in a["policies"]] == [[u] for u in graph.GRAPH]
+    for user in graph.GRAPH:
+        assert rules[f"{user}-publishes"] == graph.publishes(user)
+        assert rules[f"{user}-reads"] == rules[f"{user}-receives"] == graph.reads(user)
+
+
+def test_what_one_kind_reads_another_publishes():
+    for user in graph.GRAPH:
+        for expr in graph.reads(user):
+            sources = [u for u in graph.GRAPH if u != user and any(
+                zenoh.KeyExpr(p).intersects(zenoh.KeyExpr(expr))
+                for p in graph.publishes(u) + ([graph.absolute(k) for k in graph.WORKERS_PUBLISH] if u != "orchestrator" else []))]
+            assert sources, f"{user} reads {expr}, which no other kind publishes"
+
+
+class Tap:
+    """One service's view of the shared local bus: what it subscribes to and publishes is noted."""
+
+    def __init__(self, bus, kind: str, seen: dict):
+        self._bus, self._kind, self._seen = bus, kind, seen
+
+    def subscribe(self, key, cb):
+        self._seen["reads"].append((self._kind, key))
+        return self._bus.subscribe(key, cb)
+
+    def publish(self, key, payload):
+        self._seen["publishes"].append((self._kind, key))
+        return self._bus.publish(key, payload)
+
+    def __getattr__(self, name):
+        return getattr(self._bus, name)
+
+
+@pytest.mark.parametrize("setting", [
+    dict(strategy="rug"),                                          # the gaze reads the arms' commands
+    dict(strategy="roundrobin", range_mode="belief"),              # perception reads beliefs
+    dict(strategy="unc", task="johansson"),
+    dict(strategy="oracle", driver="kinematic"),
+])
+def test_every_service_stays_within_its_kinds_keys(setting):
+    tid = "tgraph"
+    config = TrialConfig(seed=2, duration_s=40, **setting)
+    bus = LocalBus()
+    col = Collector(bus, tid)
+    seen = {"reads": [], "publishes": []}
+    services = [build(role, tid, config, Tap(bus, KIND_OF_ROLE[role], seen)) for role in roles(config.task)]
+    for s in services:
+        s.attach()
+    bus.publish(keys.control(tid), encode(make("control", command="start")))
+    bus.drain(stop=lambda: col.finished)
+    for s in services:
+        s.detach()
+    assert col.summary is not None and col.summary["status"] == "completed"
+    kinds = {KIND_OF_ROLE[r] for r in roles(config.task)}
+    assert {k for k, _ in seen["reads"]} == kinds and {k for k, _ in seen["publishes"]} == kinds
+    for kind, key in seen["reads"]:
+        assert within(key, graph.reads(kind)), f"{kind} subscribes to {key}, outside protocol/graph.py"
+    for kind, key in set(seen["publishes"]):
+        allowed = graph.publishes(kind) + [graph.absolute(k) for k in graph.WORKERS_PUBLISH]
+        assert within(key, allowed), f"{kind} publishes on {key}, outside protocol/graph.py"
