@@ -1,6 +1,8 @@
 """The service graph is declared once (protocol/graph.py): the router's access rules come from it,
 and every service's subscriptions and publications in a real trial lie within what the graph
 gives its kind."""
+import re
+
 import pytest
 import zenoh
 
@@ -12,6 +14,7 @@ from protocol.codec import encode
 from protocol.config import TrialConfig
 from protocol.messages import make
 from services.runtime.bus import LocalBus
+from tests.helpers import REPO
 
 
 def within(key: str, exprs) -> bool:
@@ -25,6 +28,23 @@ def test_the_routers_rules_are_the_graphs():
     for user in graph.GRAPH:
         assert rules[f"{user}-publishes"] == graph.publishes(user)
         assert rules[f"{user}-reads"] == rules[f"{user}-receives"] == graph.reads(user)
+
+
+def test_docs_security_tables_the_graph():
+    """docs/security.md's table of who publishes and reads what says what protocol/graph.py declares."""
+    def short(expr):
+        return expr.removeprefix("gazelab/").replace("*/", "T/", 1) if expr.startswith("gazelab/*/") else \
+            expr.removeprefix("gazelab/")
+    rows = {}
+    for line in (REPO / "docs" / "security.md").read_text().splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) == 4 and cells[0] in graph.GRAPH:
+            rows[cells[0]] = [re.findall(r"`([^`]+)`", c) for c in cells[1:3]]
+    assert set(rows) == set(graph.GRAPH)
+    for user, (pub, read) in rows.items():
+        extra = [short(graph.absolute(k)) for k in graph.WORKERS_PUBLISH] if user != "orchestrator" else []
+        assert pub == [short(k) for k in graph.publishes(user)] + extra, user
+        assert read == [short(k) for k in graph.reads(user)], user
 
 
 def test_what_one_kind_reads_another_publishes():
