@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from robots.camera import project
 from robots.description import ACTIONS, Robot
 
 warnings.filterwarnings("ignore", message="Failed to find system libvulkan")
@@ -31,15 +30,14 @@ import sapien  # noqa: E402  (after the warnings filter: sapien warns about libv
 from sapien import physx  # noqa: E402
 
 from robots.minjerk import MinJerkPath  # noqa: E402
+from robots.tabletop_world import DESCENT_FRACTION, TABLE_POINT, TabletopWorld  # noqa: E402
 
 PRISM_SIDES = 32            # an object is a 32-sided prism standing on its end (a cylinder to 0.1 mm)
-DESCENT_FRACTION = 0.4      # grasp/release: share of the duration spent descending to the magnet/drop point
 PUSH_FRACTION = 0.15        # failed grasp: share spent pressing on down to the push depth
 PUSH_DEPTH = 0.006          # failed grasp: the hand's lowest point goes this far below the object's top, m
 DROP_GAP = 0.005            # release: the held object's bottom stops this far above the surface below, m
 REST_SPEED = 0.01           # an object slower than this (m/s) ...
 REST_SPIN = 0.2             # ... and spinning slower than this (rad/s) is at rest
-TABLE_POINT = (0.22, 0.15)  # moveToTable goal (x, |y|): on the table, clear of spawn region and containers
 FRICTION = (0.6, 0.5)       # static, dynamic; restitution 0 (objects do not bounce)
 
 
@@ -74,13 +72,9 @@ class _Object:
                             # does not move, so it needs no new check until it wakes
 
 
-class World:
+class World(TabletopWorld):
     """The table-top world of one trial; see the module docstring. It implements the robot
     interface (`robots.interface.SimulatedRobot`)."""
-
-    ARMS = ("left", "right")    # the arms that act
-    spawns = True               # new objects appear (Sec. 1.2)
-    task_done = False           # pick & place has no end but the trial's duration
 
     def __init__(self, robot: Robot, threshold_m: float, rng: np.random.Generator, container_reach: str = "threshold",
                  fov: tuple[float, float] | None = None, frames: str = "detections"):
@@ -167,32 +161,14 @@ class World:
         body = e.find_component_by_type(physx.PhysxRigidDynamicComponent)
         return _Arm(side, e, body, MinJerkPath.still(home, 0.0))
 
-    def duration_params(self, action: str) -> tuple[float, float]:
-        """(mean, sd) s of an action's completion time (Sec. 3.1, the robot description)."""
-        return self.robot.actions[action]
-
     # ---- objects and landmarks --------------------------------------------------------------
-
-    @property
-    def time(self) -> float:
-        """Sim seconds."""
-        return self._clock
 
     def spawn_object(self) -> str:
         """A new object standing on the table at a uniform position in spawn_x x ±spawn_y, at least
         min_separation from every landmark (and every other object); returns its id 'obj-<n>'."""
         o = self.robot.objects
-        others = [self.containers[c][:2] for c in self.containers] + [self._pos(i)[:2] for i in self._objects]
-        for _ in range(1000):
-            x = self.rng.uniform(*o.spawn_x)
-            y = self.rng.uniform(*o.spawn_y) * (1.0 if self.rng.random() < 0.5 else -1.0)
-            if all(math.hypot(x - p[0], y - p[1]) >= o.min_separation for p in others):
-                break
-        else:
-            raise RuntimeError(f"spawn_object: no free spot at least {o.min_separation} m from the "
-                               f"{len(others)} landmarks after 1000 tries; spawn fewer objects")
-        self._n_spawned += 1
-        oid = f"obj-{self._n_spawned}"
+        x, y, oid = self._spawn_spot([self.containers[c][:2] for c in self.containers]
+                                     + [self._pos(i)[:2] for i in self._objects])
         body = physx.PhysxRigidDynamicComponent()
         shape = physx.PhysxCollisionShapeConvexMesh(vertices=self._prism, scale=np.ones(3, dtype=np.float32),
                                                     material=self._material)
@@ -208,10 +184,6 @@ class World:
         self._objects[oid] = _Object(e, body)
         return oid
 
-    def objects(self) -> list[str]:
-        """Ids of the objects still in the world (held ones included)."""
-        return list(self._objects)
-
     def object_poses(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """Every object's pose (centre xyz, wxyz quaternion), held ones included: what a camera
         sees (robots/sapien_sim/render.py). Reads the physics state, changes nothing."""
@@ -221,53 +193,10 @@ class World:
     def _pos(self, oid: str) -> np.ndarray:
         return np.asarray(self._objects[oid].entity.pose.p, dtype=float)
 
-    def _held_ids(self) -> set[str]:
-        return {a.held for a in self.arms.values() if a.held is not None}
-
-    def landmarks(self) -> list[tuple[str, str, np.ndarray]]:
-        """(id, kind, true centre xyz) of every object not held and not yet placed/fallen, then the containers."""
-        held = self._held_ids()
-        out = [(oid, "object", self._pos(oid)) for oid in self._objects if oid not in held]
-        return out + [(cid, "container", c.copy()) for cid, c in self.containers.items()]
-
-    def true_xy(self, landmark_id: str) -> np.ndarray:
-        """True (x, y) of a landmark; KeyError if it is not (or no longer) in the world."""
-        if landmark_id in self.containers:
-            return self.containers[landmark_id][:2].copy()
-        if landmark_id in self._objects:
-            return self._pos(landmark_id)[:2]
-        raise KeyError(f"no landmark {landmark_id!r} in the world (placed, fallen or never spawned)")
-
-    def hand_xy(self, arm: str) -> np.ndarray:
-        return np.array(self.arms[arm].path.position(self._clock)[:2])
-
     def hand_position(self, arm: str) -> np.ndarray:
         return np.array(self.arms[arm].path.position(self._clock))
 
-    def held(self, arm: str) -> str | None:
-        return self.arms[arm].held
-
-    def arm_position(self, arm: str) -> str:
-        return self.arms[arm].arm_position
-
     # ---- the head and its camera (robots/interface.py) ----------------------------------------
-
-    def move_head(self, pan: float, tilt: float) -> None:
-        """Point the camera; the simulated head gets there exactly (its saccade takes the
-        description's gaze.saccade seconds of trial time, which the runtime schedules)."""
-        self.head = (float(pan), float(tilt))
-
-    def in_view(self) -> list[tuple[str, str, float, float]]:
-        """Ground truth: (id, kind, u, v) of every landmark on the table whose true centre projects
-        into the image at the head's pose (robots/camera.py's pinhole model)."""
-        pan, tilt = self.head
-        cam = self.robot.camera
-        lms = self.landmarks()
-        if not lms:
-            return []
-        pts = np.array([p for _, _, p in lms], dtype=float)
-        uv, vis = project(np.asarray(self.robot.head.position), pan, tilt, pts, cam.width, cam.height, self.fov)
-        return [(lid, kind, float(uv[i, 0]), float(uv[i, 1])) for i, (lid, kind, _) in enumerate(lms) if vis[i]]
 
     def frame(self) -> dict:
         """The camera at the head's pose. Detection frames: the landmarks `in_view`, as pixel
@@ -319,41 +248,6 @@ class World:
         else:   # noAction, or a grasp while holding / a release while empty: the hand stays, and fails
             a.path = MinJerkPath.still(p0, t0)
             a.outcome = action == "noAction"
-
-    def finish_action(self, arm: str) -> dict:
-        """The action's result, called at its end time (after advance to it)."""
-        a = self.arms[arm]
-        if a.action is None:
-            raise RuntimeError(f"finish_action({arm!r}): no action in progress")
-        if a.trigger is not None:
-            self._fire(a)
-        action, lm = a.action, a.landmark
-        if action in ("moveToObject", "moveToContainer"):
-            hxy = np.array(a.path.end[:2])
-            present = lm is not None and (lm in self.containers or (lm in self._objects and lm not in
-                                          {o.held for o in self.arms.values() if o is not a}))
-            a.offset = float(np.linalg.norm(hxy - self.true_xy(lm))) if present else None
-            if action == "moveToContainer" and self.container_reach == "physics":
-                # the hand is over the container: whether what it lets go lands inside is for physics
-                a.outcome = present and self._over_container(hxy, outer=True) == lm
-            else:
-                a.outcome = a.offset is not None and a.offset <= self.threshold
-            a.arm_position = ("onObject" if action == "moveToObject" else "onContainer") if a.outcome else "onTable"
-        elif action == "moveToTable":
-            a.arm_position = "onTable"
-        a.action = None
-        return {"action": action, "outcome": "success" if a.outcome else "failure",
-                "arm_position": a.arm_position, "hand_status": "grasping" if a.held else "empty",
-                "offset_m": a.offset, "landmark": lm}
-
-    def _over_container(self, xy, outer: bool) -> str | None:
-        """The container whose (outer or inner) footprint contains xy, if any."""
-        (sx, sy, _), w = self.robot.containers.size, self.robot.containers.wall
-        hx, hy = (sx / 2, sy / 2) if outer else (sx / 2 - w, sy / 2 - w)
-        for cid, c in self.containers.items():
-            if abs(xy[0] - c[0]) <= hx and abs(xy[1] - c[1]) <= hy:
-                return cid
-        return None
 
     def _fire(self, a: _Arm) -> None:
         """The mid-action event at the bottom of a descent: the magnet, or letting go."""
