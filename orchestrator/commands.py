@@ -277,7 +277,7 @@ def cmd_learn(args) -> int:
         from services.perception.learn import learn_om
         from services.perception.observation_model import shipped_path
         from services.perception.triangulation import PerceptionParams
-        om = learn_om(robot, PerceptionParams(range_mode=args.range_mode), seed=args.seed, progress=progress)
+        om = learn_om(robot, PerceptionParams.of(robot, range_mode=args.range_mode), seed=args.seed, progress=progress)
         out = Path(args.out or shipped_path(args.range_mode).name)
         om.save(out)
         what = f"observation model: {om.n_bins} densities"

@@ -74,6 +74,15 @@ class Camera:
 
 
 @dataclass(frozen=True)
+class Perception:
+    """The triangulation's noise (Sec. 3.4.1), degrees: odometry per frame, acuity per detection at
+    the centre of view, and the eccentricity where acuity starts to fall off (Sec. 2.1)."""
+    odometry_sd_deg: float
+    acuity_sd_deg: float
+    acuity_knee_deg: float
+
+
+@dataclass(frozen=True)
 class Arm:
     name: str
     home: tuple[float, float, float]
@@ -103,6 +112,7 @@ class Robot:
     containers: Containers
     head: Head
     camera: Camera
+    perception: Perception
     arms: dict[str, Arm]
     hand: Hand
     actions: dict[str, tuple[float, float]]   # Sec. 3.1: action -> (mean, sd) seconds
@@ -243,15 +253,33 @@ def check_made_for(meta: dict, robot: Robot, path, relearn: str) -> None:
 
 
 def load_robot(path: str | Path = DEFAULT_ROBOT) -> Robot:
-    """Load and validate a robot description TOML file."""
-    path = Path(path)
+    """Load and validate a robot description TOML file. A file with `extends = "NAME"` is the
+    shipped description NAME with the file's own values laid over it, table by table (a variant
+    names only what it changes); its content, and so its hash, is the merged description."""
+    return parse_robot(_read_raw(Path(path)), str(path))
+
+
+def _read_raw(path: Path, chain: tuple[str, ...] = ()) -> dict:
     try:
         raw = tomllib.loads(path.read_text())
     except FileNotFoundError:
         raise DescriptionError(f"robot description {path} does not exist") from None
     except tomllib.TOMLDecodeError as e:
         raise DescriptionError(f"robot description {path} is not valid TOML: {e}") from None
-    return parse_robot(raw, str(path))
+    base = raw.pop("extends", None)
+    if base is None:
+        return raw
+    if not isinstance(base, str) or base in chain + (path.stem,):
+        raise DescriptionError(f"{path}: extends must name another shipped robot description, got {base!r}")
+    return _overlay(_read_raw(shipped_robot(base), chain + (path.stem,)), raw)
+
+
+def _overlay(base: dict, over: dict) -> dict:
+    """base with over's values laid over it; tables merge key by key, any other value replaces."""
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _overlay(base[k], v) if isinstance(v, dict) and isinstance(base.get(k), dict) else v
+    return out
 
 
 def parse_robot(raw: dict, where: str = "robot") -> Robot:
@@ -261,8 +289,8 @@ def parse_robot(raw: dict, where: str = "robot") -> Robot:
 
 def _parse_robot(raw: dict, where: str) -> Robot:
     try:
-        t, o, c, h, cam, hand, act, gz, ph = (raw[k] for k in (
-            "table", "objects", "containers", "head", "camera", "hand", "actions", "gaze", "physics"))
+        t, o, c, h, cam, per, hand, act, gz, ph = (raw[k] for k in (
+            "table", "objects", "containers", "head", "camera", "perception", "hand", "actions", "gaze", "physics"))
         arms_raw = raw["arms"]
     except KeyError as e:
         raise DescriptionError(f"{where}: missing section [{e.args[0]}]") from None
@@ -303,6 +331,9 @@ def _parse_robot(raw: dict, where: str) -> Robot:
                   _pair(h, "home_fixation", "head")),
         camera=Camera(int(_num(cam, "width", "camera")), int(_num(cam, "height", "camera")), fov,
                       _num(cam, "max_zoom", "camera") if "max_zoom" in cam else 10.0),
+        perception=Perception(_num(per, "odometry_sd_deg", "perception", positive=False),
+                              _num(per, "acuity_sd_deg", "perception", positive=False),
+                              _num(per, "acuity_knee_deg", "perception")),
         arms=arms,
         hand=Hand(_num(hand, "radius", "hand"), _num(hand, "hover_height", "hand"),
                   _num(hand, "grasp_clearance", "hand", positive=False), _num(hand, "controller_sd", "hand", positive=False),

@@ -58,15 +58,17 @@ def learning_grid(robot: Robot, fov: tuple[float, float] | None = None):
     return fix, obj, on_table
 
 
-def learn_om(robot: Robot, params: PerceptionParams = PerceptionParams(), samples_per_point: int = 100,
+def learn_om(robot: Robot, params: PerceptionParams | None = None, samples_per_point: int = 100,
              seed: int = 0, progress: Callable[[int, int], None] | None = None,
              fov: tuple[float, float] | None = None, edges: dict[str, np.ndarray] | None = None,
              chunk: int = 8) -> ObservationModel:
     """Learn the OM (Sec. 3.4.1) with `params`' noise and range mode; deterministic in seed.
 
     Each (fixation, repeat) is one frame: one odometry error shared by the frame's objects.
-    progress(done, total) is called after each chunk of fixations."""
+    params None: the robot's own triangulation (`PerceptionParams.of`). progress(done, total) is
+    called after each chunk of fixations."""
     t0 = time.perf_counter()
+    params = PerceptionParams.of(robot) if params is None else params
     rng = np.random.default_rng(seed)
     head, width, height, fov = camera_config(robot, fov)
     fix, obj, on_table = learning_grid(robot, fov)
@@ -118,7 +120,8 @@ def main() -> None:
     from robots.description import load_robot
     from services.perception.observation_model import shipped_path
     for mode in ("support_plane", "belief"):
-        om = learn_om(load_robot(), PerceptionParams(range_mode=mode))
+        robot = load_robot()
+        om = learn_om(robot, PerceptionParams.of(robot, range_mode=mode))
         path = shipped_path(mode)
         path.parent.mkdir(parents=True, exist_ok=True)
         om.save(path)

@@ -25,7 +25,7 @@ class PerceptionService(Service):
 
     def __init__(self, *a, **kw):
         super().__init__(*a, **kw)
-        self.params = PerceptionParams(noise_factor=self.config.noise, range_mode=self.config.range_mode)
+        self.params = PerceptionParams.of(self.robot, self.config.noise, self.config.range_mode)
         self.reads_beliefs = self.params.range_mode == "belief"
         self.frames = SeqBuffer(keep=64)
         self.beliefs = SeqBuffer(keep=64)

@@ -30,7 +30,8 @@ RANGE_MODES = ("support_plane", "belief")
 
 @dataclass(frozen=True)
 class PerceptionParams:
-    """Noise of the triangulation (degrees); noise_factor scales every sd (Sec. 4.2)."""
+    """Noise of the triangulation (degrees); noise_factor scales every sd (Sec. 4.2). The sds are
+    the robot description's [perception] (`of`); the defaults here are gazebot's, for tests."""
     odometry_sd_deg: float = 0.2
     acuity_sd_deg: float = 0.15
     acuity_knee_deg: float = 10.0
@@ -48,6 +49,13 @@ class PerceptionParams:
 
     def as_dict(self) -> dict:
         return asdict(self)
+
+    @classmethod
+    def of(cls, robot: Robot, noise_factor: float = 1.0, range_mode: str = "support_plane") -> "PerceptionParams":
+        """The triangulation of this robot's camera and head (robots/*.toml, [perception])."""
+        p = robot.perception
+        return cls(odometry_sd_deg=p.odometry_sd_deg, acuity_sd_deg=p.acuity_sd_deg,
+                   acuity_knee_deg=p.acuity_knee_deg, noise_factor=noise_factor, range_mode=range_mode)
 
 
 @dataclass(frozen=True, eq=False)
