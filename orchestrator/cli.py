@@ -231,6 +231,8 @@ def build_parser() -> Parser:
     le.add_argument("--trials", type=ranged(int, 1, 1000), default=None, help="simulated trials per FoV (search; default 4)")
     le.add_argument("--rule", choices=("sequential-clear", "uniform-start"), default="sequential-clear",
                     help="qtable: the learning episodes (docs/choices.md); uniform-start is the ablation's alternative")
+    le.add_argument("--discount-unit", choices=("second", "decision"), default="second",
+                    help="qtable: Eq. (1)'s gamma^k with k the action's duration in s, or gamma per decision (docs/choices.md)")
     le.add_argument("--range-mode", choices=("support_plane", "belief"), default="support_plane",
                     help="perception's range estimate the OM is learnt through (om)")
 

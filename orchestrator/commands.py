@@ -112,11 +112,14 @@ def _print_johansson(db, s: dict):
 
 
 def _resolve_sweep(name, args):
+    from orchestrator.robustness import learn_missing_models
     from orchestrator.sweep import resolve
 
     # unset options are absent (argparse.SUPPRESS): the sweep's own defaults apply
-    return resolve(name, trials=getattr(args, "trials", None), duration_s=getattr(args, "duration", None),
-                   seed_base=getattr(args, "seed_base", None))
+    sweep = resolve(name, trials=getattr(args, "trials", None), duration_s=getattr(args, "duration", None),
+                    seed_base=getattr(args, "seed_base", None))
+    learn_missing_models(sweep.configs())      # a robot variant's models, into the model cache
+    return sweep
 
 
 def _report_sweep(sweep, args, out) -> int:
@@ -295,10 +298,13 @@ def cmd_learn(args) -> int:
         kw = {} if args.episodes is None else {"episodes": args.episodes}
         if args.episodes is not None and args.episodes < 1:
             raise ConfigError("--episodes must be >= 1")
+        from services.arm.qlearning import qtable_path
         rule = getattr(args, "rule", "sequential-clear")
-        q = learn_qtable(robot, seed=args.seed, progress=progress, task=args.task, rule=rule, **kw)
-        out = Path(args.out or (f"qtable-{args.task}-v1.json" if rule == "sequential-clear"
-                                else f"qtable-{args.task}-{rule}-v1.json"))
+        unit = getattr(args, "discount_unit", "second")
+        if unit != "second" and args.task != "pickplace":
+            raise ConfigError("--discount-unit is for --task pickplace")
+        q = learn_qtable(robot, seed=args.seed, progress=progress, task=args.task, rule=rule, discount_unit=unit, **kw)
+        out = Path(args.out or qtable_path(args.task, rule, unit).name)
         q.save(out)
         what = f"Q-table: {q.q.shape[0]} states x {q.q.shape[1]} actions"
     if bar is not None:

@@ -120,7 +120,8 @@ def _not_sqlite(path: Path):
 
 # settings added after stores were written: at their default they are left out of the hash, so
 # the trials stored before them keep their identity (a --resume does not run them again)
-LATER_SETTINGS = {"driver": "sapien", "clock": "sim", "frames": "detections"}
+LATER_SETTINGS = {"driver": "sapien", "clock": "sim", "frames": "detections", "forgetting_clock": "timer",
+                  "discount_unit": "second"}
 
 
 def config_hash(config: dict) -> str:

@@ -16,6 +16,8 @@ The named sweeps follow Sec. 4, every strategy plus the oracle bound, 15 trials 
                alone, at threshold 1.0 / 0.5 cm x noise 1.0 / 2.0, 10 trials, the paper's five strategies
   johansson    Johansson's task (Sec. 5.2): the paper's five strategies, 20 trials each, threshold
                1.0 cm, noise 1.0, FoV 60x40, trials of at most JOHANSSON_DURATION_S (300 s)
+  robustness   sensitivity and noise once per setting of the unknowns (orchestrator/robustness.py),
+               the paper's five strategies, ROBUSTNESS_TRIALS trials
 A sweep file (TOML) names its own; `load_toml` reports a wrong key or value with its line.
 """
 from __future__ import annotations
@@ -115,14 +117,19 @@ JOHANSSON_TRIALS = 20
 JOHANSSON_DURATION_S = 300.0
 EXPERIMENTS["johansson"] = Experiment("johansson", {}, {"task": "johansson", **DEFAULT_CONDITION}, PAPER_STRATEGIES)
 NAMED["johansson"] = ("johansson",)
+# The unknowns (orchestrator/robustness.py): Sec. 4.1 and 4.2 once per setting of the camera's noise,
+# the forgetting clock and the discount unit, the paper's five strategies.
+from orchestrator import robustness as _robustness  # noqa: E402  (needs Experiment and the grids above)
+EXPERIMENTS.update(_robustness.experiments(EXPERIMENTS, PAPER_STRATEGIES))
+NAMED["robustness"] = tuple(e for e in EXPERIMENTS if e.startswith(_robustness.PREFIX))
 
 
 def named(name: str, trials: int | None = None, duration_s: float | None = None,
           seed_base: int | None = None) -> Sweep:
     if name not in NAMED:
         raise ConfigError(f"unknown sweep {name!r}; choose one of: {', '.join(NAMED)}, or a sweep file NAME.toml")
-    default_trials = {"quick": QUICK_TRIALS, "ablation": ABLATION_TRIALS,
-                      "johansson": JOHANSSON_TRIALS}.get(name, DEFAULT_TRIALS)
+    default_trials = {"quick": QUICK_TRIALS, "ablation": ABLATION_TRIALS, "johansson": JOHANSSON_TRIALS,
+                      "robustness": _robustness.ROBUSTNESS_TRIALS}.get(name, DEFAULT_TRIALS)
     default_duration = JOHANSSON_DURATION_S if name == "johansson" else DEFAULT_DURATION_S
     return _checked(Sweep(name, tuple(EXPERIMENTS[e] for e in NAMED[name]),
                           default_trials if trials is None else trials,

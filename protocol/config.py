@@ -24,6 +24,8 @@ SWITCHES = {
     "forgetting": ("repeated", "once"),
     "plan_state": ("next_decision", "last_selection"),
     "imagined_update": ("resampled", "weighted"),
+    "forgetting_clock": ("timer", "frames"),
+    "discount_unit": ("second", "decision"),
     # the three deviations of docs/choices.md, kept as switches
     "range_mode": ("support_plane", "belief"),
     "jitter": ("h2", "full"),
@@ -100,6 +102,8 @@ class TrialConfig:
     learning_rule: str = "sequential-clear" # the Q-table's learning episodes (docs/choices.md) | uniform-start
     imagined_update: str = "resampled"     # the look-ahead's particle filter update: the memory's own | weighted, not resampled
     forgetting: str = "repeated"            # Sec. 3.4.1's N(0, 1 cm): every full 1.5 s unseen | once until seen again
+    forgetting_clock: str = "timer"         # Sec. 3.4.1's "not seen for 1.5 s": since last seen | since the first frame it was absent from
+    discount_unit: str = "second"           # Eq. (1)'s gamma^{k_a}: k_a the action's duration in s | 1 per decision (its own Q-table)
     imagined_observations: int = 10         # O, imagined observations per perceptual action (Sec. 3.5.1)
     response_timeout_s: float = 20.0   # wall seconds the sim waits for any answer before failing the trial
     robot: str = ""                    # a shipped robot description's name; "" = gazebot (robots/gazebot.toml)
@@ -127,6 +131,8 @@ class TrialConfig:
                 raise ConfigError("--visual-search is for pickplace: Johansson's task (Sec. 5) has no search")
             if self.learning_rule != SWITCHES["learning_rule"][0]:
                 raise ConfigError("learning_rule is for pickplace: Johansson's task has one Q-table (single-bar episodes)")
+            if self.discount_unit != SWITCHES["discount_unit"][0]:
+                raise ConfigError("discount_unit is for pickplace: Johansson's Q-table is learnt with the discount per second")
         _in("imagined_observations", self.imagined_observations, 1, 1000, integer=True)
         if not isinstance(self.experiment, str) or len(self.experiment) > 200:
             raise ConfigError("experiment must be a name of at most 200 characters")

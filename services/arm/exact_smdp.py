@@ -142,8 +142,11 @@ class ExactModel:
         return self.states.index(h)
 
 
-def action_discounts(robot: Robot, gamma: float = GAMMA) -> dict[str, float]:
-    """E[gamma^{k_a}] per action from the robot description; noAction is exact (0.01 s)."""
+def action_discounts(robot: Robot, gamma: float = GAMMA, discount_unit: str = "second") -> dict[str, float]:
+    """E[gamma^{k_a}] per action from the robot description; noAction is exact (0.01 s). Per
+    decision (discount_unit "decision"): gamma for every action."""
+    if discount_unit == "decision":
+        return {a: float(gamma) for a in ACTIONS}
     out = {}
     for a in ACTIONS:
         mean, sd = robot.actions[a]
@@ -151,10 +154,11 @@ def action_discounts(robot: Robot, gamma: float = GAMMA) -> dict[str, float]:
     return out
 
 
-def build_model(robot: Robot, gamma: float = GAMMA, max_objects: int = MAX_OBJECTS) -> ExactModel:
+def build_model(robot: Robot, gamma: float = GAMMA, max_objects: int = MAX_OBJECTS,
+                discount_unit: str = "second") -> ExactModel:
     """Enumerate the hidden states reachable from the episode starts and tabulate the model."""
-    disc = action_discounts(robot, gamma)
-    stay = gamma ** robot.actions["noAction"][0]
+    disc = action_discounts(robot, gamma, discount_unit)
+    stay = gamma ** robot.actions["noAction"][0] if discount_unit == "second" else gamma
     starts = start_states(max_objects)
     seen, frontier = set(), [h for h, _ in starts]
     while frontier:
@@ -266,14 +270,14 @@ class Reference:
 
 
 def reference_policy(robot: Robot, epsilon: float, gamma: float = GAMMA, max_objects: int = MAX_OBJECTS,
-                     max_iter: int = 20) -> Reference:
+                     max_iter: int = 20, discount_unit: str = "second") -> Reference:
     """The named-state policy the learner should end at, computed exactly (docs/choices.md "The arms").
 
     Start from any named policy; weight each named state's hidden counts by their exact
     occupancy under epsilon-greedy behaviour around it; solve that aliased SMDP; repeat
     with its greedy policy until the policy is its own fixed point.
     """
-    model = build_model(robot, gamma, max_objects)
+    model = build_model(robot, gamma, max_objects, discount_unit)
     q_hidden = solve(model.smdp)
     hidden_greedy: dict[tuple, tuple[str, ...]] = {}
     for h, row in zip(model.states, q_hidden):

@@ -18,9 +18,8 @@ import numpy as np
 
 from protocol import keys
 from services.arm.johansson_qmdp import select
-from services.arm.qlearning import default_qtable
 from services.arm.smdp import JOHANSSON_START, JohanssonWorld, johansson_stays_put
-from services.runtime.models import check_models
+from services.runtime.models import check_models, load_qtable
 from services.arm.service import ArmRole
 
 
@@ -31,7 +30,7 @@ class JohanssonArmService(ArmRole):
         super().__init__(trial_id, config, bus, robot)
         if qtable is None:      # the shipped table must be made for this robot description
             check_models(config, self.robot, ("arm",))
-        self.qtable = qtable or default_qtable("johansson")
+        self.qtable = qtable or load_qtable(config, self.robot)
         self.world = JohanssonWorld(*JOHANSSON_START)
         self.hand_xy: np.ndarray | None = None       # where the hand was last aimed (its own command)
         self.at: str | None = None                   # the landmark that aim was for

@@ -6,6 +6,8 @@ Owns `QTable` (the learnt Q-values with how they were made, saved as versioned J
 Eq. (1): Q(s,a) <- Q(s,a) + alpha [r + gamma^{k_a} max_a' Q(s',a') - Q(s,a)], with
 alpha = 0.2, gamma = 0.9 per second and k_a the sampled duration of a (seconds); a
 terminal s' (all objects in containers) has value 0. Exploration is epsilon-greedy.
+discount_unit "decision" (docs/choices.md, "Switches") reads the discount per decision
+instead: k_a = 1 for every action, gamma = 0.9 per action taken.
 After the paper's phase (constant alpha), alpha decays per (s, a) until the greedy policy
 is stable (`learn_qtable`); the result is tested against `exact_smdp`.
 """
@@ -39,6 +41,7 @@ STABLE_BLOCKS = 5         # the policy counts as stable when unchanged over this
 MAX_DECAY_EPISODES = 200_000
 MAX_STEPS = 200           # actions per learning episode before it is cut (bootstrapped, not terminal)
 RULE = "sequential-clear" # learning-episode rule, chosen by measurement: see learning_env
+DISCOUNT_UNITS = ("second", "decision")   # Eq. (1)'s k_a: the action's duration in s (Sec. 3.3) | 1 per action
 
 
 @dataclass(frozen=True)
@@ -114,8 +117,12 @@ class SMDPQLearner:
     the first action. Behaviour is epsilon-greedy around the current Q.
     """
 
-    def __init__(self, env, gamma: float = GAMMA, epsilon: float = EPSILON, max_steps: int = MAX_STEPS):
+    def __init__(self, env, gamma: float = GAMMA, epsilon: float = EPSILON, max_steps: int = MAX_STEPS,
+                 discount_unit: str = "second"):
+        if discount_unit not in DISCOUNT_UNITS:
+            raise ValueError(f"discount_unit must be one of {DISCOUNT_UNITS}, got {discount_unit!r}")
         self.env, self.gamma, self.epsilon, self.max_steps = env, gamma, epsilon, max_steps
+        self.per_second = discount_unit == "second"
         n_s, n_a = env.task.n_states, env.task.n_actions
         self.q = [[0.0] * n_a for _ in range(n_s)]       # python lists: ~5x faster than numpy rows here
         self.visits = [[0] * n_a for _ in range(n_s)]    # updates of each (s, a), all runs
@@ -126,7 +133,7 @@ class SMDPQLearner:
             progress: Callable[[int], None] | None = None) -> None:
         """`episodes` more episodes of Eq. (1). decay None: the constant step alpha (Sec. 3.3);
         decay N: the step of a pair after m decaying updates is alpha / (1 + m / N)."""
-        n_a, gamma, epsilon, env = self.env.task.n_actions, self.gamma, self.epsilon, self.env
+        n_a, gamma, epsilon, env, per_second = self.env.task.n_actions, self.gamma, self.epsilon, self.env, self.per_second
         q, visits, decayed = self.q, self.visits, self.decayed
         every = max(1, episodes // 100)
         block, i = 4096, 4096
@@ -146,7 +153,7 @@ class SMDPQLearner:
                     a = best[0] if len(best) == 1 else best[int(ut[i] * len(best))]
                 s2, r, k, done, _ = env.fast_step(a, z[i])
                 i += 1
-                target = r if done else r + gamma ** k * max(q[s2])          # Eq. (1)
+                target = r if done else r + (gamma ** k if per_second else gamma) * max(q[s2])   # Eq. (1)
                 if decay is None:
                     step = alpha
                 else:
@@ -182,7 +189,8 @@ def learn_qtable(robot: Robot, episodes: int = EPISODES, seed: int = 0,
                  progress: Callable[[int, int], None] | None = None, *, task: str = "pickplace", rule: str = RULE,
                  epsilon: float = EPSILON, alpha: float = ALPHA, gamma: float = GAMMA,
                  max_steps: int = MAX_STEPS, decay: float = DECAY_VISITS, block: int = BLOCK,
-                 stable_blocks: int = STABLE_BLOCKS, max_decay_episodes: int = MAX_DECAY_EPISODES) -> QTable:
+                 stable_blocks: int = STABLE_BLOCKS, max_decay_episodes: int = MAX_DECAY_EPISODES,
+                 discount_unit: str = "second") -> QTable:
     """Learn a task's Q-table by SMDP Q-learning (Eq. 1) in the learning simulator.
 
     `task`: "pickplace" (episodes by `rule`) or "johansson" (`JohanssonLearningEnv`; its one
@@ -204,6 +212,8 @@ def learn_qtable(robot: Robot, episodes: int = EPISODES, seed: int = 0,
     0.1 still tries every action in every visited state thousands of times, while the
     behaviour stays near-greedy. It stays 0.1 in both phases, so the behaviour, and with
     it the hidden object counts met in each named state, stay those of the paper's phase.
+
+    discount_unit: "second" (Eq. 1's gamma^{k_a}, k_a in seconds) or "decision" (gamma per action).
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
@@ -214,7 +224,7 @@ def learn_qtable(robot: Robot, episodes: int = EPISODES, seed: int = 0,
     else:
         raise ValueError(f"unknown task {task!r}; choose one of: {', '.join(TASKS)}")
     rng = np.random.default_rng(seed)
-    learner = SMDPQLearner(env, gamma, epsilon, max_steps)
+    learner = SMDPQLearner(env, gamma, epsilon, max_steps, discount_unit)
     t0 = time.perf_counter()
     cap = episodes + max_decay_episodes               # the progress bar's total until the policy is stable
     learner.run(rng, episodes, alpha, progress=None if progress is None else (lambda n: progress(n, cap)))
@@ -235,7 +245,7 @@ def learn_qtable(robot: Robot, episodes: int = EPISODES, seed: int = 0,
     q, visits = learner.arrays()
     task = env.task
     q, filled = fill_unvisited(q, visits) if task == "pickplace" else (q, {})
-    meta = {"alpha": alpha, "gamma": gamma, "epsilon": epsilon, "episodes": episodes, "seed": seed,
+    meta = {"alpha": alpha, "gamma": gamma, "discount_unit": discount_unit, "epsilon": epsilon, "episodes": episodes, "seed": seed,
             "max_steps": max_steps, "robot": robot.name, "robot_version": robot.version,
             "robot_sha256": robot.sha256,
             "durations": {a: list(task.duration_params(robot, a)) for a in task.actions},
@@ -251,16 +261,17 @@ def learn_qtable(robot: Robot, episodes: int = EPISODES, seed: int = 0,
 
 
 @functools.cache
-def default_qtable(task: str = "pickplace", rule: str = RULE) -> QTable:
+def default_qtable(task: str = "pickplace", rule: str = RULE, discount_unit: str = "second") -> QTable:
     """The shipped Q-table for a task (services/arm/data/qtable-<task>-v1.json), cached; learnt with
-    another episode rule (docs/choices.md, "Switches"): qtable-<task>-<rule>-v1.json. Johansson's
-    task has one rule (learning_env.JOHANSSON_RULE): its table is qtable-johansson-v1.json."""
-    return QTable.load(qtable_path(task, rule))
+    another episode rule or discount unit (docs/choices.md, "Switches"): qtable-<task>-<rule>-v1.json,
+    qtable-<task>-per-decision-v1.json. Johansson's task has one rule (learning_env.JOHANSSON_RULE):
+    its table is qtable-johansson-v1.json."""
+    return QTable.load(qtable_path(task, rule, discount_unit))
 
 
-def qtable_path(task: str = "pickplace", rule: str = RULE) -> Path:
-    """The shipped Q-table's file for a task and episode rule (see `default_qtable`)."""
+def qtable_path(task: str = "pickplace", rule: str = RULE, discount_unit: str = "second") -> Path:
+    """The shipped Q-table's file for a task, episode rule and discount unit (see `default_qtable`)."""
     if task == "johansson" and rule in (RULE, JOHANSSON_RULE):
         rule = RULE
-    name = f"qtable-{task}-v{FORMAT_VERSION}.json" if rule == RULE else f"qtable-{task}-{rule}-v{FORMAT_VERSION}.json"
-    return DATA_DIR / name
+    parts = [task] + ([] if rule == RULE else [rule]) + ([] if discount_unit == "second" else [f"per-{discount_unit}"])
+    return DATA_DIR / f"qtable-{'-'.join(parts)}-v{FORMAT_VERSION}.json"

@@ -45,6 +45,17 @@ def expected_value(p, q_a, q_second):
     return p * q_a + (1.0 - p) * (q_second - 1.0)
 
 
+def switch_point(q_row, action: int) -> float:
+    """The success probability above which Eq. (2) takes `action`, the best of its state, over the
+    second best a2 when a2 succeeds for sure: p Q(a) + (1 - p)(Q(a2) - 1) = Q(a2), i.e.
+    p* = 1 / (1 + Q(a) - Q(a2)). A small gap between the two makes the arm wait for near-certainty."""
+    q = np.asarray(q_row, dtype=float)
+    others = np.delete(q, action)
+    if q[action] < others.max():
+        raise ValueError(f"action {action} is not the best of its state: Q = {q.tolist()}")
+    return float(1.0 / (1.0 + q[action] - others.max()))
+
+
 def discrete_state(arm_position: str, hand_status: str, objects_on_table: bool) -> tuple[str, str, str]:
     """The pick & place SMDP state (Sec. 3.1) from the arm's pose, its hand and its table side."""
     if arm_position not in ("onObject", "onTable", "onContainer", "outsideTable"):

@@ -10,11 +10,10 @@ from __future__ import annotations
 import numpy as np
 
 from protocol import keys
-from services.arm.qlearning import default_qtable
 from services.arm.qmdp import discrete_state, select_action
 from services.arm.smdp import stays_put
 from services.memory import particle_filter as pf
-from services.runtime.models import check_models
+from services.runtime.models import check_models, load_qtable
 from services.runtime.service import Service
 
 
@@ -43,7 +42,7 @@ class ArmService(ArmRole):
         self.arm = self.robot.arms[side]
         if qtable is None:      # the shipped table must be made for this robot description
             check_models(config, self.robot, ("arm",))
-        self.qtable = qtable or default_qtable("pickplace", config.learning_rule)
+        self.qtable = qtable or load_qtable(config, self.robot)
         self.arm_position, self.hand_status = "outsideTable", "empty"
         self.hand_xy: np.ndarray | None = None      # where the hand was last sent (its own command)
         self.at_object: str | None = None           # the object the hand went to

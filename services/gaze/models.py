@@ -205,19 +205,21 @@ class LookAhead(Strategy):
 
     def __init__(self, rng, robot=None, config=None, om=None, qtable=None, **kw):
         super().__init__(rng, **kw)
-        from services.arm.qlearning import default_qtable
-        from services.perception.observation_model import default_model
+        from services.runtime.models import load_om, load_qtable
         self.robot = robot
         self.threshold = config.threshold_m
         self.container_radius = robot.reach_radius("container", config.threshold_m, config.container_reach)
         self.noise = config.noise
-        self.om = om or default_model(config.range_mode)
+        self.om = om or load_om(config, robot)
         self.task = config.task
-        self.qtable = qtable or default_qtable(config.task, config.learning_rule)
+        self.qtable = qtable or load_qtable(config, robot)
         self.jitter_scale = pf.jitter_scale(config.jitter, config.particles)
         self.n_obs = config.imagined_observations
         self.cached = config.current_value == "cached"
-        self.forgetting = config.lookahead_forgetting == "on"
+        # the frames clock: the frame that ends the imagined fixation holds the fixated landmark, so
+        # memory does not forget it by then (the clocks of landmarks absent from frames are not
+        # modelled, as the timer's updates of the other landmarks in view are not)
+        self.forgetting = config.lookahead_forgetting == "on" and config.forgetting_clock == "timer"
         self.forget_after, self.forget_sd, self.forget_rule = config.forget_after_s, config.forget_sd_m, config.forgetting
         self.horizon = robot.fixation_cost
         self.project = config.plan_state == "next_decision"

@@ -196,15 +196,15 @@ class VisualSearch(Strategy):
     reads_arms = True               # Eq. (9) needs each arm's state, whatever the strategy
 
     def __init__(self, inner: Strategy, robot, config, model: SearchModel | None = None, qtable=None):
-        from services.arm.qlearning import default_qtable
+        from services.runtime.models import load_qtable, load_search
         super().__init__(config.rng("gaze.search"))
         self.inner = inner
         self.name = inner.name
         self.robot = robot
         self.config = config
         self.fov = tuple(config.fov)
-        self.model = model or default_search_model()
-        self.qtable = qtable or default_qtable("pickplace", config.learning_rule)
+        self.model = model or load_search(config, robot)
+        self.qtable = qtable or load_qtable(config, robot)
         self.regions = search_regions(robot)
         self.containers = {side: np.array([*getattr(robot.containers, side), robot.landmark_height("container")])
                            for side in ARMS}
@@ -229,8 +229,9 @@ class VisualSearch(Strategy):
         """dist(uniform cloud over the table) - E[dist after one observation at the centre of view],
         with the memory's own update (Sec. 3.4.1); computed once, with a fixed generator."""
         if self._spread_drop is None:
-            from services.perception.observation_model import default_model, geometry
-            om = default_model(self.config.range_mode)
+            from services.perception.observation_model import geometry
+            from services.runtime.models import load_om
+            om = load_om(self.config, self.robot)
             rng = np.random.default_rng(0)
             t, head = self.robot.table, np.asarray(self.robot.head.position, float)
             truth = np.array([np.mean(t.x), 0.0])

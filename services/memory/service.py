@@ -17,7 +17,7 @@ from protocol.codec import encode
 from protocol.messages import BELIEF_ECHO, make
 from robots.tasks import MOVING as CARRIED
 from services.memory.visual_memory import VisualMemory
-from services.perception.observation_model import default_model
+from services.runtime.models import load_om
 from services.runtime.service import SeqBuffer, Service
 
 
@@ -32,9 +32,9 @@ class MemoryService(Service):
     def __init__(self, *a, om=None, **kw):
         super().__init__(*a, **kw)
         r, c = self.robot, self.config
-        self.vm = VisualMemory(r.table.x, r.table.y, c.particles, om or default_model(c.range_mode), c.noise,
+        self.vm = VisualMemory(r.table.x, r.table.y, c.particles, om or load_om(c, r), c.noise,
                                c.forget_after_s, c.forget_sd_m, self.rng, c.forgetting,
-                               c.jitter)
+                               c.jitter, c.forgetting_clock)
         # the sim publishes event n+1 only once n is answered, which needs memory's beliefs n
         # (PROTOCOL.md, time rule 6): the one event memory can expect is the next one
         self.events = SeqBuffer(keep=1)
@@ -104,7 +104,8 @@ class MemoryService(Service):
         if self.config.strategy == "oracle":          # the upper bound: beliefs are the true positions
             self.vm.hold_truth(t, ev["truth"])
         else:
-            self.vm.advance(t)
+            in_frame = {o["landmark"] for o in ob["observations"]} if ob is not None else None
+            self.vm.advance(t, in_frame)
             for w in ev["world"]:
                 if w["kind"] in ("placed", "fallen"):
                     self.vm.remove(w["landmark"])

@@ -5,7 +5,10 @@ Pure logic, no I/O. The four operations of Sec. 3.2 / 3.4.1:
   landmark seen      -> weight by p(ω|g) from the OM, resample with replacement, jitter by the OM
                         (its covariance scaled by the regularised filter's h^2, pf.kernel_scale);
   unseen for 1.5 s   -> N(0, 1.0 cm) added (forgetting): once per full 1.5 s unseen ("repeated",
-                        the default), or only once until it is seen again ("once");
+                        the default), or only once until it is seen again ("once"); the clock
+                        (`CLOCKS`) runs from when it was last seen ("timer", the default) or from
+                        the first frame it was absent from ("frames": a landmark in every frame is
+                        never forgotten; docs/choices.md, "Switches");
   placed or fallen   -> removed.
 """
 from __future__ import annotations
@@ -15,6 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from services.memory import particle_filter as pf
+
+CLOCKS = ("timer", "frames")
 
 
 def forgetting_steps(unseen_s: float, forget_after_s: float, rule: str = "repeated") -> int:
@@ -32,12 +37,16 @@ class Landmark:
     particles: np.ndarray   # (J, 2)
     last_seen: float
     forgotten: int = 0      # forgetting steps applied since last seen
+    absent_since: float | None = None   # clock "frames": the first frame since last seen that missed it
 
 
 class VisualMemory:
     def __init__(self, table_x, table_y, n_particles: int, om, noise_factor: float,
                  forget_after_s: float, forget_sd_m: float, rng: np.random.Generator, forgetting: str = "repeated",
-                 jitter: str = "h2"):
+                 jitter: str = "h2", clock: str = "timer"):
+        if clock not in CLOCKS:
+            raise ValueError(f"forgetting clock must be one of {CLOCKS}, got {clock!r}")
+        self.clock = clock
         self.table_x, self.table_y = tuple(table_x), tuple(table_y)
         self.n = n_particles
         self.om = om
@@ -49,10 +58,25 @@ class VisualMemory:
         self.landmarks: dict[str, Landmark] = {}
         self.jitter_scale = pf.jitter_scale(jitter, n_particles)     # jitter = h^2 (or 1) * OM covariance
 
-    def advance(self, t: float):
-        """Forgetting up to time t: each full 1.5 s unseen adds N(0, 1 cm) (Sec. 3.4.1)."""
-        for lm in self.landmarks.values():
-            due = forgetting_steps(t - lm.last_seen, self.forget_after, self.forgetting)
+    def advance(self, t: float, in_frame: set[str] | None = None):
+        """Forgetting up to time t: each full 1.5 s unseen adds N(0, 1 cm) (Sec. 3.4.1).
+
+        in_frame: the landmarks of the frame that ends at t (those it observes), None when no frame
+        ends at t. Clock "timer": unseen since last seen. Clock "frames": unseen since the first
+        frame that did not hold it; a landmark in the frame is not forgotten at it."""
+        for lid, lm in self.landmarks.items():
+            start = lm.last_seen
+            if self.clock == "frames":
+                if in_frame is not None:
+                    if lid in in_frame:
+                        lm.absent_since = None
+                        continue
+                    if lm.absent_since is None:
+                        lm.absent_since = t
+                if lm.absent_since is None:
+                    continue
+                start = lm.absent_since
+            due = forgetting_steps(t - start, self.forget_after, self.forgetting)
             k = due - lm.forgotten
             if k > 0:
                 lm.particles = pf.diffuse(self.rng, lm.particles, self.forget_sd * np.sqrt(k))

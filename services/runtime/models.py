@@ -5,15 +5,24 @@ description it was learnt for (meta.robot_sha256, written by `gazelab learn`); a
 to start on a model made for another description, saying which file to relearn and how. The
 orchestrator runs the same check before a trial starts (`check_models`), so a mismatch fails at
 once, with the same message, on either transport.
+
+The shipped models are made for the shipped gazebot. A model made for another description (a
+variant such as robots/gazebot-sharp.toml) lives in the model cache, `.models/<sha256[:16]>/`
+under the repository, by the description's hash and the shipped file's name; a service uses the
+cached file when there is one for its robot's hash, else the shipped one (`located`), and the
+hash check says which to relearn. `gazelab sweep robustness` fills the cache for the variants it
+runs (orchestrator/robustness.py); the local pool's workers see it, workers on other hosts do not.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 
 from robots.description import Robot, check_made_for
 
 ROOT = Path(__file__).resolve().parents[2]       # the repository (services/runtime/models.py)
+CACHE = ROOT / ".models"                          # learnt models of other robot descriptions, by hash
 
 MODEL_STRATEGIES = ("unc", "ru", "rug")       # the gaze models of Sec. 3.5: they read the OM and the Q-table
 
@@ -42,49 +51,116 @@ def _robot_flag(config) -> str:
     return f" --robot {config.robot}" if config.robot else ""
 
 
-def qtable_model(config) -> Model:
-    """The task's Q-table (pick & place: of the trial's episode rule; Johansson's has one)."""
-    from services.arm.qlearning import RULE, default_qtable, qtable_path
-    task, rule = config.task, config.learning_rule
-    path = shown(qtable_path(task, rule))
+def _out(config, shipped: Path, robot: Robot | None) -> str:
+    """Where the relearn command writes: the shipped file for gazebot, the model cache for another robot."""
+    return shown(cached_path(shipped, robot) if robot is not None and config.robot else shipped)
+
+
+def cached_path(shipped: Path, robot: Robot) -> Path:
+    """Where the model cache keeps the model of `shipped`'s name made for `robot`."""
+    return CACHE / robot.sha256[:16] / Path(shipped).name
+
+
+def located(shipped: Path, robot: Robot | None) -> Path:
+    """The file a service reads: the cached model for this robot's hash if there is one, else the shipped."""
+    if robot is not None:
+        c = cached_path(shipped, robot)
+        if c.exists():
+            return c
+    return Path(shipped)
+
+
+def _qtable_args(config) -> tuple[str, str, str]:
+    return config.task, config.learning_rule, getattr(config, "discount_unit", "second")
+
+
+def qtable_model(config, robot: Robot | None = None) -> Model:
+    """The task's Q-table (pick & place: of the trial's episode rule and discount unit; Johansson's has one)."""
+    from services.arm.qlearning import RULE, QTable, qtable_path
+    task, rule, unit = _qtable_args(config)
+    shipped = qtable_path(task, rule, unit)
+    where = located(shipped, robot)
+    path = shown(where)
     flag = "" if rule == RULE or task != "pickplace" else " --rule " + rule
-    return Model("qtable", path, f"gazelab learn qtable --task {task}{flag}{_robot_flag(config)} --out {path}",
-                 lambda: default_qtable(task, rule))
+    flag += "" if unit == "second" else " --discount-unit " + unit
+    return Model("qtable", path, f"gazelab learn qtable --task {task}{flag}{_robot_flag(config)} "
+                                 f"--out {_out(config, shipped, robot)}",
+                 lambda: _load(QTable.load, where))
 
 
-def om_model(config) -> Model:
-    from services.perception.observation_model import default_model, shipped_path
-    mode, path = config.range_mode, shown(shipped_path(config.range_mode))
+def om_model(config, robot: Robot | None = None) -> Model:
+    from services.perception.observation_model import shipped_path
+    mode = config.range_mode
+    where = located(shipped_path(mode), robot)
+    path = shown(where)
     return Model("om", path, f"gazelab learn om{'' if mode == 'support_plane' else ' --range-mode ' + mode}"
-                             f"{_robot_flag(config)} --out {path}", lambda: default_model(mode))
+                             f"{_robot_flag(config)} --out {_out(config, shipped_path(mode), robot)}",
+                 lambda: _om(where, mode))
 
 
-def search_model(config) -> Model:
-    from services.gaze.search import DEFAULT_PATH, default_search_model
-    path = shown(DEFAULT_PATH)
-    return Model("search", path, f"gazelab learn search{_robot_flag(config)} --out {path}", default_search_model)
+def search_model(config, robot: Robot | None = None) -> Model:
+    from services.gaze.search import DEFAULT_PATH, SearchModel
+    where = located(DEFAULT_PATH, robot)
+    path = shown(where)
+    return Model("search", path, f"gazelab learn search{_robot_flag(config)} --out {_out(config, DEFAULT_PATH, robot)}",
+                 lambda: _load(SearchModel.load, where))
 
 
-def models_of(kind: str, config) -> list[Model]:
+@functools.lru_cache(maxsize=16)
+def _load(loader, path: Path):
+    return loader(path)
+
+
+def _om(path: Path, mode: str):
+    om = _load(_om_loader(), path)
+    made = om.meta.get("range_mode", mode)
+    if made != mode:
+        raise ValueError(f"{path} was learnt with range_mode {made!r}, not {mode!r}")
+    return om
+
+
+def _om_loader():
+    from services.perception.observation_model import ObservationModel
+    return ObservationModel.load
+
+
+def load_qtable(config, robot: Robot | None):
+    """The Q-table a service of this trial reads (the cached one for a variant robot)."""
+    return qtable_model(config, robot).loader()
+
+
+def load_om(config, robot: Robot | None):
+    """The observation model a service of this trial reads (the cached one for a variant robot)."""
+    return om_model(config, robot).loader()
+
+
+def load_search(config, robot: Robot | None):
+    """The visual search model a service of this trial reads (the cached one for a variant robot)."""
+    return search_model(config, robot).loader()
+
+
+def models_of(kind: str, config, robot: Robot | None = None) -> list[Model]:
     """The learnt models a service kind reads in this trial."""
     if kind == "arm":
-        return [qtable_model(config)]
+        return [qtable_model(config, robot)]
     if kind == "gaze":
         out = []
         if config.strategy in MODEL_STRATEGIES or config.visual_search == "on":
-            out += [qtable_model(config), om_model(config)]
+            out += [qtable_model(config, robot), om_model(config, robot)]
         if config.visual_search == "on":
-            out.append(search_model(config))
+            out.append(search_model(config, robot))
         return out
+    if kind == "memory":
+        return [] if config.strategy == "oracle" else [om_model(config, robot)]
     return []
 
 
-def check_models(config, robot: Robot, kinds=("arm", "gaze")) -> None:
+def check_models(config, robot: Robot, kinds=("arm", "gaze", "memory")) -> None:
     """Raise ModelMismatch (robots/description.py) for the first model of these kinds that was
     made for another robot description than `robot`."""
     seen = set()
     for kind in kinds:
-        for m in models_of(kind, config):
+        for m in models_of(kind, config, robot):
             if m.path not in seen:
                 seen.add(m.path)
                 check_made_for(m.meta(), robot, m.path, m.relearn)
