@@ -185,3 +185,12 @@ def test_state_index_round_trip():
         PICKPLACE.index(("onTable", "empty", "empty"))
     with pytest.raises(ValueError, match="armPosition"):
         PICKPLACE.index(("onShelf", "empty", "empty"))
+
+
+def test_the_learner_fills_the_unvisited_holding_states(learnt):
+    # `gazelab learn qtable` must make what is shipped: without the fill, an arm holding an object
+    # while another waits on the table finds Q = 0 everywhere and waits (noAction) for ever
+    for arm in ("onObject", "onTable", "onContainer"):
+        held = (arm, "grasping", "objectsOnTable")
+        assert learnt.meta["filled_from"]["|".join(held)] == f"{arm}|grasping|empty"
+        np.testing.assert_array_equal(learnt.values(held), learnt.values((arm, "grasping", "empty")))
