@@ -305,7 +305,9 @@ def build(exps: list[Experiment], header: dict, johansson=None) -> list:
         for r in failed.itertuples():
             rows.append([r.trial_id, r.exp, r.strategy, r.value, str(r.seed), r.status, (r.error or "")[:160]])
         doc += [("h", 2, f"Failed trials ({len(failed)})"), ("table", rows)]
-    for exp in exps:
+    from orchestrator import robustness_report      # the unknowns' map; its experiments get no detail of their own
+    doc += robustness_report.section(exps)
+    for exp in robustness_report.others(exps):
         d = exp.data
         doc.append(("h", 2, f"Experiment {exp.title}: objects placed against {exp.axis}"))
         n = d.groupby(["strategy", "value"]).size()

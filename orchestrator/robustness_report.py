@@ -25,6 +25,11 @@ def _setting_of(exp) -> dict:
     return {k: cfg.get(k, UNKNOWNS[k][0]) for k in UNKNOWNS}
 
 
+def others(exps) -> list:
+    """The experiments among `exps` that are not the robustness sweep's."""
+    return [e for e in exps if parse_name(e.name) is None]
+
+
 def robustness_map(exps) -> dict[str, tuple[list[dict], list, list[list]]]:
     """base experiment -> (settings in the sweep's order, its claims, verdicts[claim][setting])
     for the robustness experiments among `exps` (report Experiments); {} if there are none."""

@@ -173,6 +173,13 @@ def _num(d: dict, key: str, where: str, positive: bool = True) -> float:
     return float(v)
 
 
+def _sd(d: dict, key: str, where: str) -> float:
+    v = _num(d, key, where, positive=False)
+    if v < 0:
+        raise DescriptionError(f"{where}.{key} must be >= 0, got {v!r}")
+    return v
+
+
 def shipped_robots() -> tuple[str, ...]:
     """The names of the robot descriptions shipped in robots/ (a trial names one, never a path)."""
     return tuple(sorted(p.stem for p in ROBOTS_DIR.glob("*.toml")))
@@ -331,8 +338,7 @@ def _parse_robot(raw: dict, where: str) -> Robot:
                   _pair(h, "home_fixation", "head")),
         camera=Camera(int(_num(cam, "width", "camera")), int(_num(cam, "height", "camera")), fov,
                       _num(cam, "max_zoom", "camera") if "max_zoom" in cam else 10.0),
-        perception=Perception(_num(per, "odometry_sd_deg", "perception", positive=False),
-                              _num(per, "acuity_sd_deg", "perception", positive=False),
+        perception=Perception(_sd(per, "odometry_sd_deg", "perception"), _sd(per, "acuity_sd_deg", "perception"),
                               _num(per, "acuity_knee_deg", "perception")),
         arms=arms,
         hand=Hand(_num(hand, "radius", "hand"), _num(hand, "hover_height", "hand"),
