@@ -124,11 +124,13 @@ def build_parser() -> Parser:
                                    "(60x40 to 25x20 with visual search, Sec. 4.3), paper (all three), quick (3 trials "
                                    "per strategy at the default condition); every strategy plus the oracle bound, "
                                    "15 trials of 300 s. johansson: Johansson's task (Sec. 5.2), the five strategies of "
-                                   "the paper, 20 trials of at most 300 s each at 1.0 cm, noise 1.0, FoV 60x40. Or a sweep "
+                                   "the paper, 20 trials of at most 300 s each at 1.0 cm, noise 1.0, FoV 60x40. robustness: sensitivity "
+                                   "and noise once per setting of the unknowns (camera noise x1 / x0.4, forgetting_clock, "
+                                   "discount_unit; a variant camera's models are learnt first into .models/). Or a sweep "
                                    "file NAME.toml (README: sweep files).")
-    s.add_argument("name", nargs="?", default="quick", help="sensitivity | noise | fov | paper | quick | ablation | johansson | FILE.toml")
+    s.add_argument("name", nargs="?", default="quick", help="sensitivity | noise | fov | paper | quick | ablation | johansson | robustness | FILE.toml")
     s.add_argument("--trials", type=ranged(int, 1, 10_000), default=argparse.SUPPRESS,
-                   help="trials per strategy and value (default 15; quick 3, ablation 10, johansson 20)")
+                   help="trials per strategy and value (default 15; quick 3, ablation 10, johansson 20, robustness 5)")
     s.add_argument("--duration", type=float, default=argparse.SUPPRESS,
                    help="simulated seconds per trial (default 300, Sec. 1.2; johansson 300)")
     s.add_argument("--workers", type=ranged(int, 1, 256), default=argparse.SUPPRESS,

@@ -85,9 +85,8 @@ def map_figure(base: str, setting_list: list[dict], cl: list, verdicts: list[lis
     ax.grid(which="minor", color="white", lw=1.5)
     ax.tick_params(which="minor", length=0)
     ax.set_title(f"The paper's claims of Sec. {cl[0].section} ({base}) under each setting of the unknowns", fontsize=9)
-    fig.legend(handles=[Patch(color=_COLOURS[v], label=SHOWN[v]) for v in VERDICTS], loc="lower center",
-               ncol=4, fontsize=7, bbox_to_anchor=(0.5, -0.02), frameon=False)
-    fig.subplots_adjust(bottom=0.22)
+    ax.legend(handles=[Patch(color=_COLOURS[v], label=SHOWN[v]) for v in VERDICTS], loc="upper center",
+              ncol=4, fontsize=7, bbox_to_anchor=(0.5, -0.02 - 2.2 / (1 + len(cl))), frameon=False)
     return _png(fig)
 
 

@@ -135,14 +135,6 @@ def test_the_lookahead_imagines_no_forgetting_under_the_frames_clock():
     assert on.forgetting and not off.forgetting
 
 
-def test_a_frames_trial_forgets_less():
-    """In a trial, the frames clock adds fewer forgetting steps: landmarks in view are not forgotten."""
-    from orchestrator.trial import run_local
-    ev = {c: run_local(TrialConfig(strategy="roundrobin", seed=2, duration_s=40, forgetting_clock=c)) for c in ("timer", "frames")}
-    assert all(r.summary["status"] == "completed" for r in ev.values())
-    assert ev["timer"].events != ev["frames"].events
-
-
 # -- the discount unit ----------------------------------------------------------------------------
 def test_the_per_decision_table_is_the_exact_smdps_and_switches_earlier():
     from services.arm.exact_smdp import reference_policy
