@@ -17,7 +17,7 @@ from protocol.codec import encode
 from protocol.messages import BELIEF_ECHO, make
 from robots.tasks import MOVING as CARRIED
 from services.memory.visual_memory import VisualMemory
-from services.runtime.models import load_om
+from services.runtime.models import check_models, load_om
 from services.runtime.service import SeqBuffer, Service
 
 
@@ -32,6 +32,8 @@ class MemoryService(Service):
     def __init__(self, *a, om=None, **kw):
         super().__init__(*a, **kw)
         r, c = self.robot, self.config
+        if om is None:
+            check_models(c, r, ("memory",))      # its observation model, made for this robot
         self.vm = VisualMemory(r.table.x, r.table.y, c.particles, om or load_om(c, r), c.noise,
                                c.forget_after_s, c.forget_sd_m, self.rng, c.forgetting,
                                c.jitter, c.forgetting_clock)
