@@ -31,7 +31,7 @@ def test_the_hash_is_of_the_content_not_of_its_spelling():
 def test_the_shipped_models_record_the_shipped_robots_hash():
     from services.runtime.models import check_models
     for cfg in (TrialConfig(strategy="rug", visual_search="on"), TrialConfig(range_mode="belief", strategy="unc"),
-                TrialConfig(learning_rule="uniform-start")):
+                TrialConfig(learning_rule="uniform-start"), TrialConfig(strategy="rug", discount_unit="decision")):
         check_models(cfg, d.robot_named())            # raises on a mismatch
 
 
