@@ -26,7 +26,7 @@ SWITCHES = {
     "imagined_update": ("resampled", "weighted"),
     # the three deviations of docs/choices.md, kept as switches
     "range_mode": ("support_plane", "belief"),
-    "jitter": ("h2", "full"),
+    "jitter": ("shrink", "h2", "full"),
     "learning_rule": ("sequential-clear", "uniform-start"),
 }
 VISUAL_SEARCH = ("on", "off")
@@ -96,7 +96,7 @@ class TrialConfig:
     lookahead_forgetting: str = "on"        # the look-ahead applies the forgetting memory will apply before the fixation ends
     container_reach: str = "physics"        # moveToContainer: the hand over the container, physics decides the drop | the grasp threshold
     plan_state: str = "next_decision"      # the models plan each arm's next decision | the state of its last selection
-    jitter: str = "h2"                      # resampling jitter: h^2 x the OM covariance | the whole OM covariance
+    jitter: str = "shrink"                  # resampling kernel (services/memory/particle_filter.py KERNELS): Liu & West's shrinkage | h^2 x the OM covariance | the whole OM covariance
     learning_rule: str = "sequential-clear" # the Q-table's learning episodes (docs/choices.md) | uniform-start
     imagined_update: str = "resampled"     # the look-ahead's particle filter update: the memory's own | weighted, not resampled
     forgetting: str = "repeated"            # Sec. 3.4.1's N(0, 1 cm): every full 1.5 s unseen | once until seen again

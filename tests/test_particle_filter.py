@@ -6,30 +6,47 @@ from scipy.stats import multivariate_normal
 from services.memory import particle_filter as pf
 
 
-def test_update_matches_exact_gaussian_posterior():
-    rng = np.random.default_rng(0)
-    J = 40_000
+def _linear_gaussian(seed: int, J: int):
+    """A Gaussian prior cloud, one observation ω = g + v, v ~ N(mu, S), and the exact posterior."""
+    rng = np.random.default_rng(seed)
     m0, P0 = np.array([0.40, 0.10]), np.array([[4e-4, 1e-4], [1e-4, 2e-4]])        # prior (m, m^2)
     mu, S = np.array([0.002, -0.001]), np.array([[1e-4, -2e-5], [-2e-5, 5e-5]])       # OM offset density
     omega = np.array([0.415, 0.095])
     particles = rng.multivariate_normal(m0, P0, J)
     loglik = multivariate_normal(mu, S).logpdf(omega - particles)                      # log p(ω|g)
-    jit = np.diag([1e-6, 1e-6])
-    post = pf.update(rng, particles, loglik, jit)
-    # exact posterior of g given ω = g + v, v ~ N(mu, S)
     P = np.linalg.inv(np.linalg.inv(P0) + np.linalg.inv(S))
     m = P @ (np.linalg.inv(P0) @ m0 + np.linalg.inv(S) @ (omega - mu))
+    return rng, particles, loglik, S, m, P, P0
+
+
+def test_update_matches_exact_gaussian_posterior():
+    """The default kernel (Liu & West's shrinkage) keeps the weighted cloud's mean and covariance:
+    the resampled, regularised cloud is the exact posterior N(m, P), nothing added."""
+    rng, particles, loglik, _, m, P, P0 = _linear_gaussian(0, 40_000)
+    post = pf.update(rng, particles, loglik)
     assert np.allclose(post.mean(0), m, atol=4 * np.sqrt(np.diag(P).max() / 2000))
-    assert np.allclose(np.cov(post.T), P + jit, rtol=0.15, atol=2e-7)
+    assert np.allclose(np.cov(post.T), P, rtol=0.08, atol=2e-7)
     # and the posterior is tighter than the prior: the observation was informative
     assert np.trace(np.cov(post.T)) < 0.5 * np.trace(P0)
+
+
+@pytest.mark.parametrize("kernel", ["h2", "full"])
+def test_the_additive_kernels_widen_the_posterior_by_their_share_of_the_om(kernel):
+    rng, particles, loglik, S, m, P, _ = _linear_gaussian(0, 40_000)
+    post = pf.update(rng, particles, loglik, kernel, S)
+    assert np.allclose(post.mean(0), m, atol=4 * np.sqrt(np.diag(P).max() / 2000))
+    assert np.allclose(np.cov(post.T), P + pf.jitter_scale(kernel, 40_000) * S, rtol=0.08, atol=2e-7)
+    with pytest.raises(ValueError, match="om_cov"):
+        pf.update(rng, particles, loglik, kernel)
+    with pytest.raises(ValueError, match="unknown resampling kernel"):
+        pf.jitter_scale("no-such-kernel", 300)
 
 
 def test_update_is_batched_over_leading_axes():
     rng = np.random.default_rng(1)
     parts = rng.normal(size=(3, 4, 200, 2))
     ll = -np.sum((parts - 0.5) ** 2, axis=-1) * 50
-    out = pf.update(rng, parts, ll, np.tile(np.eye(2) * 1e-8, (3, 4, 1, 1)))
+    out = pf.update(rng, parts, ll)
     assert out.shape == parts.shape
     # every row resampled from its own particles only, towards (0.5, 0.5)
     assert np.all(np.linalg.norm(out.mean(-2) - 0.5, axis=-1) < np.linalg.norm(parts.mean(-2) - 0.5, axis=-1))
@@ -101,3 +118,23 @@ def test_the_jitter_normals_are_standard_normal_and_independent(dtype):
         assert stats.kstest(z[k].astype(float), "norm").pvalue > 0.01
     assert abs(np.corrcoef(z)[0, 1]) < 0.01
     assert abs(np.mean(z[0] ** 2 * z[1] ** 2) - 1) < 0.03          # independent, not merely uncorrelated
+
+
+@pytest.mark.parametrize("kernel", pf.KERNELS)
+def test_the_gaze_layout_is_the_memory_update(kernel):
+    """The look-ahead's batch (one prior per landmark (L, 1, J), O likelihoods (L, O, J), float32)
+    gives what memory's update gives each (landmark, observation) row with the prior copied: the
+    models imagine memory's own update (services/gaze/models.py)."""
+    rng = np.random.default_rng(5)
+    L, O, J = 3, 4, 300
+    x = (rng.normal(0.4, 0.01, (L, 1, J))).astype(np.float32)
+    y = (rng.normal(0.1, 0.01, (L, 1, J))).astype(np.float32)
+    ll = (-((x - 0.405) ** 2 + (y - 0.1) ** 2) / 2e-5 + rng.normal(0, 0.1, (L, O, J))).astype(np.float32)
+    cov = np.tile(np.diag([1.6e-5, 6e-6]), (L, 1, 1, 1))
+    a = pf.update_xy(np.random.default_rng(9), x, y, ll, kernel, cov)
+    b = pf.update_xy(np.random.default_rng(9), np.repeat(x, O, 1), np.repeat(y, O, 1), ll, kernel, cov)
+    assert a[0].shape == (L, O, J) and a[0].dtype == np.float32
+    assert np.allclose(a[0], b[0], atol=1e-7) and np.allclose(a[1], b[1], atol=1e-7)
+    if kernel == "shrink":      # each row keeps its weighted cloud's mean
+        w = pf.normalised_weights(ll.astype(float))
+        assert np.allclose(a[0].mean(-1), np.sum(w * x, -1), atol=3e-4)

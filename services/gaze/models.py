@@ -141,7 +141,7 @@ class ArmValue:
 class Imagined:
     """The imagined posteriors of every landmark after each imagined observation (Sec. 3.5.1).
 
-    "resampled": the memory's own update (`particle_filter.update_xy`: weight, resample, jitter) on
+    "resampled": the memory's own update (`particle_filter.update_xy`: weight, resample, regularise) on
     a copy of each cloud, coordinates x, y (L, O, J). "weighted": the same Bayes posterior kept as
     the prior's particles x, y (L, 1, J) with their normalised weights (L, O, J), before
     resampling: what the resampled cloud estimates, without resampling's Monte-Carlo noise or the
@@ -214,7 +214,7 @@ class LookAhead(Strategy):
         self.om = om or default_model(config.range_mode)
         self.task = config.task
         self.qtable = qtable or default_qtable(config.task, config.learning_rule)
-        self.jitter_scale = pf.jitter_scale(config.jitter, config.particles)
+        self.kernel = config.jitter                                                    # memory's own (pf.KERNELS)
         self.n_obs = config.imagined_observations
         self.cached = config.current_value == "cached"
         self.forgetting = config.lookahead_forgetting == "on"
@@ -263,7 +263,7 @@ class LookAhead(Strategy):
         if self.weighted:
             return Imagined(x, y, pf.normalised_weights(loglik))
         _, cov = self.om.density(bins[:, None], self.noise)                                # (L, 1, 2, 2)
-        return Imagined(*pf.update_xy(self.rng, x, y, loglik, cov * self.jitter_scale))
+        return Imagined(*pf.update_xy(self.rng, x, y, loglik, self.kernel, cov))
 
     def clouds_stacked(self, inp: GazeInput) -> tuple[list[str], dict[str, np.ndarray], np.ndarray]:
         """`clouds_then` by id and stacked (L, J, 2), in memory order."""

@@ -227,7 +227,7 @@ class VisualSearch(Strategy):
 
     def spread_drop(self) -> float:
         """dist(uniform cloud over the table) - E[dist after one observation at the centre of view],
-        with the memory's own update (Sec. 3.4.1); computed once, with a fixed generator."""
+        with the memory's own first look (`pf.first_look`, Sec. 3.4.1); computed once, with a fixed generator."""
         if self._spread_drop is None:
             from services.perception.observation_model import default_model, geometry
             om = default_model(self.config.range_mode)
@@ -238,9 +238,8 @@ class VisualSearch(Strategy):
             b = om.bins(geometry(head, g, g))[None].repeat(32, 0)                        # (32,)
             cloud = np.stack([pf.uniform(rng, t.x, t.y, self.config.particles) for _ in range(32)])  # (32, J, 2)
             omega = om.sample(rng, np.broadcast_to(truth, (32, 2)), b, 1, self.config.noise)[:, 0]
-            _, cov = om.density(b, self.config.noise)
-            post = pf.update(rng, cloud, om.log_likelihood(omega, cloud, b, self.config.noise),
-                             cov * pf.jitter_scale(self.config.jitter, self.config.particles))
+            mu, cov = om.density(b, self.config.noise)
+            post = pf.first_look(rng, omega - mu, cov, t.x, t.y, self.config.particles)    # memory's first look
             self._spread_drop = float(pf.spread(cloud).mean() - pf.spread(post).mean())
         return self._spread_drop
 

@@ -4,8 +4,13 @@ The functions work on batches so that the same code serves the visual memory (on
 observation per landmark) and the gaze models (many imagined observations per landmark):
 particles have shape (..., J, 2) with J particles of (x, y) in metres.
 
+* `first_look`: a new landmark's cloud, drawn from its first observation's own density: under the
+  uniform prior over the table of Sec. 3.4.1 the posterior is p(g | ω) ∝ p(ω | g), the OM's
+  Gaussian about ω less the bin's mean offset, truncated to the table.
 * `update`: weight(g^j) = p(ω | g^j), draw J particles with replacement with probability
-  proportional to weight (low-variance resampling), then add noise "according to the OM" (Sec. 3.4.1).
+  proportional to weight (low-variance resampling), then regularise ("some noise is added",
+  Sec. 3.4.1) by Liu & West's (2001) kernel shrinkage, which keeps the cloud's mean and
+  covariance, so that looks add up (`KERNELS`).
 * `diffuse`: forgetting, N(0, sd) added to every particle (Sec. 3.4.1, unseen for 1.5 s).
 * `spread`: dist(G), the average Euclidean distance of the particles to their mean (Sec. 3.5.1).
 """
@@ -14,14 +19,21 @@ from __future__ import annotations
 import numpy as np
 
 
-def kernel_scale(n_particles: int, dim: int = 2) -> float:
-    """Silverman's bandwidth factor h^2 for a regularised particle filter's jitter.
+# The regularisation of the resample step (TrialConfig.jitter, docs/choices.md "Switches"):
+#   "shrink"  Liu & West (2001), "Combined parameter and state estimation in simulation-based
+#             filtering", Sec. 3.3: x' = a x_r + (1 - a) x̄ + N(0, h² V), x̄ and V the weighted
+#             cloud's mean and covariance, a = sqrt(1 - h²): the kernel separates repeated
+#             particles and keeps the cloud's mean and covariance (a² V + h² V = V), so a static
+#             landmark seen n times converges to the exact posterior (precision adds);
+#   "h2"      N(0, h² Σ_OM) added: the OM's shape at Silverman's width (before issue 17);
+#   "full"    N(0, Σ_OM) added: Sec. 3.4.1's "noise ... according to the OM" read literally.
+# The last two widen the cloud by a fixed amount per look, so looks cannot add up (issue 17).
+KERNELS = ("shrink", "h2", "full")
 
-    Sec. 3.4.1 adds noise "according to the OM" because resampling repeats particles; the
-    regularised particle filter (Musso, Oudjane & Le Gland 2001) draws that noise from the
-    noise's own shape scaled by h = (4 / (J (d + 2)))^(1 / (d + 4)), so it separates repeated
-    particles without widening the posterior by a whole observation's noise. J = 300, d = 2:
-    h^2 = 0.15.
+
+def kernel_scale(n_particles: int, dim: int = 2) -> float:
+    """Silverman's bandwidth factor h^2 of the resampling kernel, h = (4 / (J (d + 2)))^(1 / (d + 4))
+    (Musso, Oudjane & Le Gland 2001; Liu & West 2001 take h² the same way). J = 300, d = 2: h² = 0.15.
     """
     h = (4.0 / (n_particles * (dim + 2))) ** (1.0 / (dim + 4))
     return h * h
@@ -44,14 +56,51 @@ def normal_pair(rng: np.random.Generator, shape: tuple[int, ...], dtype=np.float
 
 
 def jitter_scale(rule: str, n_particles: int) -> float:
-    """The factor on the OM covariance of the resampling jitter: "h2", the regularised filter's
-    h^2 (`kernel_scale`, the default); "full", the whole OM covariance (Sec. 3.4.1 read literally)."""
-    return kernel_scale(n_particles) if rule == "h2" else 1.0
+    """The factor on the OM covariance of the additive kernels: "h2", h^2 (`kernel_scale`);
+    "full", the whole OM covariance (Sec. 3.4.1 read literally). "shrink" adds none of the OM's."""
+    if rule not in KERNELS:
+        raise ValueError(f"unknown resampling kernel {rule!r}; choose one of {', '.join(KERNELS)}")
+    return {"shrink": 0.0, "h2": kernel_scale(n_particles), "full": 1.0}[rule]
 
 
 def uniform(rng: np.random.Generator, x: tuple[float, float], y: tuple[float, float], n: int) -> np.ndarray:
-    """A new landmark: particles spread uniformly over the table (Sec. 3.4.1). -> (n, 2)"""
+    """Particles spread uniformly over the table: the prior of a new landmark (Sec. 3.4.1). -> (n, 2)"""
     return np.column_stack([rng.uniform(x[0], x[1], n), rng.uniform(y[0], y[1], n)])
+
+
+FIRST_LOOK_ROUNDS = 30      # redraws of the particles that fell off the table before clipping
+
+
+def first_look(rng: np.random.Generator, centre: np.ndarray, cov: np.ndarray, x: tuple[float, float],
+               y: tuple[float, float], n: int) -> np.ndarray:
+    """A new landmark's cloud after its first observation: the exact posterior, drawn (Sec. 3.4.1).
+
+    Sec. 3.4.1 starts a new landmark uniform over the table and updates it with the observation.
+    Uniform prior times p(ω | g) = N(ω - g; μ_b, Σ_b) is N(g; ω - μ_b, Σ_b) truncated to the table,
+    so the cloud is drawn from it: weighting J uniform particles instead (one per 16 cm² at J = 300)
+    collapses the cloud onto the one or two nearest the observation, about 2 cm from it, with a
+    spread that claims certainty it does not have (issue 17). Truncation by rejection: particles
+    off the table are redrawn, up to FIRST_LOOK_ROUNDS times; the few left (an observation far
+    off the table) are clipped onto its edge.
+
+    centre (..., 2) = ω - μ_b (the OM's mean offset, times the noise factor), cov (..., 2, 2) the
+    bin's covariance (times its square) -> (..., n, 2)."""
+    centre = np.asarray(centre, dtype=float)
+    chol = np.linalg.cholesky(np.asarray(cov, dtype=float))[..., None, :, :]       # (..., 1, 2, 2)
+    shape = centre.shape[:-1] + (n, 2)
+
+    def draw(k: int) -> np.ndarray:
+        z = rng.standard_normal(shape)
+        return centre[..., None, :] + np.einsum("...ij,...j->...i", chol, z)
+
+    out = draw(0)
+    lo, hi = np.array([x[0], y[0]]), np.array([x[1], y[1]])
+    for k in range(FIRST_LOOK_ROUNDS):
+        off = np.any((out < lo) | (out > hi), axis=-1)                              # (..., n)
+        if not off.any():
+            break
+        out = np.where(off[..., None], draw(k + 1), out)
+    return np.clip(out, lo, hi)
 
 
 def normalised_weights(log_weights: np.ndarray) -> np.ndarray:
@@ -104,28 +153,55 @@ def _repeat_drawn(v: np.ndarray, counts: np.ndarray, shape: tuple[int, ...]) -> 
 
 
 def update(rng: np.random.Generator, particles: np.ndarray, log_likelihood: np.ndarray,
-           jitter_cov: np.ndarray) -> np.ndarray:
-    """One observation update (Sec. 3.4.1): weight by p(ω|g^j), resample, jitter by the OM.
+           kernel: str = "shrink", om_cov: np.ndarray | None = None) -> np.ndarray:
+    """One observation update (Sec. 3.4.1): weight by p(ω|g^j), resample, regularise (`KERNELS`).
 
-    particles (..., J, 2); log_likelihood (..., J) = log p(ω | g^j); jitter_cov (..., 2, 2).
+    particles (..., J, 2); log_likelihood (..., J) = log p(ω | g^j); om_cov (..., 2, 2) the
+    observation's OM covariance, which only the additive kernels "h2" and "full" use.
     The particles' leading axes may be 1 where the likelihood's are not (they broadcast).
     """
-    x, y = update_xy(rng, particles[..., 0], particles[..., 1], log_likelihood, jitter_cov)
+    x, y = update_xy(rng, particles[..., 0], particles[..., 1], log_likelihood, kernel, om_cov)
     return np.stack([x, y], axis=-1)
 
 
 def update_xy(rng: np.random.Generator, x: np.ndarray, y: np.ndarray, log_likelihood: np.ndarray,
-              jitter_cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+              kernel: str = "shrink", om_cov: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """`update` on the particles' coordinates held apart, x and y (..., J): the layout the gaze's
     look-ahead keeps its (landmarks, observations, J) batch in, where every step then runs over
-    contiguous memory. Returns the posterior's (x, y), of the likelihood's shape."""
+    contiguous memory. Returns the posterior's (x, y), of the likelihood's shape.
+
+    "shrink" (Liu & West 2001): with the normalised weights w, x̄ = Σ w x and V = Σ w (x - x̄)(x - x̄)ᵀ
+    of the weighted cloud (the Bayes posterior the resampled cloud is to represent), each
+    resampled particle becomes a x_r + (1 - a) x̄ + N(0, h² V), a = sqrt(1 - h²), h² =
+    `kernel_scale(J)`: mean x̄ and covariance a² V + h² V = V are kept, repeated particles are
+    separated. "h2" / "full": x_r + N(0, h² Σ_OM) / N(0, Σ_OM)."""
     w = np.exp(log_likelihood - np.max(log_likelihood, axis=-1, keepdims=True))    # ∝ p(ω|g^j), not normalised
     shape = w.shape
     counts = resample_counts(rng, w)
     xr, yr = _repeat_drawn(x, counts, shape), _repeat_drawn(y, counts, shape)
-    chol = np.linalg.cholesky(jitter_cov + 1e-12 * np.eye(2)).astype(xr.dtype)    # (..., 2, 2) lower
-    z = normal_pair(rng, shape, xr.dtype.type)                                    # float32 for the gaze
-    l00, l10, l11 = (chol[..., i, j][..., None] for i, j in ((0, 0), (1, 0), (1, 1)))
+    dt = xr.dtype.type
+    z = normal_pair(rng, shape, dt)                                               # float32 for the gaze
+    j = shape[-1]
+    if kernel == "shrink":
+        h2 = kernel_scale(j)
+        w = (w / np.sum(w, axis=-1, keepdims=True)).astype(dt, copy=False)
+        xb = np.sum(w * x, axis=-1, keepdims=True)                                # (..., 1)
+        yb = np.sum(w * y, axis=-1, keepdims=True)
+        dx, dy = x - xb, y - yb
+        vxx = np.sum(w * dx * dx, axis=-1, keepdims=True)
+        vxy = np.sum(w * dx * dy, axis=-1, keepdims=True)
+        vyy = np.sum(w * dy * dy, axis=-1, keepdims=True)
+        a = dt(np.sqrt(1.0 - h2))
+        l00 = np.sqrt(h2 * vxx)                                                   # chol(h² V), 2 x 2 by hand
+        l10 = np.where(l00 > 0, h2 * vxy / np.where(l00 > 0, l00, 1), 0).astype(dt, copy=False)
+        l11 = np.sqrt(np.maximum(h2 * vyy - l10 * l10, 0))
+        return (a * xr + (1 - a) * xb + l00 * z[0],
+                a * yr + (1 - a) * yb + l10 * z[0] + l11 * z[1])
+    if om_cov is None:
+        raise ValueError(f"the {kernel!r} kernel adds the OM's noise: pass om_cov")
+    cov = np.asarray(om_cov) * jitter_scale(kernel, j)
+    chol = np.linalg.cholesky(cov + 1e-12 * np.eye(2)).astype(dt)                 # (..., 2, 2) lower
+    l00, l10, l11 = (chol[..., i, k][..., None] for i, k in ((0, 0), (1, 0), (1, 1)))
     return xr + l00 * z[0], yr + l10 * z[0] + l11 * z[1]
 
 

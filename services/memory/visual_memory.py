@@ -1,9 +1,11 @@
 """The visual memory VM = <(e_i, pos(e_i))> of Sec. 3.2, each pos(e_i) a particle filter.
 
 Pure logic, no I/O. The four operations of Sec. 3.2 / 3.4.1:
-  new landmark seen  -> particles uniform over the table, then updated with the observation;
-  landmark seen      -> weight by p(ω|g) from the OM, resample with replacement, jitter by the OM
-                        (its covariance scaled by the regularised filter's h^2, pf.kernel_scale);
+  new landmark seen  -> particles uniform over the table, then updated with the observation: the
+                        exact posterior of that, the observation's own OM density truncated to
+                        the table, is drawn directly (pf.first_look);
+  landmark seen      -> weight by p(ω|g) from the OM, resample with replacement, regularise by
+                        Liu & West's kernel shrinkage (pf.update; `jitter` picks the kernel);
   unseen for 1.5 s   -> N(0, 1.0 cm) added (forgetting): once per full 1.5 s unseen ("repeated",
                         the default), or only once until it is seen again ("once");
   placed or fallen   -> removed.
@@ -37,7 +39,7 @@ class Landmark:
 class VisualMemory:
     def __init__(self, table_x, table_y, n_particles: int, om, noise_factor: float,
                  forget_after_s: float, forget_sd_m: float, rng: np.random.Generator, forgetting: str = "repeated",
-                 jitter: str = "h2"):
+                 jitter: str = "shrink"):
         self.table_x, self.table_y = tuple(table_x), tuple(table_y)
         self.n = n_particles
         self.om = om
@@ -47,7 +49,8 @@ class VisualMemory:
         self.forgetting = forgetting
         self.rng = rng
         self.landmarks: dict[str, Landmark] = {}
-        self.jitter_scale = pf.jitter_scale(jitter, n_particles)     # jitter = h^2 (or 1) * OM covariance
+        pf.jitter_scale(jitter, n_particles)                          # an unknown kernel is an error here
+        self.kernel = jitter                                          # pf.KERNELS
 
     def advance(self, t: float):
         """Forgetting up to time t: each full 1.5 s unseen adds N(0, 1 cm) (Sec. 3.4.1)."""
@@ -62,23 +65,32 @@ class VisualMemory:
         """Apply one frame's observations (landmark, kind, omega, geometry) at time t."""
         if not observations:
             return
-        for ob in observations:
-            if ob["landmark"] not in self.landmarks:
-                self.landmarks[ob["landmark"]] = Landmark(
-                    ob["landmark"], ob["kind"], pf.uniform(self.rng, self.table_x, self.table_y, self.n), t)
-        ids = [ob["landmark"] for ob in observations]
-        omega = np.array([ob["omega"] for ob in observations], dtype=float)          # (L, 2)
-        geometry = np.array([ob["geometry"] for ob in observations], dtype=float)    # (L, 5)
-        particles = np.stack([self.landmarks[i].particles for i in ids])              # (L, J, 2)
-        bins = self.om.bins(geometry)                                                  # (L,)
-        loglik = self.om.log_likelihood(omega, particles, bins, self.noise_factor)    # (L, J)
-        _, cov = self.om.density(bins, self.noise_factor)                              # (L, 2, 2)
-        updated = pf.update(self.rng, particles, loglik, cov * self.jitter_scale)
-        for i, lid in enumerate(ids):
-            lm = self.landmarks[lid]
-            lm.particles = updated[i]
-            lm.last_seen = t
-            lm.forgotten = 0
+        new = [ob for ob in observations if ob["landmark"] not in self.landmarks]
+        seen = [ob for ob in observations if ob["landmark"] in self.landmarks]
+        if new:
+            omega, bins = self._omega_bins(new)
+            mu, cov = self.om.density(bins, self.noise_factor)                         # (L, 2), (L, 2, 2)
+            clouds = pf.first_look(self.rng, omega - mu, cov, self.table_x, self.table_y, self.n)
+            for i, ob in enumerate(new):
+                self.landmarks[ob["landmark"]] = Landmark(ob["landmark"], ob["kind"], clouds[i], t)
+        if seen:
+            ids = [ob["landmark"] for ob in seen]
+            omega, bins = self._omega_bins(seen)
+            particles = np.stack([self.landmarks[i].particles for i in ids])          # (L, J, 2)
+            loglik = self.om.log_likelihood(omega, particles, bins, self.noise_factor)    # (L, J)
+            _, cov = self.om.density(bins, self.noise_factor)                          # (L, 2, 2)
+            updated = pf.update(self.rng, particles, loglik, self.kernel, cov)
+            for i, lid in enumerate(ids):
+                lm = self.landmarks[lid]
+                lm.particles = updated[i]
+                lm.last_seen = t
+                lm.forgotten = 0
+
+    def _omega_bins(self, observations: list[dict]) -> tuple[np.ndarray, np.ndarray]:
+        """The observations' ω (L, 2) and OM bins (L,) of their geometry."""
+        omega = np.array([ob["omega"] for ob in observations], dtype=float)
+        geometry = np.array([ob["geometry"] for ob in observations], dtype=float)     # (L, 5)
+        return omega, self.om.bins(geometry)
 
     def hold_truth(self, t: float, truth: list[dict]):
         """The oracle bound (not in the paper): every landmark on the table at its true centre, all J
