@@ -171,38 +171,71 @@ def update_xy(rng: np.random.Generator, x: np.ndarray, y: np.ndarray, log_likeli
     contiguous memory. Returns the posterior's (x, y), of the likelihood's shape.
 
     "shrink" (Liu & West 2001): with the normalised weights w, x̄ = Σ w x and V = Σ w (x - x̄)(x - x̄)ᵀ
-    of the weighted cloud (the Bayes posterior the resampled cloud is to represent), each
+    / (1 - Σ w²) of the weighted cloud (the Bayes posterior the resampled cloud is to represent;
+    the divisor makes V unbiased for the few effective particles a wide prior leaves), each
     resampled particle becomes a x_r + (1 - a) x̄ + N(0, h² V), a = sqrt(1 - h²), h² =
     `kernel_scale(J)`: mean x̄ and covariance a² V + h² V = V are kept, repeated particles are
     separated. "h2" / "full": x_r + N(0, h² Σ_OM) / N(0, Σ_OM)."""
     w = np.exp(log_likelihood - np.max(log_likelihood, axis=-1, keepdims=True))    # ∝ p(ω|g^j), not normalised
     shape = w.shape
     counts = resample_counts(rng, w)
+    j = shape[-1]
+    if kernel == "shrink":                  # a x_r: the prior scaled before it is repeated (fewer values)
+        h2 = kernel_scale(j)
+        a = x.dtype.type(np.sqrt(1.0 - h2))
+        xr, yr = _repeat_drawn(a * x, counts, shape), _repeat_drawn(a * y, counts, shape)
+        z = normal_pair(rng, shape, xr.dtype.type)                                # float32 for the gaze
+        return _shrink(x, y, w, xr, yr, z, h2)
     xr, yr = _repeat_drawn(x, counts, shape), _repeat_drawn(y, counts, shape)
     dt = xr.dtype.type
-    z = normal_pair(rng, shape, dt)                                               # float32 for the gaze
-    j = shape[-1]
-    if kernel == "shrink":
-        h2 = kernel_scale(j)
-        w = (w / np.sum(w, axis=-1, keepdims=True)).astype(dt, copy=False)
-        xb = np.sum(w * x, axis=-1, keepdims=True)                                # (..., 1)
-        yb = np.sum(w * y, axis=-1, keepdims=True)
-        dx, dy = x - xb, y - yb
-        vxx = np.sum(w * dx * dx, axis=-1, keepdims=True)
-        vxy = np.sum(w * dx * dy, axis=-1, keepdims=True)
-        vyy = np.sum(w * dy * dy, axis=-1, keepdims=True)
-        a = dt(np.sqrt(1.0 - h2))
-        l00 = np.sqrt(h2 * vxx)                                                   # chol(h² V), 2 x 2 by hand
-        l10 = np.where(l00 > 0, h2 * vxy / np.where(l00 > 0, l00, 1), 0).astype(dt, copy=False)
-        l11 = np.sqrt(np.maximum(h2 * vyy - l10 * l10, 0))
-        return (a * xr + (1 - a) * xb + l00 * z[0],
-                a * yr + (1 - a) * yb + l10 * z[0] + l11 * z[1])
+    z = normal_pair(rng, shape, dt)
     if om_cov is None:
         raise ValueError(f"the {kernel!r} kernel adds the OM's noise: pass om_cov")
     cov = np.asarray(om_cov) * jitter_scale(kernel, j)
     chol = np.linalg.cholesky(cov + 1e-12 * np.eye(2)).astype(dt)                 # (..., 2, 2) lower
     l00, l10, l11 = (chol[..., i, k][..., None] for i, k in ((0, 0), (1, 0), (1, 1)))
     return xr + l00 * z[0], yr + l10 * z[0] + l11 * z[1]
+
+
+def weighted_moments(x: np.ndarray, y: np.ndarray, w: np.ndarray):
+    """The weighted cloud's mean (x̄, ȳ) and unbiased covariance (vxx, vxy, vyy), each (..., 1), for weights
+    w (..., J) ∝ the probabilities and particles x, y broadcast to w's shape. One batched matrix
+    product of w with the prior's features (1, x, y, x², xy, y²), centred on the prior's own mean
+    so that float32 keeps a tight posterior's variance; the prior's leading axes may be 1 where
+    the weights' are not, and the features are then computed once per prior."""
+    dt = w.dtype
+    x0, y0 = x.mean(axis=-1, keepdims=True), y.mean(axis=-1, keepdims=True)
+    xc, yc = (x - x0).astype(dt, copy=False), (y - y0).astype(dt, copy=False)
+    f = np.stack([np.ones_like(xc), xc, yc, xc * xc, xc * yc, yc * yc], axis=-1)   # (..., J, 6)
+    m = np.matmul(w[..., None, :], f)[..., 0, :]                                     # (..., 6)
+    s = m[..., :1]
+    m = m[..., 1:] / s
+    mx, my = m[..., 0:1], m[..., 1:2]
+    # the unbiased (reliability-weights) covariance: Σw (x - x̄)² / (1 - Σw²), w normalised
+    c = 1 / np.maximum(1 - np.sum(w * w, axis=-1, keepdims=True) / (s * s), 1e-6)
+    vxx = np.maximum(m[..., 2:3] - mx * mx, 0) * c
+    vyy = np.maximum(m[..., 4:5] - my * my, 0) * c
+    return x0 + mx, y0 + my, vxx, (m[..., 3:4] - mx * my) * c, vyy
+
+
+def _shrink(x, y, w, axr, ayr, z, h2: float):
+    """Liu & West's kernel shrinkage: a x_r + (1 - a) x̄ + N(0, h² V), given the resampled particles
+    already scaled by a (axr, ayr (..., J)) and normals z (2, ..., J); in place on axr, ayr, z."""
+    dt = axr.dtype.type
+    xb, yb, vxx, vxy, vyy = (v.astype(dt, copy=False) for v in weighted_moments(x, y, w))
+    a = dt(np.sqrt(1.0 - h2))
+    l00 = np.sqrt(dt(h2) * vxx)                                                      # chol(h² V), 2 x 2 by hand
+    l10 = np.where(l00 > 0, dt(h2) * vxy / np.where(l00 > 0, l00, 1), 0).astype(dt, copy=False)
+    l11 = np.sqrt(np.maximum(dt(h2) * vyy - l10 * l10, 0))
+    z0, z1 = z[0], z[1]
+    z1 *= l11
+    z1 += l10 * z0
+    z1 += (1 - a) * yb
+    ayr += z1
+    z0 *= l00
+    z0 += (1 - a) * xb
+    axr += z0
+    return axr, ayr
 
 
 def diffuse(rng: np.random.Generator, particles: np.ndarray, sd: float) -> np.ndarray:
