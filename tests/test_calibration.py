@@ -1,0 +1,159 @@
+"""Calibration of Eq. 2's P(success): reliability bins, ECE, pairing decisions with outcomes
+(orchestrator/calibration.py). Constructed cases whose true success rate is known."""
+import numpy as np
+import pytest
+
+from orchestrator import calibration as cal
+
+
+# -- the reliability table on cases whose truth is known --------------------------------------
+def test_hand_counted_table():
+    r = cal.reliability([0.05, 0.05, 0.95, 1.0], [False, True, True, True])
+    full = [b for b in r.bins if b.n]
+    assert [(b.lo, b.n) for b in full] == [(0.0, 2), (0.9, 2)]           # p = 1 falls in the closed last bin
+    assert full[0].predicted == pytest.approx(0.05) and full[0].realised == 0.5
+    assert full[1].predicted == pytest.approx(0.975) and full[1].realised == 1.0
+    assert r.ece == pytest.approx(0.5 * 0.45 + 0.5 * 0.025)
+    assert r.mce == pytest.approx(0.45)
+    assert r.brier == pytest.approx((0.05 ** 2 + 0.95 ** 2 + 0.05 ** 2 + 0.0) / 4)
+    assert r.n == 4 and r.realised == 0.75
+
+
+def test_wilson_interval_known_values():
+    lo, hi = cal.wilson(5, 10)
+    assert (lo, hi) == pytest.approx((0.2366, 0.7634), abs=1e-4)
+    lo, hi = cal.wilson(0, 20)
+    assert lo == 0.0 and hi == pytest.approx(0.1611, abs=1e-4)
+    assert np.isnan(cal.wilson(0, 0)[0])
+
+
+def test_calibrated_predictions_give_small_ece_and_intervals_cover_at_their_rate():
+    """p ~ U(0, 1), outcome ~ Bernoulli(p): the true rate of a bin is its mean prediction."""
+    rng = np.random.default_rng(11)
+    covered = total = 0
+    eces, over_null = [], 0
+    for _ in range(200):
+        p = rng.random(2000)
+        r = cal.reliability(p, rng.random(2000) < p, null_draws=100, seed=int(rng.integers(1 << 30)))
+        covered += sum(b.covers for b in r.bins if b.n)
+        total += sum(1 for b in r.bins if b.n)
+        eces.append(r.ece)
+        over_null += r.ece > r.ece_null95
+    assert total == 2000
+    assert 0.93 <= covered / total <= 0.97            # Wilson 95% intervals hold the diagonal ~95% of the time
+    assert np.mean(eces) < 0.025
+    assert over_null / 200 <= 0.10                    # a calibrated predictor exceeds its null's 95% rarely
+
+
+def test_miscalibration_is_detected():
+    """Outcome ~ Bernoulli(p^2): the prediction p overstates success by p - p^2 (ECE 1/6)."""
+    rng = np.random.default_rng(12)
+    p = rng.random(2000)
+    bad = cal.reliability(p, rng.random(2000) < p ** 2)
+    good = cal.reliability(p, rng.random(2000) < p)
+    assert bad.ece == pytest.approx(1 / 6, abs=0.03)
+    assert bad.ece > bad.ece_null95 > good.ece
+    assert len(bad.miscalibrated_bins) >= 6
+    assert bad.brier > good.brier
+    assert all(b.realised < b.predicted for b in bad.miscalibrated_bins)     # overconfident, not just off
+
+
+def test_bad_input_is_refused():
+    with pytest.raises(ValueError, match="in \\[0, 1\\]"):
+        cal.reliability([0.5, 1.2], [True, False])
+    with pytest.raises(ValueError, match="predictions but"):
+        cal.reliability([0.5], [True, False])
+    empty = cal.reliability([], [])
+    assert empty.n == 0 and np.isnan(empty.ece)
+
+
+# -- pairing decisions with outcomes in an event log ------------------------------------------
+def _ev(seq, t, source, kind, **data):
+    return {"seq": seq, "t": t, "source": source, "kind": kind, "data": data}
+
+
+def _act(seq, t, arm, action, landmark, target, p):
+    return _ev(seq, t, arm, "action", action=action, landmark=landmark, target=target, duration=1.0,
+               state={}, p_success=p)
+
+
+def _out(seq, t, arm, action, outcome, landmark, offset=None):
+    return _ev(seq, t, arm, "outcome", action=action, outcome=outcome, arm_position="onTable",
+               hand_status="empty", offset_m=offset, landmark=landmark)
+
+
+def constructed_log():
+    return [
+        _ev(0, 0.0, "world", "spawned", landmark="obj-1", xy=[0.40, 0.10]),
+        _ev(1, 0.0, "world", "spawned", landmark="obj-2", xy=[0.40, -0.10]),
+        _ev(2, 0.0, "gaze", "fixation", landmark=None, target=[0, 0, 0], seen=["obj-1", "obj-2"]),
+        _act(3, 0.0, "left", "moveToObject", "obj-1", [0.403, 0.104], 0.9),      # aim 5 mm off, one look
+        _act(4, 0.0, "right", "moveToTable", None, None, 1.0),                    # not a reach: not counted
+        _out(5, 1.0, "right", "moveToTable", "success", None),
+        _ev(6, 1.2, "gaze", "fixation", landmark="obj-1", target=[0, 0, 0], seen=["obj-1"]),
+        _out(7, 2.0, "left", "moveToObject", "success", "obj-1", 0.006),
+        _act(8, 2.0, "left", "graspObject", "obj-1", [0.403, 0.104], 0.7),        # two looks
+        _act(9, 2.0, "right", "moveToObject", "obj-2", [0.40, -0.12], 1.0),       # aim 2 cm off
+        _out(10, 3.0, "left", "graspObject", "success", "obj-1", 0.006),          # obj-1 goes with the hand
+        _out(11, 3.0, "right", "moveToObject", "failure", "obj-2", 0.021),
+        _act(12, 3.0, "left", "moveToObject", "obj-1", [0.2, 0.2], 0.5),          # held: truth unknown
+        _act(13, 3.0, "right", "moveToObject", "obj-2", [0.40, -0.10], None),     # no p logged: not counted
+        _out(14, 4.0, "left", "moveToObject", "failure", "obj-1"),
+        _out(15, 4.0, "right", "moveToObject", "success", "obj-2", 0.001),
+        _act(16, 4.0, "right", "graspObject", "obj-2", [0.40, -0.10], 0.8),       # cut off by the end: no outcome
+        _ev(17, 5.0, "trial", "end", sim_time_s=5.0),
+    ]
+
+
+def test_pairs_from_a_constructed_log():
+    ds = cal.decisions(constructed_log())
+    got = [(d.arm, d.action, d.landmark, d.p, d.ok, d.looks) for d in ds]
+    assert got == [("left", "moveToObject", "obj-1", 0.9, True, 1),
+                   ("left", "graspObject", "obj-1", 0.7, True, 2),
+                   ("right", "moveToObject", "obj-2", 1.0, False, 1),
+                   ("left", "moveToObject", "obj-1", 0.5, False, 2)]
+    assert ds[0].aim_error_m == pytest.approx(0.005)
+    assert ds[1].aim_error_m == pytest.approx(0.005) and ds[1].kind == "grasp"
+    assert ds[2].aim_error_m == pytest.approx(0.02) and ds[2].offset_m == 0.021
+    assert ds[3].aim_error_m is None                         # after its successful grasp obj-1's spawn place is stale
+    only_grasps = cal.decisions(constructed_log(), kinds=["graspObject"])
+    assert [d.action for d in only_grasps] == ["graspObject"]
+
+
+def test_an_outcome_answering_another_action_is_a_broken_log():
+    ev = constructed_log()
+    ev[7] = _out(7, 2.0, "left", "graspObject", "success", "obj-1")
+    with pytest.raises(ValueError, match="answers its action 'moveToObject'"):
+        cal.decisions(ev)
+    with pytest.raises(ValueError, match="answers no action"):
+        cal.decisions([_out(0, 1.0, "left", "moveToObject", "success", "obj-1")])
+
+
+def test_groups_rows_and_figure():
+    ev = constructed_log()
+    g = cal.by_group([("1 cm", "rug", ev), ("1 cm", "ru", ev), ("1 cm", "rug", ev)])
+    assert list(g) == ["1 cm"] and list(g["1 cm"]) == ["rug", "ru"]
+    assert g["1 cm"]["rug"].n == 8 and g["1 cm"]["ru"].n == 4
+    rows = cal.summary_rows(g, {"rug": "RUG"})
+    assert rows[1][:3] == ["1 cm", "RUG", "8"]
+    assert cal.bin_rows(g["1 cm"]["ru"])[1][0] == "[0.5, 0.6)"
+    png = cal.figure(g["1 cm"], "1 cm")
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    j = cal.to_json(g["1 cm"]["ru"])
+    assert j["n"] == 4 and sum(b["n"] for b in j["bins"]) == 4
+
+
+# -- a real trial's event log ---------------------------------------------------------------
+def test_a_real_trial_logs_a_p_and_an_outcome_for_every_reach_and_grasp():
+    from orchestrator.analyze import trial_counts
+    from orchestrator.trial import run_local
+    from protocol.config import TrialConfig
+
+    res = run_local(TrialConfig(strategy="rug", seed=1, duration_s=120))
+    ds = cal.decisions(res.events)
+    c = trial_counts(res.events)
+    assert len(ds) == c["reach_n"] + c["grasp_n"] > 5         # every reach and grasp with an outcome is paired
+    assert all(0.0 <= d.p <= 1.0 for d in ds)
+    assert {d.kind for d in ds} == {"reach", "grasp"}
+    assert sum(d.ok for d in ds) == c["reach_ok"] + c["grasp_ok"]
+    assert all(d.aim_error_m is not None for d in ds if d.kind == "reach" and d.looks)   # spawns give the truth
