@@ -268,8 +268,8 @@ def figure(group: dict[str, Reliability], title: str, names=None) -> bytes:
         dx = (i - (len(series) - 1) / 2) * width * 0.5       # a small offset so the bars do not hide each other
         x = np.array([b.predicted for b in bs]) + dx
         y = np.array([b.realised for b in bs])
-        err = np.array([[b.realised - b.ci_low for b in bs], [b.ci_high - b.realised for b in bs]])
-        line = ax.errorbar(x, y, yerr=err, marker="o", ms=4, capsize=2, lw=1,
+        err = np.clip([[b.realised - b.ci_low for b in bs], [b.ci_high - b.realised for b in bs]], 0, None)
+        line = ax.errorbar(x, y, yerr=err, marker="o", ms=4, capsize=2, lw=1, ls="none",
                            label=f"{names.get(s, s)} (n {r.n}, ECE {r.ece:.3f})")
         for xi, yi, b in zip(x, y, bs):
             ax.annotate(str(b.n), (xi, yi), textcoords="offset points", xytext=(3, -9), fontsize=6,
@@ -287,3 +287,63 @@ def figure(group: dict[str, Reliability], title: str, names=None) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
     return buf.getvalue()
+
+
+# -- what gazelab analyze and gazelab report show ------------------------------------------
+def condition_label(task: str, threshold_cm: float, noise: float, fov_h: float, fov_v: float) -> str:
+    """A stored trial's condition: the paper's three variables (and the task, if not pick & place)."""
+    base = f"{threshold_cm:g} cm, noise {noise:g}, FoV {fov_h:g}x{fov_v:g}"
+    return base if task in ("", "pickplace", None) else f"{task}, {base}"
+
+
+def text_lines(groups: dict[str, dict[str, Reliability]], names=None) -> list[str]:
+    """gazelab analyze's calibration part: the summary table, then each group's reliability table."""
+    def table(rows):
+        w = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+        return [r[0].ljust(w[0]) + "".join(c.rjust(x + 2) for c, x in zip(r[1:], w[1:])) for r in rows]
+    names = names or {}
+    out = ["", f"Calibration of P(success) (Eq. 2) against realised success, reach and grasp decisions, "
+               f"{BINS} equal-width bins; intervals Wilson 95%; 'ECE if calibrated' = the 95th percentile of the "
+               "ECE of outcomes drawn from the predictions themselves", *table(summary_rows(groups, names))]
+    for cond, g in groups.items():
+        for s, r in g.items():
+            if r.n:
+                out += ["", f"{cond}, {names.get(s, s)}: {r.n} decisions, ECE {r.ece:.3f}", *table(bin_rows(r))]
+    return out
+
+
+def ece_table(groups: dict[str, dict[str, Reliability]], strategies, names=None) -> list[list[str]]:
+    """Strategies x conditions: ECE (decisions), * where the ECE exceeds what a calibrated predictor
+    shows at that count (ece_null95); header first."""
+    names = names or {}
+    conds = list(groups)
+    rows = [["strategy", *conds]]
+    for s in strategies:
+        row = [names.get(s, s)]
+        for c in conds:
+            r = groups[c].get(s)
+            row.append("-" if r is None or not r.n else
+                       f"{r.ece:.3f} ({r.n})" + (" *" if r.ece > r.ece_null95 else ""))
+        rows.append(row)
+    return rows
+
+
+def report_blocks(groups: dict[str, dict[str, Reliability]], title: str, slug: str, strategies, names=None) -> list:
+    """The report's calibration blocks of one experiment: a reliability diagram per condition, then
+    the table of ECE per strategy x condition. [] when no trial logged a P(success)."""
+    names = names or {}
+    if not any(r.n for g in groups.values() for r in g.values()):
+        return []
+    doc: list = []
+    for i, (cond, g) in enumerate(groups.items()):
+        ordered = {s: g[s] for s in strategies if s in g}
+        if any(r.n for r in ordered.values()):
+            doc.append(("fig", f"fig-calibration-{slug}-{i + 1}.png", figure(ordered, f"{title}: {cond}", names),
+                        f"{title}, {cond}: realised success rate of reach and grasp decisions against their mean "
+                        f"predicted P(success) (Eq. 2) in {BINS} equal-width bins, Wilson 95% intervals, counts beside "
+                        "the points and below; dashed: calibrated."))
+    doc += [("p", "Expected calibration error (count-weighted |realised - predicted| over the bins; decisions in "
+                  "brackets); * = larger than the 95th percentile of the ECE of outcomes drawn from the predictions "
+                  "themselves, i.e. miscalibration beyond chance. Causes measured: docs/results.md, 'Calibration'."),
+            ("table", ece_table(groups, strategies, names))]
+    return doc

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from orchestrator import analyze, claims, stats
+from orchestrator import analyze, calibration, claims, stats
 from orchestrator.claims import NAMES, PAPER_STRATEGIES, fmt_p
 
 # the varied variable of a named experiment (otherwise inferred; docs/choices.md "The report and gazelab analyze")
@@ -53,6 +53,7 @@ class Experiment:
     values: list[str]
     trials: pd.DataFrame                 # every stored trial (any status), with columns value and x
     mechanisms: dict = field(default_factory=dict)    # strategy -> analyze.figures (filled by the caller)
+    calibration: dict = field(default_factory=dict)   # value -> strategy -> calibration.Reliability (the caller)
 
     @property
     def data(self) -> pd.DataFrame:
@@ -328,6 +329,14 @@ def build(exps: list[Experiment], header: dict, johansson=None) -> list:
         if cl:
             doc += [("h", 3, f"The paper's claims (Sec. {cl[0].section})"),
                     ("table", claims_rows((c, claims.evaluate(c, d)) for c in cl))]
+    cal = [(e, calibration.report_blocks(e.calibration, e.title, _slug(e.title), e.strategies, NAMES)) for e in exps]
+    if any(b for _, b in cal):
+        doc += [("h", 2, "Calibration: P(success) of Eq. 2 against realised success"),
+                ("p", "For every reach (moveToObject) and grasp (graspObject) decision of the completed trials, "
+                      "the success probability Eq. 2 weighed for it and whether it succeeded (orchestrator/calibration.py).")]
+        for e, blocks in cal:
+            if blocks:
+                doc += [("h", 3, e.title)] + blocks
     names = {e.name for e in exps}
     missing = [c for c in claims.CLAIMS if c.experiment not in names]
     if missing and (exps or johansson is None):

@@ -107,16 +107,29 @@ def load_johansson(con: sqlite3.Connection, trials: pd.DataFrame):
     return jr.Johansson(jr.frame(t.merge(m, on="trial_id", how="left")))
 
 
-def mechanisms(con, trials: pd.DataFrame) -> dict[str, dict]:
-    """analyze's figures per strategy for the completed trials of `trials`."""
+def mechanisms(con, trials: pd.DataFrame, events: dict | None = None) -> dict[str, dict]:
+    """analyze's figures per strategy for the completed trials of `trials` (`events`: their
+    load_events, if loaded already)."""
     from orchestrator import analyze
     from orchestrator.report import strategy_order
 
     done = trials[trials.status == "completed"]
-    events = load_events(con, done.trial_id)
+    events = load_events(con, done.trial_id) if events is None else events
     forget = [json.loads(c).get("forget_after_s") for c in done.config]
     figs = analyze.by_strategy((s, events[t], f) for s, t, f in zip(done.strategy, done.trial_id, forget))
     return {s: figs[s] for s in strategy_order(figs)}
+
+
+def calibrations(trials: pd.DataFrame, events: dict, label=None) -> dict:
+    """orchestrator.calibration's reliability per condition and strategy of the completed trials;
+    `label(row)` names a trial's condition (default: calibration.condition_label)."""
+    from orchestrator import calibration
+    from orchestrator.report import strategy_order
+
+    done = trials[trials.status == "completed"]
+    label = label or (lambda r: calibration.condition_label(r.task, r.threshold_cm, r.noise, r.fov_h, r.fov_v))
+    groups = calibration.by_group((label(r), r.strategy, events[r.trial_id]) for r in done.itertuples())
+    return {c: {s: g[s] for s in strategy_order(g)} for c, g in groups.items()}
 
 
 def cmd_analyze(args) -> int:
@@ -128,12 +141,17 @@ def cmd_analyze(args) -> int:
         n_failed = int((trials.status != "completed").sum())
         if n_failed == len(trials):
             raise SelectionError(f"all {len(trials)} selected trials failed; nothing to analyse")
-        figs = mechanisms(con, trials)
+        events = load_events(con, trials[trials.status == "completed"].trial_id)
+        figs = mechanisms(con, trials, events)
+        cal = calibrations(trials, events)
     finally:
         con.close()
+    from orchestrator import calibration
+    from orchestrator.claims import NAMES
     if args.json:
         print(json.dumps({"db": args.db, "sweep": args.sweep, "where": args.where,
-                          "trials": len(trials) - n_failed, "failed": n_failed, "strategies": figs},
+                          "trials": len(trials) - n_failed, "failed": n_failed, "strategies": figs,
+                          "calibration": {c: {s: calibration.to_json(r) for s, r in g.items()} for c, g in cal.items()}},
                          indent=2, sort_keys=True))
         return 0
     print(f"{len(trials) - n_failed} completed trials from {args.db}"
@@ -143,6 +161,7 @@ def cmd_analyze(args) -> int:
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     for r in rows:
         print(r[0].ljust(widths[0]) + "".join(c.rjust(w + 2) for c, w in zip(r[1:], widths[1:])))
+    print("\n".join(calibration.text_lines(cal, NAMES)))
     return 0
 
 
@@ -159,7 +178,10 @@ def cmd_report(args) -> int:
         johansson = load_johansson(con, trials) if joh.any() else None
         exps = report.experiments(trials[~joh]) if (~joh).any() else []
         for e in exps:
-            e.mechanisms = mechanisms(con, e.trials)
+            events = load_events(con, e.trials[e.trials.status == "completed"].trial_id)
+            e.mechanisms = mechanisms(con, e.trials, events)
+            cal = calibrations(e.trials, events, lambda r, e=e: f"{e.axis} {r.value}")
+            e.calibration = {f"{e.axis} {v}": cal[f"{e.axis} {v}"] for v in e.values if f"{e.axis} {v}" in cal}
     finally:
         con.close()
     done = int((trials.status == "completed").sum())

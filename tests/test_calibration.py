@@ -157,3 +157,37 @@ def test_a_real_trial_logs_a_p_and_an_outcome_for_every_reach_and_grasp():
     assert {d.kind for d in ds} == {"reach", "grasp"}
     assert sum(d.ok for d in ds) == c["reach_ok"] + c["grasp_ok"]
     assert all(d.aim_error_m is not None for d in ds if d.kind == "reach" and d.looks)   # spawns give the truth
+
+
+def test_analyze_and_report_show_the_calibration_of_a_small_real_sweep(tmp_path, capsys):
+    import json
+
+    from orchestrator.cli import main
+    from orchestrator.store import open_store, store_trial
+    from orchestrator.trial import run_local
+    from protocol.config import TrialConfig
+
+    db = tmp_path / "r.db"
+    con = open_store(db)
+    n_pairs = {}
+    for s in ("rug", "roundrobin"):
+        cfg = TrialConfig(strategy=s, seed=2, duration_s=60.0, sweep="mini")
+        res = run_local(cfg)
+        store_trial(con, cfg.to_dict(), res.summary, res.events, "local")
+        n_pairs[s] = len(cal.decisions(res.events))
+    con.close()
+    assert main(["analyze", "--db", str(db), "--json"]) == 0
+    j = json.loads(capsys.readouterr().out)["calibration"]
+    assert list(j) == ["1 cm, noise 1, FoV 60x40"]
+    g = j["1 cm, noise 1, FoV 60x40"]
+    assert {s: g[s]["n"] for s in g} == n_pairs and all(n > 0 for n in n_pairs.values())
+    assert all(sum(b["n"] for b in g[s]["bins"]) == g[s]["n"] for s in g)
+    assert main(["analyze", "--db", str(db)]) == 0
+    text = capsys.readouterr().out
+    assert "Calibration of P(success) (Eq. 2)" in text and "95% interval (Wilson)" in text
+    assert main(["report", "--db", str(db), "--out", str(tmp_path / "rep")]) == 0
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert "## Calibration: P(success) of Eq. 2 against realised success" in md
+    assert (tmp_path / "rep" / "fig-calibration-mini-1.png").read_bytes()[:4] == b"\x89PNG"
+    row = next(line for line in md.splitlines() if line.startswith("| RUG | ") and f"({n_pairs['rug']})" in line)
+    assert row.count("|") == 3                                        # one condition
