@@ -296,8 +296,9 @@ def condition_label(task: str, threshold_cm: float, noise: float, fov_h: float, 
     return base if task in ("", "pickplace", None) else f"{task}, {base}"
 
 
-def text_lines(groups: dict[str, dict[str, Reliability]], names=None) -> list[str]:
-    """gazelab analyze's calibration part: the summary table, then each group's reliability table."""
+def text_lines(groups: dict[str, dict[str, Reliability]], names=None, causes=None) -> list[str]:
+    """gazelab analyze's calibration part: the summary table, each group's reliability table, then
+    per condition the causes table (`causes`: condition -> `causes` rows)."""
     def table(rows):
         w = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
         return [r[0].ljust(w[0]) + "".join(c.rjust(x + 2) for c, x in zip(r[1:], w[1:])) for r in rows]
@@ -309,6 +310,8 @@ def text_lines(groups: dict[str, dict[str, Reliability]], names=None) -> list[st
         for s, r in g.items():
             if r.n:
                 out += ["", f"{cond}, {names.get(s, s)}: {r.n} decisions, ECE {r.ece:.3f}", *table(bin_rows(r))]
+    for cond, rows in (causes or {}).items():
+        out += ["", f"{cond}, all strategies: why P(success) and success differ (" + CAUSES_NOTE + ")", *table(rows)]
     return out
 
 
@@ -328,9 +331,11 @@ def ece_table(groups: dict[str, dict[str, Reliability]], strategies, names=None)
     return rows
 
 
-def report_blocks(groups: dict[str, dict[str, Reliability]], title: str, slug: str, strategies, names=None) -> list:
-    """The report's calibration blocks of one experiment: a reliability diagram per condition, then
-    the table of ECE per strategy x condition. [] when no trial logged a P(success)."""
+def report_blocks(groups: dict[str, dict[str, Reliability]], title: str, slug: str, strategies, names=None,
+                  causes=None) -> list:
+    """The report's calibration blocks of one experiment: a reliability diagram per condition, the
+    table of ECE per strategy x condition, then per condition the causes table (`causes`:
+    condition -> `causes` rows). [] when no trial logged a P(success)."""
     names = names or {}
     if not any(r.n for g in groups.values() for r in g.values()):
         return []
@@ -346,4 +351,65 @@ def report_blocks(groups: dict[str, dict[str, Reliability]], title: str, slug: s
                   "brackets); * = larger than the 95th percentile of the ECE of outcomes drawn from the predictions "
                   "themselves, i.e. miscalibration beyond chance. Causes measured: docs/results.md, 'Calibration'."),
             ("table", ece_table(groups, strategies, names))]
+    for cond, rows in (causes or {}).items():
+        if len(rows) > 1:
+            doc += [("p", f"{cond}, all strategies: why P(success) and success differ ({CAUSES_NOTE})."),
+                    ("table", rows)]
     return doc
+
+
+# -- the causes of miscalibration -----------------------------------------------------------
+CAUSES_NOTE = ("aim within threshold: the share of decisions whose hand was sent within the threshold of the "
+               "landmark's true centre, what P(success) predicts with an exact controller; controller model: the "
+               "success the controller's noise predicts given each aim")
+
+
+def controller_success(aim_error_m: float, threshold_m: float, controller_sd: float | None) -> float:
+    """P(the hand ends within the threshold of the true centre | it was sent aim_error_m from it),
+    the world's controller adding N(0, controller_sd^2) per axis (robots/kinematic/world.py): a
+    non-central chi-square with 2 degrees of freedom."""
+    if controller_sd is None:
+        return float("nan")
+    if controller_sd <= 0:
+        return float(aim_error_m <= threshold_m)
+    from scipy.stats import ncx2
+    return float(ncx2.cdf((threshold_m / controller_sd) ** 2, 2, (aim_error_m / controller_sd) ** 2))
+
+
+def causes(items) -> list[list[str]]:
+    """What the log says about why P(success) and success differ. `items`: (Decision, threshold_m
+    the world judges by, controller_sd) triples. Rows (header first): reaches by the number of looks
+    at their landmark (1: the belief rests on one fixation), reaches whose aim was within / beyond
+    the threshold of the true centre (the belief right / wrong: what Eq. 2's P(success) predicts
+    with a perfect controller), grasps. Columns: decisions, mean P(success), realised success, the
+    share whose aim was within the threshold, and the success the controller's noise alone predicts
+    given each aim (`controller_success`). Decisions whose truth is unknown count in the first
+    three columns only."""
+    items = list(items)
+    rows = [["decisions", "n", "mean P(success)", "realised", "aim within threshold", "controller model"]]
+
+    def row(label, sel):
+        known = [(d, th, sd) for d, th, sd in sel if d.aim_error_m is not None]
+        rows.append([label, str(len(sel)), _f(np.mean([d.p for d, _, _ in sel]) if sel else None),
+                     _f(np.mean([d.ok for d, _, _ in sel]) if sel else None),
+                     _f(np.mean([d.aim_error_m <= th for d, th, _ in known]) if known else None),
+                     _f(float(np.mean([controller_success(d.aim_error_m, th, sd) for d, th, sd in known]))
+                        if known else None)])
+    reach = [x for x in items if x[0].kind == "reach"]
+    for lab, f in (("reach, 1 look", lambda d: d.looks == 1), ("reach, 2 looks", lambda d: d.looks == 2),
+                   ("reach, 3+ looks", lambda d: d.looks >= 3)):
+        row(lab, [x for x in reach if f(x[0])])
+    row("reach, aim within threshold", [x for x in reach if x[0].aim_error_m is not None and x[0].aim_error_m <= x[1]])
+    row("reach, aim beyond threshold", [x for x in reach if x[0].aim_error_m is not None and x[0].aim_error_m > x[1]])
+    row("reach, all", reach)
+    row("grasp, all", [x for x in items if x[0].kind == "grasp"])
+    return rows
+
+
+def controller_sd_estimate(items, max_aim_m: float = 0.005) -> float | None:
+    """The controller's per-axis sd the log implies: sqrt(mean(offset^2 - aim^2) / 2) over reaches
+    with both known and aim <= max_aim_m (the hand's end = aim + an independent isotropic error;
+    a large aim makes the cross term 2 aim.e, of mean 0, swamp the estimate)."""
+    v = [d.offset_m ** 2 - d.aim_error_m ** 2 for d, _, _ in items
+         if d.kind == "reach" and d.offset_m is not None and d.aim_error_m is not None and d.aim_error_m <= max_aim_m]
+    return None if not v else float(np.sqrt(max(0.0, np.mean(v)) / 2))

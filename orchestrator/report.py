@@ -54,6 +54,7 @@ class Experiment:
     trials: pd.DataFrame                 # every stored trial (any status), with columns value and x
     mechanisms: dict = field(default_factory=dict)    # strategy -> analyze.figures (filled by the caller)
     calibration: dict = field(default_factory=dict)   # value -> strategy -> calibration.Reliability (the caller)
+    calibration_causes: dict = field(default_factory=dict)    # value -> calibration.causes rows (the caller)
 
     @property
     def data(self) -> pd.DataFrame:
@@ -329,7 +330,8 @@ def build(exps: list[Experiment], header: dict, johansson=None) -> list:
         if cl:
             doc += [("h", 3, f"The paper's claims (Sec. {cl[0].section})"),
                     ("table", claims_rows((c, claims.evaluate(c, d)) for c in cl))]
-    cal = [(e, calibration.report_blocks(e.calibration, e.title, _slug(e.title), e.strategies, NAMES)) for e in exps]
+    cal = [(e, calibration.report_blocks(e.calibration, e.title, _slug(e.title), e.strategies, NAMES,
+                                                     e.calibration_causes)) for e in exps]
     if any(b for _, b in cal):
         doc += [("h", 2, "Calibration: P(success) of Eq. 2 against realised success"),
                 ("p", "For every reach (moveToObject) and grasp (graspObject) decision of the completed trials, "

@@ -65,13 +65,13 @@ def select_trials(con: sqlite3.Connection, sweep: str | None = None, where: str 
 
 
 def load_events(con: sqlite3.Connection, trial_ids) -> dict[str, list[dict]]:
-    """trial id -> its event records in seq order (spawn records left out: no figure uses them)."""
+    """trial id -> its event records in seq order."""
     out: dict[str, list[dict]] = {t: [] for t in trial_ids}
     ids = list(out)
     for i in range(0, len(ids), 500):
         chunk = ids[i:i + 500]
         rows = con.execute(f"SELECT trial_id, seq, t, source, kind, data FROM events WHERE trial_id IN "
-                           f"({','.join('?' * len(chunk))}) AND kind != 'spawned' ORDER BY trial_id, seq", chunk)
+                           f"({','.join('?' * len(chunk))}) ORDER BY trial_id, seq", chunk)
         for tid, seq, t, src, kind, data in rows:
             out[tid].append({"seq": seq, "t": t, "source": src, "kind": kind, "data": json.loads(data)})
     return out
@@ -120,16 +120,31 @@ def mechanisms(con, trials: pd.DataFrame, events: dict | None = None) -> dict[st
     return {s: figs[s] for s in strategy_order(figs)}
 
 
-def calibrations(trials: pd.DataFrame, events: dict, label=None) -> dict:
-    """orchestrator.calibration's reliability per condition and strategy of the completed trials;
-    `label(row)` names a trial's condition (default: calibration.condition_label)."""
+def calibrations(trials: pd.DataFrame, events: dict, label=None) -> tuple[dict, dict]:
+    """orchestrator.calibration of the completed trials: (condition -> strategy -> reliability,
+    condition -> the causes table); `label(row)` names a trial's condition (default:
+    calibration.condition_label). The world's threshold and controller noise come from the trial's
+    robot description (robots/gazebot.toml: the hand's threshold_floor and controller_sd)."""
     from orchestrator import calibration
     from orchestrator.report import strategy_order
+    from robots.description import robot_named
 
     done = trials[trials.status == "completed"]
     label = label or (lambda r: calibration.condition_label(r.task, r.threshold_cm, r.noise, r.fov_h, r.fov_v))
-    groups = calibration.by_group((label(r), r.strategy, events[r.trial_id]) for r in done.itertuples())
-    return {c: {s: g[s] for s in strategy_order(g)} for c, g in groups.items()}
+    groups: dict = {}
+    items: dict = {}
+    for r in done.itertuples():
+        ds = calibration.decisions(events[r.trial_id])
+        c = label(r)
+        groups.setdefault(c, {}).setdefault(r.strategy, []).extend(ds)
+        try:
+            hand = robot_named(json.loads(r.config).get("robot") or "").hand
+            th, sd = max(r.threshold_cm / 100, hand.threshold_floor), hand.controller_sd
+        except Exception:           # a robot this process does not know: no controller model
+            th, sd = r.threshold_cm / 100, None
+        items.setdefault(c, []).extend((d, th, sd) for d in ds)
+    rel = {c: {s: calibration.of_decisions(g[s]) for s in strategy_order(g)} for c, g in groups.items()}
+    return rel, {c: calibration.causes(v) for c, v in items.items()}
 
 
 def cmd_analyze(args) -> int:
@@ -143,7 +158,7 @@ def cmd_analyze(args) -> int:
             raise SelectionError(f"all {len(trials)} selected trials failed; nothing to analyse")
         events = load_events(con, trials[trials.status == "completed"].trial_id)
         figs = mechanisms(con, trials, events)
-        cal = calibrations(trials, events)
+        cal, causes = calibrations(trials, events)
     finally:
         con.close()
     from orchestrator import calibration
@@ -151,7 +166,8 @@ def cmd_analyze(args) -> int:
     if args.json:
         print(json.dumps({"db": args.db, "sweep": args.sweep, "where": args.where,
                           "trials": len(trials) - n_failed, "failed": n_failed, "strategies": figs,
-                          "calibration": {c: {s: calibration.to_json(r) for s, r in g.items()} for c, g in cal.items()}},
+                          "calibration": {c: {s: calibration.to_json(r) for s, r in g.items()} for c, g in cal.items()},
+                          "calibration_causes": causes},
                          indent=2, sort_keys=True))
         return 0
     print(f"{len(trials) - n_failed} completed trials from {args.db}"
@@ -161,7 +177,7 @@ def cmd_analyze(args) -> int:
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     for r in rows:
         print(r[0].ljust(widths[0]) + "".join(c.rjust(w + 2) for c, w in zip(r[1:], widths[1:])))
-    print("\n".join(calibration.text_lines(cal, NAMES)))
+    print("\n".join(calibration.text_lines(cal, NAMES, causes)))
     return 0
 
 
@@ -180,8 +196,10 @@ def cmd_report(args) -> int:
         for e in exps:
             events = load_events(con, e.trials[e.trials.status == "completed"].trial_id)
             e.mechanisms = mechanisms(con, e.trials, events)
-            cal = calibrations(e.trials, events, lambda r, e=e: f"{e.axis} {r.value}")
-            e.calibration = {f"{e.axis} {v}": cal[f"{e.axis} {v}"] for v in e.values if f"{e.axis} {v}" in cal}
+            cal, causes = calibrations(e.trials, events, lambda r, e=e: f"{e.axis} {r.value}")
+            keys = [f"{e.axis} {v}" for v in e.values if f"{e.axis} {v}" in cal]
+            e.calibration = {k: cal[k] for k in keys}
+            e.calibration_causes = {k: causes[k] for k in keys}
     finally:
         con.close()
     done = int((trials.status == "completed").sum())

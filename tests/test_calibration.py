@@ -191,3 +191,31 @@ def test_analyze_and_report_show_the_calibration_of_a_small_real_sweep(tmp_path,
     assert (tmp_path / "rep" / "fig-calibration-mini-1.png").read_bytes()[:4] == b"\x89PNG"
     row = next(line for line in md.splitlines() if line.startswith("| RUG | ") and f"({n_pairs['rug']})" in line)
     assert row.count("|") == 3                                        # one condition
+
+
+# -- the causes ------------------------------------------------------------------------------
+def test_controller_model_and_its_estimate_from_a_constructed_log():
+    assert cal.controller_success(0.0, 0.01, 0.0015) == pytest.approx(1.0)
+    assert cal.controller_success(0.01, 0.01, 0.0015) == pytest.approx(0.5, abs=0.06)   # on the edge: about half
+    assert cal.controller_success(0.02, 0.01, 0.0015) < 1e-6
+    assert cal.controller_success(0.009, 0.01, 0.0) == 1.0 and cal.controller_success(0.011, 0.01, 0.0) == 0.0
+    rng = np.random.default_rng(3)
+    sd, items = 0.0015, []
+    for _ in range(3000):            # reaches sent to a known aim; the hand ends at aim + N(0, sd^2 I)
+        aim = rng.uniform(-0.004, 0.004, 2)
+        end = aim + rng.normal(0, sd, 2)
+        d = cal.Decision("left", "moveToObject", "reach", "obj-1", 0.0, 0.9, bool(np.hypot(*end) <= 0.01), 3,
+                         float(np.hypot(*aim)), float(np.hypot(*end)))
+        items.append((d, 0.01, sd))
+    assert cal.controller_sd_estimate(items) == pytest.approx(sd, rel=0.1)
+
+
+def test_causes_table_of_a_constructed_log():
+    items = [(d, 0.01, 0.0015) for d in cal.decisions(constructed_log())]
+    rows = {r[0]: r[1:] for r in cal.causes(items)[1:]}
+    assert rows["reach, 1 look"][:3] == ["2", "0.95", "0.50"]          # obj-1 (aim 5 mm, ok), obj-2 (2 cm, failed)
+    assert rows["reach, 1 look"][3] == "0.50"
+    assert rows["reach, aim within threshold"][:2] == ["1", "0.90"]
+    assert rows["reach, aim beyond threshold"][:3] == ["1", "1.00", "0.00"]
+    assert rows["reach, all"][0] == "3" and rows["grasp, all"][:3] == ["1", "0.70", "1.00"]
+    assert cal.causes([(d, 0.01, None) for d, _, _ in items])[1][5] == "-"      # no controller model: no column
