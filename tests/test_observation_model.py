@@ -169,3 +169,20 @@ def test_learn_is_deterministic_and_uses_range_mode():
                  progress=lambda done, total: calls.append((done, total)))
     assert c.meta["range_mode"] == "belief" and not np.array_equal(a.mean, c.mean)
     assert calls[-1][0] == calls[-1][1]
+
+
+def test_the_shipped_bins_cover_fresh_observations_at_their_stated_rate():
+    """services/perception/om_check.py: fresh observations off the learning grid fall inside their
+    bin's 95% ellipse about 95% of the time; an OM whose covariances are 4x too large is caught."""
+    from robots.description import robot_named
+    from services.perception.om_check import coverage
+    from services.perception.observation_model import ObservationModel, default_model
+
+    om, robot = default_model(), robot_named("")
+    c = coverage(robot, om, n_fixations=1000, seed=1)
+    assert c["n"] > 10000
+    assert 0.93 <= c["inside_95"] <= 0.97
+    assert 0.68 <= c["inside_68"] <= 0.78          # a bin's moment fit of a mixture: a little wide in the core
+    wide = ObservationModel(om.edges, om.mean, om.cov * 4.0, om.count, om.meta)
+    w = coverage(robot, wide, n_fixations=1000, seed=1)
+    assert w["inside_95"] > 0.99 and w["mean_d2"] < 0.6
