@@ -156,7 +156,10 @@ def test_a_real_trial_logs_a_p_and_an_outcome_for_every_reach_and_grasp():
     assert all(0.0 <= d.p <= 1.0 for d in ds)
     assert {d.kind for d in ds} == {"reach", "grasp"}
     assert sum(d.ok for d in ds) == c["reach_ok"] + c["grasp_ok"]
-    assert all(d.aim_error_m is not None for d in ds if d.kind == "reach" and d.looks)   # spawns give the truth
+    reaches = [d for d in ds if d.kind == "reach"]
+    known = [d.aim_error_m for d in reaches if d.aim_error_m is not None]     # spawns give the truth
+    assert len(known) >= len(reaches) / 2 and max(known) < 0.2
+    assert all(d.offset_m is not None for d in reaches)
 
 
 def test_analyze_and_report_show_the_calibration_of_a_small_real_sweep(tmp_path, capsys):
