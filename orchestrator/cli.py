@@ -265,7 +265,8 @@ def build_parser() -> Parser:
     an = sub.add_parser("analyze", formatter_class=_fmt, help="mechanism figures of stored trials, per strategy",
                         description="For stored trials grouped by strategy: fresh looks at reach/grasp targets, "
                                     "P(success), real success rates, idle arm time, fixations on containers and repeated, "
-                                    "gaze allocation between arms.")
+                                    "gaze allocation between arms; then per condition and strategy the calibration of "
+                                    "P(success) (Eq. 2) against realised success: reliability bins, ECE, and its causes.")
     _selection_args(an)
     an.add_argument("--where", default=None, help="an SQL condition on table trials, e.g. \"threshold_cm = 1.0\"")
     an.add_argument("--json", action="store_true", help="print the figures as JSON")
