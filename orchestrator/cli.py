@@ -130,7 +130,7 @@ def build_parser() -> Parser:
                                    "file NAME.toml (README: sweep files).")
     s.add_argument("name", nargs="?", default="quick", help="sensitivity | noise | fov | paper | quick | ablation | johansson | robustness | FILE.toml")
     s.add_argument("--trials", type=ranged(int, 1, 10_000), default=argparse.SUPPRESS,
-                   help="trials per strategy and value (default 15; quick 3, ablation 10, johansson 20, robustness 5)")
+                   help="trials per strategy and value (default 15; quick 3, ablation 10, johansson 20, robustness 8)")
     s.add_argument("--duration", type=float, default=argparse.SUPPRESS,
                    help="simulated seconds per trial (default 300, Sec. 1.2; johansson 300)")
     s.add_argument("--workers", type=ranged(int, 1, 256), default=argparse.SUPPRESS,

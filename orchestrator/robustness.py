@@ -1,4 +1,4 @@
-"""The numbers the paper leaves open as a sweep, and the report's map of its claims over them.
+"""The numbers the paper leaves open as a sweep, and the models a variant camera needs for it.
 
 The sweep `robustness` (`gazelab sweep robustness`) runs the experiments of Sec. 4.1
 (sensitivity: thresholds) and Sec. 4.2 (observation noise) once per setting of the unknowns,
@@ -26,7 +26,7 @@ BASES = ("sensitivity", "noise")             # Sec. 4.1 and 4.2
 SHARP = "gazebot-sharp"
 # field -> its values, gazebot's (the defaults) first
 UNKNOWNS = {"robot": ("", SHARP), "forgetting_clock": ("timer", "frames"), "discount_unit": ("second", "decision")}
-ROBUSTNESS_TRIALS = 5                        # measured: docs/results.md, "Robustness"
+ROBUSTNESS_TRIALS = 8                        # 3200 trials, about 18 min on 2 cores: docs/results.md, "The unknowns"
 
 
 def settings() -> list[dict]:
