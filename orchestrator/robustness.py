@@ -3,8 +3,10 @@
 The sweep `robustness` (`gazelab sweep robustness`) runs the experiments of Sec. 4.1
 (sensitivity: thresholds) and Sec. 4.2 (observation noise) once per setting of the unknowns,
 the product of
-  camera            robots/gazebot.toml, or robots/gazebot-sharp.toml: acuity and odometry
-                    noise x0.4 (Sec. 3.4.1 names both sources and gives neither number); its
+  camera            robots/gazebot.toml (calibrated: docs/choices.md, "The camera's noise,
+                    calibrated"), or robots/gazebot-coarse.toml: the camera before that calibration,
+                    acuity and odometry noise x1/0.6 (Sec. 3.4.1 names both sources and gives
+                    neither number); its
                     observation model and Q-tables are learnt for it into the model cache
                     (services/runtime/models.py) before the sweep starts (`learn_missing_models`)
   forgetting_clock  timer | frames (docs/choices.md, "Switches")
@@ -23,9 +25,9 @@ import sys
 
 PREFIX = "robustness-"
 BASES = ("sensitivity", "noise")             # Sec. 4.1 and 4.2
-SHARP = "gazebot-sharp"
+COARSE = "gazebot-coarse"
 # field -> its values, gazebot's (the defaults) first
-UNKNOWNS = {"robot": ("", SHARP), "forgetting_clock": ("timer", "frames"), "discount_unit": ("second", "decision")}
+UNKNOWNS = {"robot": ("", COARSE), "forgetting_clock": ("timer", "frames"), "discount_unit": ("second", "decision")}
 ROBUSTNESS_TRIALS = 8                        # 3200 trials, about 18 min on 2 cores: docs/results.md, "The unknowns"
 
 
@@ -46,8 +48,8 @@ def camera_scale(robot: str) -> float:
 
 
 def setting_label(setting: dict) -> str:
-    """What a reader sees: `camera x0.4, frames clock, per decision`."""
-    return (f"camera x{camera_scale(setting.get('robot', '')):g}, {setting['forgetting_clock']} clock, "
+    """What a reader sees: `camera x1.67, frames clock, per decision`."""
+    return (f"camera x{camera_scale(setting.get('robot', '')):.3g}, {setting['forgetting_clock']} clock, "
             f"per {setting['discount_unit']}")
 
 
@@ -77,7 +79,7 @@ def experiments(base_experiments: dict, strategies: tuple[str, ...]) -> dict:
 
 def learn_missing_models(configs, say=lambda m: print(m, file=sys.stderr)) -> list[str]:
     """Learn into the model cache every model the trials need for a robot description other than
-    the shipped gazebot (a variant such as gazebot-sharp) that has none made for it; returns the
+    the shipped gazebot (a variant such as gazebot-coarse) that has none made for it; returns the
     files written. The shipped gazebot's models are never relearnt here: a mismatch there is the
     trial's error, naming the command."""
     from robots.description import DEFAULT_ROBOT, robot_named

@@ -98,7 +98,8 @@ def section(exps) -> list:
     doc: list = [("h", 2, "Robustness: the paper's claims under the numbers it leaves open"),
                  ("p", "Each experiment of Sec. 4.1 and 4.2 run once per setting of the unknowns (`gazelab sweep "
                        "robustness`, orchestrator/robustness.py): the camera (gazebot's acuity and odometry noise, or "
-                       "0.4 times them with an observation model learnt for that camera), the forgetting clock (timer: "
+                       "the camera before their calibration, 1/0.6 = 1.67 times them, with an observation model "
+                       "learnt for that camera; docs/choices.md, 'The camera's noise, calibrated'), the forgetting clock (timer: "
                        "unseen since last seen; frames: unseen since the first frame the landmark was absent from) and "
                        "the discount's time unit (Eq. 1's gamma^k per second, or per decision with its own Q-table); "
                        "docs/choices.md, 'Switches'. Each cell is the claim's verdict on that setting's trials alone: "

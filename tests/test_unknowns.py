@@ -22,9 +22,11 @@ def _received(monkeypatch, name: str, **perception):
 
 
 # -- the camera's noise: a robot-description parameter -------------------------------------------
-def test_gazebot_keeps_todays_noise_and_the_sharp_variant_extends_it():
-    g, s = d.robot_named(), d.robot_named("gazebot-sharp")
-    assert (g.perception.odometry_sd_deg, g.perception.acuity_sd_deg, g.perception.acuity_knee_deg) == (0.2, 0.15, 10.0)
+def test_gazebot_has_its_calibrated_noise_and_the_variants_extend_it():
+    g, s, c = d.robot_named(), d.robot_named("gazebot-sharp"), d.robot_named("gazebot-coarse")
+    # docs/choices.md, "The camera's noise, calibrated": 0.6 x the first choice (0.2, 0.15), kept as gazebot-coarse
+    assert (g.perception.odometry_sd_deg, g.perception.acuity_sd_deg, g.perception.acuity_knee_deg) == (0.12, 0.09, 10.0)
+    assert (c.perception.odometry_sd_deg, c.perception.acuity_sd_deg) == (0.2, 0.15) and c.sha256 != g.sha256
     assert (s.perception.odometry_sd_deg, s.perception.acuity_sd_deg) == pytest.approx((0.08, 0.06))
     assert s.perception.acuity_knee_deg == 10.0 and s.camera == g.camera and s.actions == g.actions
     assert "extends" not in s.raw and s.raw["table"] == g.raw["table"] and s.sha256 != g.sha256
@@ -51,7 +53,7 @@ def test_the_descriptions_noise_reaches_the_triangulation(monkeypatch):
     svc = build("perception", "t1", TrialConfig(robot="gazebot-exact", strategy="random", noise=2.0), LocalBus())
     assert (svc.params.odometry_sd_deg, svc.params.acuity_sd_deg, svc.params.noise_factor) == (0.0, 0.0, 2.0)
     shipped = build("perception", "t2", TrialConfig(strategy="random"), LocalBus()).params
-    assert (shipped.odometry_sd_deg, shipped.acuity_sd_deg) == (0.2, 0.15)
+    assert (shipped.odometry_sd_deg, shipped.acuity_sd_deg) == (0.12, 0.09)
     # a landmark 15 cm aside of the fixation: exact with the noiseless camera, not with gazebot's
     from robots.camera import look_at, project
     head = np.array(exact.head.position)
@@ -67,9 +69,9 @@ def test_the_descriptions_noise_reaches_the_triangulation(monkeypatch):
 
 def test_the_om_is_learnt_through_the_descriptions_noise(monkeypatch):
     from services.perception.learn import learn_om
-    wide = _received(monkeypatch, "gazebot-blurred", acuity_sd_deg=0.3, odometry_sd_deg=0.4)
+    wide = _received(monkeypatch, "gazebot-blurred", acuity_sd_deg=0.18, odometry_sd_deg=0.24)
     a, b = learn_om(d.robot_named(), samples_per_point=3), learn_om(wide, samples_per_point=3)
-    assert a.meta["params"]["acuity_sd_deg"] == 0.15 and b.meta["params"]["acuity_sd_deg"] == 0.3
+    assert a.meta["params"]["acuity_sd_deg"] == 0.09 and b.meta["params"]["acuity_sd_deg"] == 0.18
     ratio = np.sqrt(np.median(b.cov[:, 0, 0] / a.cov[:, 0, 0]))
     assert 1.7 < ratio < 2.3                                  # twice the noise, twice the sd
 
@@ -88,7 +90,7 @@ def test_a_variant_reads_its_models_from_the_cache_by_hash(monkeypatch, tmp_path
     assert all(sharp.sha256[:16] in p for p in written)
     m.check_models(cfg, sharp)                                # now made for it
     assert m.load_om(cfg, sharp).meta["params"]["acuity_sd_deg"] == pytest.approx(0.06)
-    assert m.load_om(TrialConfig(), d.robot_named()).meta["params"]["acuity_sd_deg"] == 0.15
+    assert m.load_om(TrialConfig(), d.robot_named()).meta["params"]["acuity_sd_deg"] == 0.09
     # perception's noise does not enter the Q-table: relearnt for the variant it is the shipped one
     np.testing.assert_array_equal(m.load_qtable(cfg, sharp).q, m.load_qtable(TrialConfig(), d.robot_named()).q)
     assert learn_missing_models([cfg], say=lambda _: None) == []      # nothing left to learn
@@ -203,11 +205,11 @@ def test_the_robustness_sweep_is_the_grid_of_the_unknowns():
     per_trial = 8 * (6 + 4) * 5          # settings x (thresholds + noise factors) x strategies
     assert len(cfgs) == per_trial * ROBUSTNESS_TRIALS
     settings = {(c.robot, c.forgetting_clock, c.discount_unit) for c in cfgs}
-    assert settings == {(r, f, u) for r in ("", "gazebot-sharp") for f in ("timer", "frames") for u in ("second", "decision")}
+    assert settings == {(r, f, u) for r in ("", "gazebot-coarse") for f in ("timer", "frames") for u in ("second", "decision")}
     assert {c.strategy for c in cfgs} == set(PAPER_STRATEGIES)
-    sens = [c for c in cfgs if c.experiment == "robustness-sensitivity:gazebot-sharp,frames,decision" and c.seed == 1]
+    sens = [c for c in cfgs if c.experiment == "robustness-sensitivity:gazebot-coarse,frames,decision" and c.seed == 1]
     assert sorted({c.threshold_cm for c in sens}) == [0.5, 1.0, 1.5, 2.0, 2.5, 3.0] and {c.noise for c in sens} == {1.0}
-    assert all(c.robot == "gazebot-sharp" and c.forgetting_clock == "frames" and c.discount_unit == "decision" for c in sens)
+    assert all(c.robot == "gazebot-coarse" and c.forgetting_clock == "frames" and c.discount_unit == "decision" for c in sens)
     noise = [c for c in cfgs if c.experiment == "robustness-noise:gazebot,timer,second" and c.seed == 1]
     assert sorted({c.noise for c in noise}) == [1.0, 1.5, 2.0, 2.5] and {c.threshold_cm for c in noise} == {1.0}
     assert len({c.experiment for c in cfgs}) == 16
@@ -232,7 +234,7 @@ def test_the_map_reads_each_settings_verdicts_from_a_constructed_store():
     from orchestrator.robustness import experiment_name
     from orchestrator.robustness_report import robustness_map, section
     rng = np.random.default_rng(0)
-    good, flat = ("", "timer", "second"), ("gazebot-sharp", "frames", "decision")
+    good, flat = ("", "timer", "second"), ("gazebot-coarse", "frames", "decision")
     rows = []
     for setting in (good, flat):
         name = experiment_name("noise", dict(zip(("robot", "forgetting_clock", "discount_unit"), setting)))
@@ -248,7 +250,7 @@ def test_the_map_reads_each_settings_verdicts_from_a_constructed_store():
     found = robustness_map(exps)
     assert list(found) == ["noise"]
     settings, cl, verdicts = found["noise"]
-    assert [s["robot"] for s in settings] == ["", "gazebot-sharp"]
+    assert [s["robot"] for s in settings] == ["", "gazebot-coarse"]
     v = {c.text: [x.verdict for x in row] for c, row in zip(cl, verdicts)}
     assert v["RUG outperforms all other schemes (at every noise factor)"] == [claims.HOLDS, claims.FAILS]
     assert v["The task performance of all gaze schemes decreases as observation noise accrues"][0] == claims.HOLDS
@@ -257,7 +259,7 @@ def test_the_map_reads_each_settings_verdicts_from_a_constructed_store():
     figs = [b for b in doc if b[0] == "fig"]
     assert len(figs) == 1 and figs[0][1] == "fig-robustness-noise.png" and figs[0][2][:4] == b"\x89PNG"
     table = next(b[1] for b in doc if b[0] == "table")
-    assert table[0][1:] == ["camera x1, timer clock, per second", "camera x0.4, frames clock, per decision"]
+    assert table[0][1:] == ["camera x1, timer clock, per second", "camera x1.67, frames clock, per decision"]
     assert len(table) == 1 + len(claims.claims_for("noise"))
 
 

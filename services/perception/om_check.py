@@ -25,11 +25,12 @@ from services.perception.triangulation import PerceptionParams, triangulate
 D2_68, D2_95 = 2.2957, 5.9915        # chi-square (2 dof) quantiles 0.6827, 0.95
 
 
-def coverage(robot: Robot, om: ObservationModel, params: PerceptionParams = PerceptionParams(),
+def coverage(robot: Robot, om: ObservationModel, params: PerceptionParams | None = None,
              n_fixations: int = 2000, per_fixation: int = 20, seed: int = 0) -> dict:
     """The check of the module docstring: {"n", "inside_68", "inside_95", "mean_d2",
     "bins_inside_95" (5th, 50th, 95th percentiles of the per-bin share inside the 95% ellipse, over
     bins with >= 100 offsets), "median_error_m"}; one frame (one odometry error) per fixation."""
+    params = PerceptionParams.of(robot) if params is None else params     # the robot's own camera and head
     rng = np.random.default_rng(seed)
     head, width, height, fov = camera_config(robot, None)
     z = robot.landmark_height("object")
@@ -80,7 +81,7 @@ def main() -> None:
     ap.add_argument("--fixations", type=int, default=5000)
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args()
-    out = coverage(robot_named(""), default_model(), PerceptionParams(noise_factor=a.noise), a.fixations, seed=a.seed)
+    out = coverage(robot_named(""), default_model(), PerceptionParams.of(robot_named(""), noise_factor=a.noise), a.fixations, seed=a.seed)
     print(json.dumps(out, indent=2))
 
 
