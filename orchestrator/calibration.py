@@ -246,7 +246,7 @@ def to_json(r: Reliability) -> dict:
 
 
 # -- the figure ---------------------------------------------------------------------------
-def figure(group: dict[str, Reliability], title: str, names=None) -> bytes:
+def figure(group: dict[str, Reliability], title: str, names=None, colours=None) -> bytes:
     """A reliability diagram (PNG): realised success rate against mean predicted P(success) per
     bin, one series per strategy, Wilson 95% intervals as bars, the diagonal, each point's count;
     below, the decisions per bin."""
@@ -255,7 +255,7 @@ def figure(group: dict[str, Reliability], title: str, names=None) -> bytes:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    names = names or {}
+    names, colours = names or {}, colours or {}
     fig = Figure(figsize=(6.4, 6.4))
     FigureCanvasAgg(fig)
     ax, hx = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [3, 1]})
@@ -269,7 +269,7 @@ def figure(group: dict[str, Reliability], title: str, names=None) -> bytes:
         x = np.array([b.predicted for b in bs]) + dx
         y = np.array([b.realised for b in bs])
         err = np.clip([[b.realised - b.ci_low for b in bs], [b.ci_high - b.realised for b in bs]], 0, None)
-        line = ax.errorbar(x, y, yerr=err, marker="o", ms=4, capsize=2, lw=1, ls="none",
+        line = ax.errorbar(x, y, yerr=err, marker="o", ms=4, capsize=2, lw=1, ls="none", color=colours.get(s),
                            label=f"{names.get(s, s)} (n {r.n}, ECE {r.ece:.3f})")
         for xi, yi, b in zip(x, y, bs):
             ax.annotate(str(b.n), (xi, yi), textcoords="offset points", xytext=(3, -9), fontsize=6,
@@ -332,7 +332,7 @@ def ece_table(groups: dict[str, dict[str, Reliability]], strategies, names=None)
 
 
 def report_blocks(groups: dict[str, dict[str, Reliability]], title: str, slug: str, strategies, names=None,
-                  causes=None) -> list:
+                  causes=None, colours=None) -> list:
     """The report's calibration blocks of one experiment: a reliability diagram per condition, the
     table of ECE per strategy x condition, then per condition the causes table (`causes`:
     condition -> `causes` rows). [] when no trial logged a P(success)."""
@@ -343,7 +343,7 @@ def report_blocks(groups: dict[str, dict[str, Reliability]], title: str, slug: s
     for i, (cond, g) in enumerate(groups.items()):
         ordered = {s: g[s] for s in strategies if s in g}
         if any(r.n for r in ordered.values()):
-            doc.append(("fig", f"fig-calibration-{slug}-{i + 1}.png", figure(ordered, f"{title}: {cond}", names),
+            doc.append(("fig", f"fig-calibration-{slug}-{i + 1}.png", figure(ordered, f"{title}: {cond}", names, colours),
                         f"{title}, {cond}: realised success rate of reach and grasp decisions against their mean "
                         f"predicted P(success) (Eq. 2) in {BINS} equal-width bins, Wilson 95% intervals, counts beside "
                         "the points and below; dashed: calibrated."))

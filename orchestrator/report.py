@@ -333,7 +333,7 @@ def build(exps: list[Experiment], header: dict, johansson=None) -> list:
             doc += [("h", 3, f"The paper's claims (Sec. {cl[0].section})"),
                     ("table", claims_rows((c, claims.evaluate(c, d)) for c in cl))]
     cal = [(e, calibration.report_blocks(e.calibration, e.title, _slug(e.title), e.strategies, NAMES,
-                                                     e.calibration_causes)) for e in robustness_report.others(exps)]
+                                                     e.calibration_causes, COLOURS)) for e in robustness_report.others(exps)]
     if any(b for _, b in cal):
         doc += [("h", 2, "Calibration: P(success) of Eq. 2 against realised success"),
                 ("p", "For every reach (moveToObject) and grasp (graspObject) decision of the completed trials, "
