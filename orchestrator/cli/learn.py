@@ -25,6 +25,8 @@ def register(sub) -> None:
     le.add_argument("--trials", type=ranged(int, 1, 1000), default=None, help="simulated trials per FoV (search; default 4)")
     le.add_argument("--rule", choices=("sequential-clear", "uniform-start"), default="sequential-clear",
                     help="qtable: the learning episodes (docs/choices.md); uniform-start is the ablation's alternative")
+    le.add_argument("--discount-unit", choices=("second", "decision"), default="second",
+                    help="qtable: Eq. (1)'s gamma^k with k the action's duration in s, or gamma per decision (docs/choices.md)")
     le.add_argument("--range-mode", choices=("support_plane", "belief"), default="support_plane",
                     help="perception's range estimate the OM is learnt through (om)")
     le.set_defaults(run=cmd_learn)
@@ -71,7 +73,7 @@ def cmd_learn(args) -> int:
         from services.perception.learn import learn_om
         from services.perception.observation_model import shipped_path
         from services.perception.triangulation import PerceptionParams
-        om = learn_om(robot, PerceptionParams(range_mode=args.range_mode), seed=args.seed, progress=progress)
+        om = learn_om(robot, PerceptionParams.of(robot, range_mode=args.range_mode), seed=args.seed, progress=progress)
         out = Path(args.out or shipped_path(args.range_mode).name)
         om.save(out)
         what = f"observation model: {om.n_bins} densities"
@@ -90,10 +92,13 @@ def cmd_learn(args) -> int:
         kw = {} if args.episodes is None else {"episodes": args.episodes}
         if args.episodes is not None and args.episodes < 1:
             raise ConfigError("--episodes must be >= 1")
+        from services.arm.qlearning import qtable_path
         rule = getattr(args, "rule", "sequential-clear")
-        q = learn_qtable(robot, seed=args.seed, progress=progress, task=args.task, rule=rule, **kw)
-        out = Path(args.out or (f"qtable-{args.task}-v1.json" if rule == "sequential-clear"
-                                else f"qtable-{args.task}-{rule}-v1.json"))
+        unit = getattr(args, "discount_unit", "second")
+        if unit != "second" and args.task != "pickplace":
+            raise ConfigError("--discount-unit is for --task pickplace")
+        q = learn_qtable(robot, seed=args.seed, progress=progress, task=args.task, rule=rule, discount_unit=unit, **kw)
+        out = Path(args.out or qtable_path(args.task, rule, unit).name)
         q.save(out)
         what = f"Q-table: {q.q.shape[0]} states x {q.q.shape[1]} actions"
     if bar is not None:

@@ -24,7 +24,8 @@ def register(sub) -> None:
     an = sub.add_parser("analyze", formatter_class=fmt, help="mechanism figures of stored trials, per strategy",
                         description="For stored trials grouped by strategy: fresh looks at reach/grasp targets, "
                                     "P(success), real success rates, idle arm time, fixations on containers and repeated, "
-                                    "gaze allocation between arms.")
+                                    "gaze allocation between arms; then per condition and strategy the calibration of "
+                                    "P(success) (Eq. 2) against realised success: reliability bins, ECE, and its causes.")
     selection_args(an)
     an.add_argument("--where", default=None, help="an SQL condition on table trials, e.g. \"threshold_cm = 1.0\"")
     an.add_argument("--json", action="store_true", help="print the figures as JSON")
@@ -33,8 +34,10 @@ def register(sub) -> None:
 
 
 def cmd_analyze(args) -> int:
-    from orchestrator.report import analyze
-    from orchestrator.report.selection import SelectionError, connect_ro, mechanisms, select_trials
+    from orchestrator.report import analyze, calibration
+    from orchestrator.report.claims import NAMES
+    from orchestrator.report.selection import (SelectionError, calibrations, connect_ro, load_events, mechanisms,
+                                               select_trials)
 
     con = connect_ro(args.db)
     try:
@@ -42,12 +45,16 @@ def cmd_analyze(args) -> int:
         n_failed = int((trials.status != "completed").sum())
         if n_failed == len(trials):
             raise SelectionError(f"all {len(trials)} selected trials failed; nothing to analyse")
-        figs = mechanisms(con, trials)
+        events = load_events(con, trials[trials.status == "completed"].trial_id)
+        figs = mechanisms(con, trials, events)
+        cal, causes = calibrations(trials, events)
     finally:
         con.close()
     if args.json:
         print(json.dumps({"db": args.db, "sweep": args.sweep, "where": args.where,
-                          "trials": len(trials) - n_failed, "failed": n_failed, "strategies": figs},
+                          "trials": len(trials) - n_failed, "failed": n_failed, "strategies": figs,
+                          "calibration": {c: {s: calibration.to_json(r) for s, r in g.items()} for c, g in cal.items()},
+                          "calibration_causes": causes},
                          indent=2, sort_keys=True))
         return 0
     print(f"{len(trials) - n_failed} completed trials from {args.db}"
@@ -57,12 +64,14 @@ def cmd_analyze(args) -> int:
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
     for r in rows:
         print(r[0].ljust(widths[0]) + "".join(c.rjust(w + 2) for c, w in zip(r[1:], widths[1:])))
+    print("\n".join(calibration.text_lines(cal, NAMES, causes)))
     return 0
 
 
 def cmd_report(args) -> int:
     from orchestrator.report import document as report
-    from orchestrator.report.selection import SelectionError, connect_ro, load_johansson, mechanisms, select_trials
+    from orchestrator.report.selection import (SelectionError, calibrations, connect_ro, load_events, load_johansson,
+                                               mechanisms, select_trials)
 
     out = Path(args.out)
     if out.exists() and not out.is_dir():
@@ -74,7 +83,12 @@ def cmd_report(args) -> int:
         johansson = load_johansson(con, trials) if joh.any() else None
         exps = report.experiments(trials[~joh]) if (~joh).any() else []
         for e in exps:
-            e.mechanisms = mechanisms(con, e.trials)
+            events = load_events(con, e.trials[e.trials.status == "completed"].trial_id)
+            e.mechanisms = mechanisms(con, e.trials, events)
+            cal, causes = calibrations(e.trials, events, lambda r, e=e: f"{e.axis} {r.value}")
+            keys = [f"{e.axis} {v}" for v in e.values if f"{e.axis} {v}" in cal]
+            e.calibration = {k: cal[k] for k in keys}
+            e.calibration_causes = {k: causes[k] for k in keys}
     finally:
         con.close()
     done = int((trials.status == "completed").sum())

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from orchestrator.report import analyze, claims, johansson as johansson_report, stats
+from orchestrator.report import analyze, calibration, claims, johansson as johansson_report, stats
 from orchestrator.report.claims import NAMES, PAPER_STRATEGIES, fmt_p
 from orchestrator.report.figures import COLOURS, png
 
@@ -51,6 +51,8 @@ class Experiment:
     values: list[str]
     trials: pd.DataFrame                 # every stored trial (any status), with columns value and x
     mechanisms: dict = field(default_factory=dict)    # strategy -> analyze.figures (filled by the caller)
+    calibration: dict = field(default_factory=dict)   # value -> strategy -> calibration.Reliability (the caller)
+    calibration_causes: dict = field(default_factory=dict)    # value -> calibration.causes rows (the caller)
 
     @property
     def data(self) -> pd.DataFrame:
@@ -295,7 +297,9 @@ def build(exps: list[Experiment], header: dict, johansson=None) -> list:
         for r in failed.itertuples():
             rows.append([r.trial_id, r.exp, r.strategy, r.value, str(r.seed), r.status, (r.error or "")[:160]])
         doc += [("h", 2, f"Failed trials ({len(failed)})"), ("table", rows)]
-    for exp in exps:
+    from orchestrator.report import robustness as robustness_report   # the unknowns' map; its experiments get no detail of their own
+    doc += robustness_report.section(exps)
+    for exp in robustness_report.others(exps):
         d = exp.data
         doc.append(("h", 2, f"Experiment {exp.title}: objects placed against {exp.axis}"))
         n = d.groupby(["strategy", "value"]).size()
@@ -318,6 +322,15 @@ def build(exps: list[Experiment], header: dict, johansson=None) -> list:
         if cl:
             doc += [("h", 3, f"The paper's claims (Sec. {cl[0].section})"),
                     ("table", claims_rows((c, claims.evaluate(c, d)) for c in cl))]
+    cal = [(e, calibration.report_blocks(e.calibration, e.title, _slug(e.title), e.strategies, NAMES,
+                                                     e.calibration_causes, COLOURS)) for e in robustness_report.others(exps)]
+    if any(b for _, b in cal):
+        doc += [("h", 2, "Calibration: P(success) of Eq. 2 against realised success"),
+                ("p", "For every reach (moveToObject) and grasp (graspObject) decision of the completed trials, "
+                      "the success probability Eq. 2 weighed for it and whether it succeeded (orchestrator/report/calibration.py).")]
+        for e, blocks in cal:
+            if blocks:
+                doc += [("h", 3, e.title)] + blocks
     names = {e.name for e in exps}
     missing = [c for c in claims.CLAIMS if c.experiment not in names]
     if missing and (exps or johansson is None):

@@ -141,7 +141,7 @@ class ArmValue:
 class Imagined:
     """The imagined posteriors of every landmark after each imagined observation (Sec. 3.5.1).
 
-    "resampled": the memory's own update (`particle_filter.update_xy`: weight, resample, jitter) on
+    "resampled": the memory's own update (`particle_filter.update_xy`: weight, resample, regularise) on
     a copy of each cloud, coordinates x, y (L, O, J). "weighted": the same Bayes posterior kept as
     the prior's particles x, y (L, 1, J) with their normalised weights (L, O, J), before
     resampling: what the resampled cloud estimates, without resampling's Monte-Carlo noise or the
@@ -205,19 +205,21 @@ class LookAhead(Strategy):
 
     def __init__(self, rng, robot=None, config=None, om=None, qtable=None, **kw):
         super().__init__(rng, **kw)
-        from services.arm.qlearning import default_qtable
-        from services.perception.observation_model import default_model
+        from services.models import load_om, load_qtable
         self.robot = robot
         self.threshold = config.threshold_m
         self.container_radius = robot.reach_radius("container", config.threshold_m, config.container_reach)
         self.noise = config.noise
-        self.om = om or default_model(config.range_mode)
+        self.om = om or load_om(config, robot)
         self.task = config.task
-        self.qtable = qtable or default_qtable(config.task, config.learning_rule)
-        self.jitter_scale = pf.jitter_scale(config.jitter, config.particles)
+        self.qtable = qtable or load_qtable(config, robot)
+        self.kernel = config.jitter                                                    # memory's own (pf.KERNELS)
         self.n_obs = config.imagined_observations
         self.cached = config.current_value == "cached"
-        self.forgetting = config.lookahead_forgetting == "on"
+        # the frames clock: the frame that ends the imagined fixation holds the fixated landmark, so
+        # memory does not forget it by then (the clocks of landmarks absent from frames are not
+        # modelled, as the timer's updates of the other landmarks in view are not)
+        self.forgetting = config.lookahead_forgetting == "on" and config.forgetting_clock == "timer"
         self.forget_after, self.forget_sd, self.forget_rule = config.forget_after_s, config.forget_sd_m, config.forgetting
         self.horizon = robot.fixation_cost
         self.project = config.plan_state == "next_decision"
@@ -263,7 +265,7 @@ class LookAhead(Strategy):
         if self.weighted:
             return Imagined(x, y, pf.normalised_weights(loglik))
         _, cov = self.om.density(bins[:, None], self.noise)                                # (L, 1, 2, 2)
-        return Imagined(*pf.update_xy(self.rng, x, y, loglik, cov * self.jitter_scale))
+        return Imagined(*pf.update_xy(self.rng, x, y, loglik, self.kernel, cov))
 
     def clouds_stacked(self, inp: GazeInput) -> tuple[list[str], dict[str, np.ndarray], np.ndarray]:
         """`clouds_then` by id and stacked (L, J, 2), in memory order."""

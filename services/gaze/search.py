@@ -38,19 +38,16 @@ import numpy as np
 
 from protocol.messages import ARMS
 from robots.camera import look_at, project
-from services.arm.qlearning import default_qtable
 from services.arm.qmdp import available_actions as qmdp_available, greedy
 from services.gaze.models import arm_view
 from services.gaze.strategies import Choice, GazeInput, Strategy, fixation_point
 from services.memory import particle_filter as pf
-from services.perception.observation_model import default_model, geometry
+from services.perception.observation_model import geometry
+from services.gaze.search_model import (DATA_DIR, DEFAULT_PATH, FORMAT_VERSION, MAX_COUNT,  # noqa: F401  (re-exported)
+                                        SearchModel, default_search_model)
 
-FORMAT_VERSION = 1
-DATA_DIR = Path(__file__).parent / "data"
-DEFAULT_PATH = DATA_DIR / "search-v1.json"
 PAPER_FOVS = ((60.0, 40.0), (50.0, 35.0), (40.0, 30.0), (35.0, 25.0), (25.0, 20.0))   # Sec. 4.3
 REGION_GRID = (2, 1)        # search regions per side: x (near, far) x |y|; see docs/choices.md
-MAX_COUNT = 5               # P(obj_new | vm_ms) is learnt for 0, 1, ..., MAX_COUNT (or more) objects
 SEARCH_CONTAINERS = True    # also search for an arm's container while memory lacks it (not in the paper)
 
 
@@ -86,62 +83,6 @@ def least_recently_seen(last_seen: np.ndarray) -> int:
 
 
 # -- the model (Eq. 9's probabilities) --------------------------------------------------------
-
-@dataclass(frozen=True, eq=False)
-class SearchModel:
-    """P(obj_new | vm_ms) and P(obj_seeing | p_vs, obj_new), learnt for the paper's FoVs.
-
-    fovs (F, 2) degrees; p_new (F, MAX_COUNT + 1) by objects in memory reachable by the arm;
-    p_see {side: (F, K)} by search region; regions {side: (K, 3)} m; meta: how, seed, counts."""
-    fovs: np.ndarray
-    p_new: np.ndarray
-    p_see: dict[str, np.ndarray]
-    regions: dict[str, np.ndarray]
-    meta: dict = field(default_factory=dict)
-
-    def fov_index(self, fov) -> int:
-        """The learnt FoV nearest to `fov` (Euclidean in degrees): a FoV between the paper's
-        takes the probabilities of the closest one."""
-        return int(np.argmin(np.hypot(*(self.fovs - np.asarray(fov, float)).T)))
-
-    def prob_new(self, fov, n_objects: int) -> float:
-        return float(self.p_new[self.fov_index(fov), min(int(n_objects), MAX_COUNT)])
-
-    def prob_see(self, fov, side: str, region: int) -> float:
-        return float(self.p_see[side][self.fov_index(fov), region])
-
-    def to_json(self) -> dict:
-        return {"format_version": FORMAT_VERSION, "fovs": self.fovs.tolist(), "p_new": self.p_new.tolist(),
-                "p_see": {s: v.tolist() for s, v in self.p_see.items()},
-                "regions": {s: v.tolist() for s, v in self.regions.items()}, "meta": self.meta}
-
-    def save(self, path: str | Path) -> None:
-        """Write the model as JSON, one top-level field per line."""
-        d = self.to_json()
-        Path(path).write_text("{\n" + ",\n".join(f" {json.dumps(k)}: {json.dumps(v)}" for k, v in d.items()) + "\n}\n")
-
-    @classmethod
-    def load(cls, path: str | Path) -> "SearchModel":
-        """Read a model written by `save`; a wrong format version or a missing field is an error."""
-        path = Path(path)
-        try:
-            d = json.loads(path.read_text())
-            if d.get("format_version") != FORMAT_VERSION:
-                raise ValueError(f"{path}: search model format {d.get('format_version')!r}, this code reads {FORMAT_VERSION}")
-            return cls(np.asarray(d["fovs"], float), np.asarray(d["p_new"], float),
-                       {s: np.asarray(v, float) for s, v in d["p_see"].items()},
-                       {s: np.asarray(v, float) for s, v in d["regions"].items()}, d.get("meta", {}))
-        except FileNotFoundError:
-            raise FileNotFoundError(f"search model {path} does not exist; make it with `gazelab learn search`") from None
-        except (KeyError, json.JSONDecodeError) as e:
-            raise ValueError(f"{path} is not a search model file ({e})") from None
-
-
-@functools.cache
-def default_search_model() -> SearchModel:
-    """The shipped search model (data/search-v1.json), loaded once."""
-    return SearchModel.load(DEFAULT_PATH)
-
 
 # -- Eq. (9) -----------------------------------------------------------------------------------
 
@@ -198,14 +139,15 @@ class VisualSearch(Strategy):
     reads_arms = True               # Eq. (9) needs each arm's state, whatever the strategy
 
     def __init__(self, inner: Strategy, robot, config, model: SearchModel | None = None, qtable=None):
+        from services.models import load_qtable, load_search
         super().__init__(config.rng("gaze.search"))
         self.inner = inner
         self.name = inner.name
         self.robot = robot
         self.config = config
         self.fov = tuple(config.fov)
-        self.model = model or default_search_model()
-        self.qtable = qtable or default_qtable("pickplace", config.learning_rule)
+        self.model = model or load_search(config, robot)
+        self.qtable = qtable or load_qtable(config, robot)
         self.regions = search_regions(robot)
         self.containers = {side: np.array([*getattr(robot.containers, side), robot.landmark_height("container")])
                            for side in ARMS}
@@ -228,9 +170,10 @@ class VisualSearch(Strategy):
 
     def spread_drop(self) -> float:
         """dist(uniform cloud over the table) - E[dist after one observation at the centre of view],
-        with the memory's own update (Sec. 3.4.1); computed once, with a fixed generator."""
+        with the memory's own first look (`pf.first_look`, Sec. 3.4.1); computed once, with a fixed generator."""
         if self._spread_drop is None:
-            om = default_model(self.config.range_mode)
+            from services.models import load_om
+            om = load_om(self.config, self.robot)
             rng = np.random.default_rng(0)
             t, head = self.robot.table, np.asarray(self.robot.head.position, float)
             truth = np.array([np.mean(t.x), 0.0])
@@ -238,9 +181,8 @@ class VisualSearch(Strategy):
             b = om.bins(geometry(head, g, g))[None].repeat(32, 0)                        # (32,)
             cloud = np.stack([pf.uniform(rng, t.x, t.y, self.config.particles) for _ in range(32)])  # (32, J, 2)
             omega = om.sample(rng, np.broadcast_to(truth, (32, 2)), b, 1, self.config.noise)[:, 0]
-            _, cov = om.density(b, self.config.noise)
-            post = pf.update(rng, cloud, om.log_likelihood(omega, cloud, b, self.config.noise),
-                             cov * pf.jitter_scale(self.config.jitter, self.config.particles))
+            mu, cov = om.density(b, self.config.noise)
+            post = pf.first_look(rng, omega - mu, cov, t.x, t.y, self.config.particles)    # memory's first look
             self._spread_drop = float(pf.spread(cloud).mean() - pf.spread(post).mean())
         return self._spread_drop
 
