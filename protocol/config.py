@@ -14,6 +14,21 @@ import numpy as np
 from protocol.errors import ConfigError  # noqa: F401 - spelled protocol.config.ConfigError by its users
 
 TASKS = ("pickplace", "johansson")     # Sec. 1.2 / 4 (two arms, objects appear) and Sec. 5 (one arm, the bar)
+DEFAULT_TASK = TASKS[0]
+# what a task's trial may set of the fields below: task -> field -> (the one value it takes, why);
+# the tasks themselves are robots/tasks/registry.py's objects
+TASK_FIELDS = {
+    "pickplace": {},
+    "johansson": {
+        "frames": ("detections", "--frames images: only the pick & place world renders pictures so far; "
+                                 "task johansson takes --frames detections"),
+        "visual_search": ("off", "--visual-search is for pickplace: Johansson's task (Sec. 5) has no search"),
+        "learning_rule": ("sequential-clear",
+                          "learning_rule is for pickplace: Johansson's task has one Q-table (single-bar episodes)"),
+        "discount_unit": ("second",
+                          "discount_unit is for pickplace: Johansson's Q-table is learnt with the discount per second"),
+    },
+}
 STRATEGIES = ("unc", "ru", "rug", "random", "roundrobin", "oracle")
 # "oracle" is not in the paper: an upper bound in which memory holds the true positions (Dirac
 # beliefs) and the gaze is not needed; only its trials carry ground truth (PROTOCOL.md, event.truth)
@@ -72,7 +87,7 @@ def parse_fov(text: str) -> tuple[float, float]:
 
 @dataclass(frozen=True)
 class TrialConfig:
-    task: str = "pickplace"
+    task: str = DEFAULT_TASK
     strategy: str = "roundrobin"
     threshold_cm: float = 1.0          # Sec. 3.1 / 4.1 reach & grasp threshold
     noise: float = 1.0                 # Sec. 4.2 observation-noise factor
@@ -118,19 +133,14 @@ class TrialConfig:
             raise ConfigError(f"--visual-search must be on or off, got {self.visual_search!r}")
         if self.frames not in FRAMES:
             raise ConfigError(f"--frames must be one of {', '.join(FRAMES)}, got {self.frames!r}")
-        if self.frames == "images" and self.task != "pickplace":
-            raise ConfigError(f"--frames images: only the pick & place world renders pictures so far; "
-                              f"task {self.task} takes --frames detections")
+        if "frames" in TASK_FIELDS[self.task] and self.frames != TASK_FIELDS[self.task]["frames"][0]:
+            raise ConfigError(TASK_FIELDS[self.task]["frames"][1])
         for name, allowed in SWITCHES.items():
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"{name} must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
-        if self.task == "johansson":
-            if self.visual_search != "off":
-                raise ConfigError("--visual-search is for pickplace: Johansson's task (Sec. 5) has no search")
-            if self.learning_rule != SWITCHES["learning_rule"][0]:
-                raise ConfigError("learning_rule is for pickplace: Johansson's task has one Q-table (single-bar episodes)")
-            if self.discount_unit != SWITCHES["discount_unit"][0]:
-                raise ConfigError("discount_unit is for pickplace: Johansson's Q-table is learnt with the discount per second")
+        for name, (only, why) in TASK_FIELDS[self.task].items():
+            if getattr(self, name) != only:
+                raise ConfigError(why)
         _in("imagined_observations", self.imagined_observations, 1, 1000, integer=True)
         if not isinstance(self.experiment, str) or len(self.experiment) > 200:
             raise ConfigError("experiment must be a name of at most 200 characters")

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from robots.description import Robot, check_made_for
+from robots.tasks.registry import task_named
 from services.arm.qlearning import RULE, QTable, qtable_path
 from services.gaze.search_model import DEFAULT_PATH, SearchModel
 from services.perception.observation_model import ObservationModel, shipped_path
@@ -83,7 +84,7 @@ def qtable_model(config, robot: Robot | None = None) -> Model:
     shipped = qtable_path(task, rule, unit)
     where = located(shipped, robot)
     path = shown(where)
-    flag = "" if rule == RULE or task != "pickplace" else " --rule " + rule
+    flag = "" if rule == RULE or not task_named(task).learning_variants else " --rule " + rule
     flag += "" if unit == "second" else " --discount-unit " + unit
     return Model("qtable", path, f"gazelab learn qtable --task {task}{flag}{_robot_flag(config)} "
                                  f"--out {_out(config, shipped, robot)}",

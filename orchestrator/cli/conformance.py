@@ -5,6 +5,8 @@ import os
 import shutil
 
 from orchestrator.cli.args import SEED, fmt, parse_settings, ranged
+from orchestrator.tasks import plays_conformance as plays
+from protocol.config import DEFAULT_TASK
 from protocol.errors import ConfigError
 
 
@@ -55,7 +57,7 @@ def cmd_conformance(args) -> int:
     if args.clock == "wall" and args.duration < 20:
         raise ConfigError(f"--duration {args.duration:g} is too short on the wall clock: a scripted pick & place "
                           "takes 10 to 20 real seconds; give --duration 20 or more")
-    if settings.get("task", "pickplace") != "pickplace":
+    if not plays(settings.get("task", DEFAULT_TASK)):
         raise ConfigError("the conformance suite plays the pick & place task (its scripted services know no other)")
     if settings.get("frames", "detections") != "detections":
         raise ConfigError("the conformance suite reads detection frames; image frames are checked against them by "

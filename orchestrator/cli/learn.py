@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 
 from orchestrator.cli.args import SEED, fmt, ranged
+from protocol.config import DEFAULT_TASK
 from protocol.errors import ConfigError
 
 
@@ -16,7 +17,7 @@ def register(sub) -> None:
                                     "observation model (Sec. 3.4.1) or the visual search's probabilities "
                                     "(Sec. 4.3, Eq. 9). Writes a versioned file.")
     le.add_argument("what", choices=("qtable", "om", "search"), help="what to learn")
-    le.add_argument("--task", default="pickplace", help="task (qtable): pickplace or johansson")
+    le.add_argument("--task", default=DEFAULT_TASK, help="task (qtable): pickplace or johansson")
     le.add_argument("--out", default=None, help="output file (default: the shipped artefact's name in the cwd)")
     le.add_argument("--seed", type=SEED, default=0, help="seed, in [0, 2^63)")
     le.add_argument("--robot", default="", help="the shipped robot description to learn for (default gazebot); "
@@ -32,19 +33,18 @@ def register(sub) -> None:
     le.set_defaults(run=cmd_learn)
 
 
-QTABLE_TASKS = ("pickplace", "johansson")    # the SMDPs `learn qtable` knows (robots/tasks/smdp.TASKS)
-
-
 def cmd_learn(args) -> int:
     from tqdm import tqdm
 
     from robots.description import DescriptionError, robot_named
+    from robots.tasks.registry import TASKS as QTABLE_TASKS    # the tasks `learn qtable` knows
 
     if args.episodes is not None and not 1 <= args.episodes <= 10 ** 7:
         raise ConfigError(f"--episodes must be in [1, 10^7], got {args.episodes}")
     if args.what == "qtable" and args.task not in QTABLE_TASKS:
         raise ConfigError(f"unknown task {args.task!r}; choose one of: {', '.join(QTABLE_TASKS)}")
-    if args.what == "qtable" and args.task == "johansson" and getattr(args, "rule", "sequential-clear") != "sequential-clear":
+    if (args.what == "qtable" and not QTABLE_TASKS[args.task].learning_variants
+            and getattr(args, "rule", "sequential-clear") != "sequential-clear"):
         raise ConfigError("--rule is for pickplace: johansson has one learning-episode rule")
     if args.out is not None:                  # checked before the learning runs, not after
         out = Path(args.out)
@@ -95,7 +95,7 @@ def cmd_learn(args) -> int:
         from services.arm.qlearning import qtable_path
         rule = getattr(args, "rule", "sequential-clear")
         unit = getattr(args, "discount_unit", "second")
-        if unit != "second" and args.task != "pickplace":
+        if unit != "second" and not QTABLE_TASKS[args.task].learning_variants:
             raise ConfigError("--discount-unit is for --task pickplace")
         q = learn_qtable(robot, seed=args.seed, progress=progress, task=args.task, rule=rule, discount_unit=unit, **kw)
         out = Path(args.out or qtable_path(args.task, rule, unit).name)

@@ -70,6 +70,7 @@ def cmd_analyze(args) -> int:
 
 def cmd_report(args) -> int:
     from orchestrator.report import document as report
+    from orchestrator.tasks import own_section
     from orchestrator.report.selection import (SelectionError, calibrations, connect_ro, load_events, load_johansson,
                                                mechanisms, select_trials)
 
@@ -79,7 +80,7 @@ def cmd_report(args) -> int:
     con = connect_ro(args.db)
     try:
         trials = select_trials(con, args.sweep)
-        joh = trials.task == "johansson"
+        joh = trials.task.map(own_section).astype(bool)      # orchestrator/tasks.py: Johansson's task
         johansson = load_johansson(con, trials) if joh.any() else None
         exps = report.experiments(trials[~joh]) if (~joh).any() else []
         for e in exps:

@@ -5,13 +5,14 @@ import json
 import sys
 
 from orchestrator.cli.args import SEED, fmt, parse_settings
+from protocol.config import DEFAULT_TASK
 from protocol.errors import ConfigError
 
 
 def register(sub) -> None:
     t = sub.add_parser("trial", formatter_class=fmt, help="run one trial and store it",
                        description="Run one pick & place trial (Sec. 1.2, 3) and store it in the results store.")
-    t.add_argument("--task", default="pickplace", help="task: pickplace (Sec. 4, two arms, 5 min) or johansson (Sec. 5, one arm: reach, lift the bar round the obstacle, touch the target, put it back; ends when done or at --duration)")
+    t.add_argument("--task", default=DEFAULT_TASK, help="task: pickplace (Sec. 4, two arms, 5 min) or johansson (Sec. 5, one arm: reach, lift the bar round the obstacle, touch the target, put it back; ends when done or at --duration)")
     t.add_argument("--strategy", default="roundrobin", help="gaze strategy: unc, ru, rug (Sec. 3.5), random, roundrobin (Sec. 4); oracle: the "
                         "upper bound (not in the paper), memory holds the true positions")
     t.add_argument("--threshold", type=float, default=1.0, help="reach/grasp threshold, cm, in (0, 100] (Sec. 4.1)")
@@ -98,34 +99,11 @@ def cmd_trial(args) -> int:
               f"visual search {s['visual_search']}  [{res.transport}]")
         if s["status"] != "completed":
             print(f"  {s['status']}: {s['error']}")
-        elif s["task"] == "johansson":
-            _print_johansson(args.db, s)
-        else:
-            print(f"  objects placed {s['objects_placed']} in {s['sim_time_s']:.0f} s "
-                  f"{'of real time' if config.clock == 'wall' else 'simulated'} "
-                  f"({s['wall_s']:.2f} s wall), fixations {s['fixations']}")
-            for arm in ("left", "right"):
-                print(f"  {arm} arm: {s['actions'][arm]} actions, {s['failures'][arm]} failed")
+        else:                                  # the task's own lines (orchestrator/tasks.py)
+            from orchestrator.results.store import open_readonly
+            from orchestrator.tasks import task_hooks
+            task_hooks(s["task"]).print_result(s, config.clock, lambda: open_readonly(args.db))
         if s.get("rejected"):
             print("  rejected messages: " + ", ".join(f"{k} {v}" for k, v in s["rejected"].items()))
         print(f"  stored in {args.db}")
     return 0 if s["status"] == "completed" else 1
-
-
-def _print_johansson(db, s: dict):
-    """A Johansson trial's measures as stored (Sec. 5.2; the `johansson` table)."""
-    from orchestrator.results.store import open_readonly
-    con = open_readonly(db)
-    try:
-        row = con.execute("SELECT sequence, sequence_raw, distance, distance_raw, fixations, duration_s, completed, "
-                          "phases FROM johansson WHERE trial_id=?", (s["trial_id"],)).fetchone()
-    finally:
-        con.close()
-    seq, raw, dist, dist_raw, fixations, duration, completed, phases = row
-    done = "task done" if completed else f"task NOT done within the {s['sim_time_s']:.0f} s limit"
-    print(f"  {done}: duration {duration:.1f} s simulated ({s['wall_s']:.2f} s wall), fixations {fixations}, "
-          f"{s['actions']['right']} actions ({s['failures']['right']} failed)")
-    print(f"  fixation sequence {seq or '-'}  (raw {raw or '-'})")
-    print(f"  Levenshtein distance to the human gbotos: {dist} merged, {dist_raw} raw")
-    for name, (t0, t1) in json.loads(phases).items():
-        print(f"  phase {name:15s} {t0:7.2f} - {t1:7.2f} s")

@@ -37,6 +37,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from robots.tasks.registry import TASKS
+
 ARMS = ("left", "right")
 KINDS = {"moveToObject": "reach", "graspObject": "grasp",
          "moveToBar": "reach", "moveToTarget": "reach", **{f"moveToPos{i}": "reach" for i in range(1, 7)},
@@ -293,7 +295,8 @@ def figure(group: dict[str, Reliability], title: str, names=None, colours=None) 
 def condition_label(task: str, threshold_cm: float, noise: float, fov_h: float, fov_v: float) -> str:
     """A stored trial's condition: the paper's three variables (and the task, if not pick & place)."""
     base = f"{threshold_cm:g} cm, noise {noise:g}, FoV {fov_h:g}x{fov_v:g}"
-    return base if task in ("", "pickplace", None) else f"{task}, {base}"
+    named = bool(task) and (task not in TASKS or TASKS[task].named_in_labels)
+    return f"{task}, {base}" if named else base
 
 
 def text_lines(groups: dict[str, dict[str, Reliability]], names=None, causes=None) -> list[str]:

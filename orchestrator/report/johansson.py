@@ -33,6 +33,12 @@ from orchestrator.measures.johansson import HUMAN_SEQUENCE, PHASES
 
 TASK = "johansson"
 LETTERS = "gbots"
+
+
+def of_task(trials: pd.DataFrame) -> pd.DataFrame:
+    """The rows of `trials` (a frame with a task column) that are Johansson trials."""
+    return trials[trials.task == TASK]
+
 LANDMARK_NAMES = {"g": "grasp site", "b": "bar tip", "o": "obstacle", "t": "target", "s": "support surface"}
 LANDMARK_COLOURS = {"g": "tab:red", "b": "tab:orange", "o": "tab:green", "t": "tab:blue", "s": "tab:purple"}
 PHASE_KEYS = ("reach", "load_lift", "target_switch", "replace_unload", "reset")   # the stored keys (TEAM contract)

@@ -85,7 +85,7 @@ def load_johansson(con: sqlite3.Connection, trials: pd.DataFrame):
     NULL measures where the store has no `johansson` table or row."""
     from orchestrator.report import johansson as jr
 
-    t = trials[trials.task == jr.TASK][["trial_id", "strategy", "seed", "status", "duration_s", "error", "threshold_cm",
+    t = jr.of_task(trials)[["trial_id", "strategy", "seed", "status", "duration_s", "error", "threshold_cm",
                                         "noise", "fov_h", "fov_v"]]
     t = t.rename(columns={"duration_s": "limit_s"}).reset_index(drop=True)
     have = {r[1] for r in con.execute("PRAGMA table_info(johansson)")}

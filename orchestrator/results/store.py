@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 from orchestrator.measures.johansson import table_row
+from orchestrator.tasks import task_hooks
 from protocol.errors import GazelabError
 
 SCHEMA_VERSION = 3          # PRAGMA user_version; 0 with a trials table = a store from before versions
@@ -259,7 +260,7 @@ JOHANSSON_COLUMNS = ("trial_id", "sequence_raw", "sequence", "distance", "distan
 def johansson_row(config: dict, summary: dict, events: list[dict]) -> tuple | None:
     """A Johansson trial's row of the `johansson` table (orchestrator/johansson.table_row, from its
     event log), None for another task's trial or a trial that did not run (no sim time)."""
-    if config.get("task") != "johansson" or summary.get("sim_time_s") is None:
+    if not task_hooks(config.get("task")).own_measures or summary.get("sim_time_s") is None:
         return None
     r = table_row(summary["trial_id"], events, float(summary["sim_time_s"]), bool(summary.get("task_done")))
     return tuple(json.dumps(r[c], allow_nan=False) if c in ("phases", "fixation_log") else r[c]

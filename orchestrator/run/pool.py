@@ -325,7 +325,7 @@ class PoolSweep:
     def _launch(self, cfg, chash) -> bool:
         """Start a trial on a full set of idle workers, on a thread of its own; False if there is none."""
         tid = new_trial_id()
-        workers = self.pool.form(tid, task_roles(cfg.get("task", "pickplace")))
+        workers = self.pool.form(tid, task_roles(cfg.get("task")))
         if workers is None:
             return False
         a = Attempt(cfg, chash, tid, workers, self.watch.outages, time.perf_counter())

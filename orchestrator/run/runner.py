@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 from orchestrator.results.store import config_hash, open_store, store_trial
 from orchestrator.run.sweep import Sweep, value_label
+from orchestrator.tasks import task_hooks
 from orchestrator.run.trial import _failed_summary, new_trial_id, run_local, run_zenoh
 from protocol.config import ConfigError, TrialConfig
 from protocol.errors import GazelabError
@@ -243,8 +244,9 @@ def table(con, sweep: Sweep) -> list[str]:
         cells.setdefault((exp_name, value_label(exp, cfg), cfg["strategy"]), []).append(placed)
     lines = []
     for exp in sweep.experiments:
-        if exp.fixed.get("task") == "johansson":
-            lines += johansson_table(con, sweep.name, exp, failed.get(exp.name, 0))
+        own = task_hooks(exp.fixed.get("task")).experiment_lines
+        if own is not None:
+            lines += own(con, sweep.name, exp, failed.get(exp.name, 0))
             continue
         labels = [value_label(exp, {**c, "strategy": None}) for c in exp.cells()]
         varied = ", ".join(exp.vary) or "strategy only"
@@ -258,27 +260,4 @@ def table(con, sweep: Sweep) -> list[str]:
                 v = [x for x in v if x is not None]
                 row += f"{(f'{sum(v) / len(v):.2f} ({len(v)})' if v else '-'):>14}"
             lines.append(row)
-    return lines
-
-
-def johansson_table(con, sweep_name: str, exp, failed: int = 0) -> list[str]:
-    """Johansson's task per strategy: trials measured, tasks done, median fixations, median task
-    duration of the tasks done, mean Levenshtein distance to gbotos (the johansson table)."""
-    import statistics
-
-    have = {r[1] for r in con.execute("PRAGMA table_info(johansson)")}
-    head = f"experiment {exp.name} (Johansson's task, Sec. 5.2)" + (f"; {failed} failed" if failed else "")
-    if not have:
-        return [head, "no Johansson measures in the store (no johansson table)"]
-    rows = con.execute("SELECT t.strategy, j.fixations, j.duration_s, j.completed, j.distance FROM trials t "
-                       "JOIN johansson j USING (trial_id) WHERE t.sweep=? AND t.experiment=? AND t.status='completed'",
-                       (sweep_name, exp.name)).fetchall()
-    lines = [head, f"{'strategy':<12}{'trials':>8}{'task done':>11}{'med. fix.':>11}{'med. dur. s':>13}{'mean dist.':>12}"]
-    for s in exp.strategies:
-        r = [x for x in rows if x[0] == s]
-        done = [x[2] for x in r if x[3] and x[2] is not None]
-        lines.append(f"{s:<12}{len(r):>8}{len(done):>11}"
-                     + (f"{statistics.median(x[1] for x in r):>11g}" if r else f"{'-':>11}")
-                     + (f"{statistics.median(done):>13.1f}" if done else f"{'-':>13}")
-                     + (f"{sum(x[4] for x in r) / len(r):>12.2f}" if r else f"{'-':>12}"))
     return lines

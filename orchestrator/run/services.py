@@ -1,19 +1,21 @@
 """Which services make one trial, and how to build each from its role name."""
 from __future__ import annotations
 
+from orchestrator.tasks import task_hooks
 from robots.description import robot_named
+from robots.tasks.registry import task_named
 
 ROLES = ("sim", "perception", "memory", "arm-left", "arm-right", "gaze")
 KIND_OF_ROLE = {"sim": "sim", "perception": "perception", "memory": "memory",
                 "arm-left": "arm", "arm-right": "arm", "gaze": "gaze"}
 KINDS = ("sim", "perception", "memory", "arm", "gaze")
-# Johansson's task (Sec. 5.1) has one arm: the left arm's role does not run (its worker idles)
-TASK_ROLES = {"johansson": ("sim", "perception", "memory", "arm-right", "gaze")}
 
 
-def roles(task: str) -> tuple[str, ...]:
-    """The roles a trial of the task runs."""
-    return TASK_ROLES.get(task, ROLES)
+def roles(task: str | None) -> tuple[str, ...]:
+    """The roles a trial of the task runs: an arm's role only for the task's arms (Johansson's task,
+    Sec. 5.1, has one: the other arm's role does not run, its worker idles)."""
+    arms = task_named(task).arms
+    return tuple(r for r in ROLES if KIND_OF_ROLE[r] != "arm" or r.split("-")[1] in arms)
 
 
 def build(role: str, trial_id: str, config, bus, robot=None):
@@ -29,13 +31,9 @@ def build(role: str, trial_id: str, config, bus, robot=None):
         from services.memory.service import MemoryService
         return MemoryService(trial_id, config, bus, robot)
     if role in ("arm-left", "arm-right"):
-        if config.task == "johansson":
-            if role not in roles(config.task):
-                raise ValueError(f"Johansson's task has one arm: no role {role!r}")
-            from services.arm.johansson_service import JohanssonArmService
-            return JohanssonArmService(trial_id, config, bus, robot, side=role.split("-")[1])
-        from services.arm.service import ArmService
-        return ArmService(trial_id, config, bus, robot, side=role.split("-")[1])
+        if role not in roles(config.task):
+            raise ValueError(f"{task_named(config.task).title} has one arm: no role {role!r}")
+        return task_hooks(config.task).arm_service()(trial_id, config, bus, robot, side=role.split("-")[1])
     if role == "gaze":
         from services.gaze.service import GazeService
         return GazeService(trial_id, config, bus, robot)

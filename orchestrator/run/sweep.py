@@ -132,7 +132,7 @@ def named(name: str, trials: int | None = None, duration_s: float | None = None,
         raise ConfigError(f"unknown sweep {name!r}; choose one of: {', '.join(NAMED)}, or a sweep file NAME.toml")
     default_trials = {"quick": QUICK_TRIALS, "ablation": ABLATION_TRIALS, "johansson": JOHANSSON_TRIALS,
                       "robustness": _robustness.ROBUSTNESS_TRIALS}.get(name, DEFAULT_TRIALS)
-    default_duration = JOHANSSON_DURATION_S if name == "johansson" else DEFAULT_DURATION_S
+    default_duration = {"johansson": JOHANSSON_DURATION_S}.get(name, DEFAULT_DURATION_S)     # the sweep's name
     return _checked(Sweep(name, tuple(EXPERIMENTS[e] for e in NAMED[name]),
                           default_trials if trials is None else trials,
                           default_duration if duration_s is None else duration_s,

@@ -11,11 +11,14 @@ from robots.kinematic.world import KinematicWorld
 from robots.tabletop import TabletopDriver
 
 
+WORLDS = ("pickplace",)       # the tasks whose world this driver has (robots/tasks/registry.py)
+
+
 class KinematicDriver(TabletopDriver):
     """The `sim` role over KinematicWorld (registered as "kinematic")."""
 
     def make_robot(self) -> KinematicWorld:
-        if self.config.task != "pickplace":
+        if self.config.task not in WORLDS:
             raise ValueError(f"the kinematic driver has the pick & place task only, not {self.config.task!r}: "
                              "use --driver sapien")
         if self.config.frames != "detections":

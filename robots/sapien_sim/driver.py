@@ -16,11 +16,21 @@ def make_world(config, robot):
     with its spawning objects and two arms (world.World); Johansson's task (Sec. 5): one arm, the
     bar, the obstacle, the target switch and the support (johansson_world.JohanssonTaskWorld), which
     spawns nothing and whose task ends (`task_done`) when the bar is replaced."""
-    if config.task == "johansson":
-        from robots.sapien_sim.johansson_world import JohanssonTaskWorld
-        return JohanssonTaskWorld(robot, config.threshold_m, config.rng("sim.world"), fov=tuple(config.fov))
+    return WORLDS[config.task](config, robot)
+
+
+def _tabletop(config, robot) -> World:
     return World(robot, config.threshold_m, config.rng("sim.world"), config.container_reach, fov=tuple(config.fov),
                  frames=config.frames)
+
+
+def _johansson(config, robot):
+    from robots.sapien_sim.johansson_world import JohanssonTaskWorld
+    return JohanssonTaskWorld(robot, config.threshold_m, config.rng("sim.world"), fov=tuple(config.fov))
+
+
+# this driver's world of each task, by the task's name (robots/tasks/registry.py)
+WORLDS = {"pickplace": _tabletop, "johansson": _johansson}
 
 
 class SapienDriver(TabletopDriver):

@@ -67,6 +67,7 @@ class PickPlaceLearningEnv:
     """One arm's pick & place episodes, fully observable; Gymnasium-like reset/step."""
 
     task: TaskSMDP = PICKPLACE
+    fills_unvisited = True      # learning never holds one object with another on the table: `fill_unvisited`
 
     def __init__(self, robot: Robot, rule: str = "uniform-start", max_objects: int = MAX_OBJECTS):
         if rule not in RULES:
@@ -150,6 +151,7 @@ class JohanssonLearningEnv:
 
     task: TaskSMDP = JOHANSSON
     max_objects = 1
+    fills_unvisited = False     # every state a trial meets is one learning meets
 
     def __init__(self, robot: Robot, rule: str = JOHANSSON_RULE):
         if rule != JOHANSSON_RULE:
@@ -187,3 +189,7 @@ class JohanssonLearningEnv:
         self.world = world
         done = event == "replaced"
         return self.task.index(world.discrete()), (0.0 if done else -1.0), k, done, event
+
+
+# the learning simulator of each task, by the task's name (robots/tasks/registry.py)
+LEARNING_ENVS = {"pickplace": PickPlaceLearningEnv, "johansson": JohanssonLearningEnv}

@@ -24,8 +24,9 @@ import numpy as np
 
 from robots.description import Robot
 
-from .learning_env import JOHANSSON_RULE, JohanssonLearningEnv, PickPlaceLearningEnv, fill_unvisited
-from robots.tasks.smdp import TASKS, TaskSMDP
+from .learning_env import JOHANSSON_RULE, LEARNING_ENVS, fill_unvisited
+from robots.tasks.registry import TASKS
+from robots.tasks.smdp import TASKS as SMDPS, TaskSMDP
 
 FORMAT = "gazelab-qtable"
 FORMAT_VERSION = 1
@@ -57,7 +58,7 @@ class QTable:
 
     @property
     def smdp(self) -> TaskSMDP:
-        t = TASKS.get(self.task)
+        t = SMDPS.get(self.task)
         if t is not None and t.variables == self.variables and t.actions == self.actions:
             return t
         return TaskSMDP(self.task, self.variables, self.actions)
@@ -217,12 +218,11 @@ def learn_qtable(robot: Robot, episodes: int = EPISODES, seed: int = 0,
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
-    if task == "johansson":
-        env, rule = JohanssonLearningEnv(robot), JOHANSSON_RULE
-    elif task == "pickplace":
-        env = PickPlaceLearningEnv(robot, rule)
-    else:
+    if task not in LEARNING_ENVS:
         raise ValueError(f"unknown task {task!r}; choose one of: {', '.join(TASKS)}")
+    # a task with one episode rule (Johansson's) learns by it whatever `rule` says
+    env = LEARNING_ENVS[task](robot, rule) if TASKS[task].learning_variants else LEARNING_ENVS[task](robot)
+    rule = env.rule
     rng = np.random.default_rng(seed)
     learner = SMDPQLearner(env, gamma, epsilon, max_steps, discount_unit)
     t0 = time.perf_counter()
@@ -244,7 +244,7 @@ def learn_qtable(robot: Robot, episodes: int = EPISODES, seed: int = 0,
         progress(learner.episodes, learner.episodes)      # done: the total becomes the episodes run
     q, visits = learner.arrays()
     task = env.task
-    q, filled = fill_unvisited(q, visits) if task.name == "pickplace" else (q, {})
+    q, filled = fill_unvisited(q, visits) if env.fills_unvisited else (q, {})
     meta = {"alpha": alpha, "gamma": gamma, "discount_unit": discount_unit, "epsilon": epsilon, "episodes": episodes, "seed": seed,
             "max_steps": max_steps, "robot": robot.name, "robot_version": robot.version,
             "robot_sha256": robot.sha256,
@@ -271,7 +271,7 @@ def default_qtable(task: str = "pickplace", rule: str = RULE, discount_unit: str
 
 def qtable_path(task: str = "pickplace", rule: str = RULE, discount_unit: str = "second") -> Path:
     """The shipped Q-table's file for a task, episode rule and discount unit (see `default_qtable`)."""
-    if task == "johansson" and rule in (RULE, JOHANSSON_RULE):
+    if task in TASKS and not TASKS[task].learning_variants and rule in (RULE, JOHANSSON_RULE):
         rule = RULE
     parts = [task] + ([] if rule == RULE else [rule]) + ([] if discount_unit == "second" else [f"per-{discount_unit}"])
     return DATA_DIR / f"qtable-{'-'.join(parts)}-v{FORMAT_VERSION}.json"

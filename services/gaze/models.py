@@ -43,6 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from services.arm.qmdp import action_values, best_value, success_probability
+from robots.tasks.registry import task_named
 from robots.tasks.smdp import PickPlaceWorld, pickplace_effect
 from services.gaze.strategies import Choice, GazeInput, Strategy
 from services.memory import particle_filter as pf
@@ -199,6 +200,12 @@ def cached_value(cmd: dict | None) -> float | None:
     return max(vals) if vals else None
 
 
+# the gaze's part of each task (robots/tasks/registry.py), by the task's name: the LookAhead
+# methods that give the views of its arms and Eq. (2)'s value of one
+TASK_VIEWS = {"pickplace": ("_tabletop_views", "_tabletop_value"),
+              "johansson": ("_johansson_views", "_johansson_value")}
+
+
 class LookAhead(Strategy):
     """Shared machinery: imagine fixating every landmark, O observations each (Sec. 3.5.1)."""
     reads_arms = True
@@ -274,25 +281,30 @@ class LookAhead(Strategy):
         return ids, clouds, np.stack([clouds[i] for i in ids])
 
     def views(self, inp: GazeInput) -> list:
-        if self.task == "johansson":          # one arm (Sec. 5.1): services/gaze/johansson_view.py
-            from services.gaze.johansson_view import johansson_view
-            side = self.robot_task_arm
-            return [johansson_view(side, inp.arms.get(side), self.project)]
-        means = {i: pf.mean(p) for i, p in inp.landmarks.items()}
-        return [arm_view(self.robot, side, inp.arms.get(side), means, inp.kinds, self.project)
-                for side in ("left", "right")]
-
-    @property
-    def robot_task_arm(self) -> str:
-        from robots.tasks import johansson_layout
-        return johansson_layout().arm
+        """The views of the task's arms (`TASK_VIEWS`)."""
+        return getattr(self, TASK_VIEWS[self.task][0])(inp)
 
     def arm_value(self, view, clouds: dict[str, np.ndarray], p_now: dict[str, float]):
         """Eq. (2)'s value of the arm in `view` (`ArmValue`; Johansson's task: `JohanssonArmValue`)."""
-        if self.task == "johansson":
-            from services.gaze.johansson_view import JohanssonArmValue
-            return JohanssonArmValue(self.qtable, view, self.threshold, clouds, p_now)
+        return getattr(self, TASK_VIEWS[self.task][1])(view, clouds, p_now)
+
+    def _tabletop_views(self, inp: GazeInput) -> list:
+        means = {i: pf.mean(p) for i, p in inp.landmarks.items()}
+        return [arm_view(self.robot, side, inp.arms.get(side), means, inp.kinds, self.project)
+                for side in task_named(self.task).arms]
+
+    def _tabletop_value(self, view, clouds: dict[str, np.ndarray], p_now: dict[str, float]):
         return ArmValue(self.qtable, view, self.threshold, self.container_radius, clouds, p_now)
+
+    def _johansson_views(self, inp: GazeInput) -> list:
+        """One arm (Sec. 5.1): services/gaze/johansson_view.py."""
+        from services.gaze.johansson_view import johansson_view
+        (side,) = task_named(self.task).arms
+        return [johansson_view(side, inp.arms.get(side), self.project)]
+
+    def _johansson_value(self, view, clouds: dict[str, np.ndarray], p_now: dict[str, float]):
+        from services.gaze.johansson_view import JohanssonArmValue
+        return JohanssonArmValue(self.qtable, view, self.threshold, clouds, p_now)
 
     @staticmethod
     def allocate(candidates: dict[str, tuple[str, float] | None]) -> Choice:
