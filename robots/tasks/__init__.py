@@ -1,7 +1,7 @@
 """Task descriptions beside the robot's: each task's rules as an SMDP (`smdp.py`: states,
 actions, durations, what an action does; Sec. 3.1, 5.1), which the arm's science learns and plans
 on and the simulated worlds enact, and the geometry of a task's workspace (Johansson's, Sec. 5,
-Fig. 7b).
+Fig. 7b). Each task is one object, found by name (`registry.py`: `task_named`).
 
 This module owns loading and validating `johansson.toml` into a frozen `JohanssonLayout`, and the heights of
 its landmark kinds (`landmark_height`), which perception's range, the gaze's fixation point and the
