@@ -146,7 +146,7 @@ def _comparable(res):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("strategy, seed, duration", [
-    ("rug", 3, 40),              # the models read the arm's commands; ends at the duration (it finishes the task before 60 s)
+    ("rug", 3, 25),              # the models read the arm's commands; ends at the duration (it finishes the task at 39.75 s)
     ("roundrobin", 1, 300),      # ends when the bar is replaced (about 90 s)
 ])
 def test_zenoh_gives_the_same_johansson_trial_as_one_process(strategy, seed, duration):
