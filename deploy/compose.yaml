@@ -49,6 +49,9 @@ x-gazelab: &gazelab
     # one compute thread per process: several workers share each core
     OMP_NUM_THREADS: "1"
     OPENBLAS_NUM_THREADS: "1"
+    # the host's OpenBLAS kernel, if it names one: the visual memory's weighted moments are one BLAS
+    # product, and its last bits (so a trial) follow the kernel (docs/choices.md, "Trials and the clock")
+    OPENBLAS_CORETYPE: ${OPENBLAS_CORETYPE:-}
     MKL_NUM_THREADS: "1"
     PYTHONWARNINGS: ignore
 

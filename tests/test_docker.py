@@ -61,6 +61,10 @@ def test_lock_pins_every_dependency_of_the_project_and_of_itself():
 
 def docker_run(image, *args, mount=None, entrypoint=None):
     cmd = ["docker", "run", "--rm", "--network", "none", "--user", f"{os.getuid()}:{os.getgid()}"]
+    # the host's OpenBLAS kernel, as deploy/compose.yaml passes it: the visual memory's weighted
+    # moments are one BLAS product, whose last bits follow the kernel (docs/choices.md, "Trials and the clock")
+    if "OPENBLAS_CORETYPE" in os.environ:
+        cmd += ["-e", "OPENBLAS_CORETYPE"]
     if mount is not None:
         cmd += ["-v", f"{mount}:/data"]
     if entrypoint is not None:
