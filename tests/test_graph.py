@@ -8,11 +8,10 @@ import zenoh
 
 from orchestrator.run.collector import Collector
 from orchestrator.run.security import acl
+from orchestrator.run.trial import start_local
 from orchestrator.run.services import KIND_OF_ROLE, build, roles
-from protocol import graph, keys
-from protocol.codec import encode
+from protocol import graph
 from protocol.config import TrialConfig
-from protocol.messages import make
 from services.runtime.bus import LocalBus
 from tests.helpers import REPO
 
@@ -87,10 +86,7 @@ def test_every_service_stays_within_its_kinds_keys(setting):
     col = Collector(bus, tid)
     seen = {"reads": [], "publishes": []}
     services = [build(role, tid, config, Tap(bus, KIND_OF_ROLE[role], seen)) for role in roles(config.task)]
-    for s in services:
-        s.attach()
-    bus.publish(keys.control(tid), encode(make("control", command="start")))
-    bus.drain(stop=lambda: col.finished)
+    start_local(bus, tid, services, col)
     for s in services:
         s.detach()
     assert col.summary is not None and col.summary["status"] == "completed"

@@ -84,7 +84,7 @@ def decisions(events: list[dict], kinds=None) -> list[Decision]:
             for s in d.get("seen") or ():
                 looks[s] += 1
         elif src in ARMS and kind == "action":
-            a, lm, tgt = d.get("action"), d.get("landmark"), d.get("target")
+            lm, tgt = d.get("landmark"), d.get("target")
             aim = None
             if lm in truth and tgt is not None:
                 aim = float(np.linalg.norm(np.asarray(tgt, dtype=float)[:2] - truth[lm]))
@@ -156,7 +156,6 @@ def _bin_index(p: np.ndarray, n_bins: int) -> np.ndarray:
 
 def _ece(p: np.ndarray, y: np.ndarray, idx: np.ndarray, n_bins: int) -> np.ndarray:
     """ECE of one or many outcome vectors y (..., N) for the same p (N,)."""
-    n = np.bincount(idx, minlength=n_bins).astype(float)
     sp = np.bincount(idx, weights=p, minlength=n_bins)
     y2 = np.atleast_2d(y).astype(float)
     sy = np.stack([np.bincount(idx, weights=r, minlength=n_bins) for r in y2])

@@ -11,11 +11,11 @@ import numpy as np
 
 from orchestrator.run.collector import Collector
 from orchestrator.run.services import ROLES, build
-from orchestrator.run.trial import new_trial_id
+from orchestrator.run.trial import new_trial_id, start_local
 from protocol import keys
-from protocol.codec import decode, encode, receive
+from protocol.codec import decode, receive
 from protocol.config import TrialConfig
-from protocol.messages import ARMS, make
+from protocol.messages import ARMS
 from robots.description import Robot, load_robot
 from services.gaze.learn_search import learn_search
 from services.gaze.search import DEFAULT_PATH, SearchModel
@@ -53,10 +53,7 @@ def count_frames(config: TrialConfig, robot: Robot) -> np.ndarray:
     for a in ARMS:
         bus.subscribe(keys.arm_command(tid, a), on_arm)
     bus.subscribe(keys.beliefs(tid, keys.frame_tags()), on_beliefs)
-    for s in services:
-        s.attach()
-    bus.publish(keys.control(tid), encode(make("control", command="start")))
-    bus.drain(stop=lambda: col.finished)
+    start_local(bus, tid, services, col)
     for s in services:
         s.detach()
     if col.summary is None or col.summary["status"] != "completed":

@@ -49,6 +49,15 @@ def models_error(config: TrialConfig) -> str | None:
     return None
 
 
+def start_local(bus, trial_id: str, services, col: Collector) -> None:
+    """One trial's services on a local bus: attach them, start the trial, and deliver messages until
+    the collector has the trial's end or the bus has nothing more (a sim-clock trial is then over)."""
+    for s in services:
+        s.attach()
+    bus.publish(keys.control(trial_id), encode(make("control", command="start")))
+    bus.drain(stop=lambda: col.finished)
+
+
 def run_local(config: TrialConfig, trial_id: str | None = None) -> TrialResult:
     trial_id = trial_id or new_trial_id()
     check_installed(config)
@@ -57,11 +66,8 @@ def run_local(config: TrialConfig, trial_id: str | None = None) -> TrialResult:
     bus = LocalBus()
     col = Collector(bus, trial_id)
     services = [build(role, trial_id, config, bus) for role in roles(config.task)]
-    for s in services:
-        s.attach()
     t0 = time.perf_counter()
-    bus.publish(keys.control(trial_id), encode(make("control", command="start")))
-    bus.drain(stop=lambda: col.finished)
+    start_local(bus, trial_id, services, col)
     if config.clock == "wall":          # real time: the driver asks to be woken (robots/runtime.py)
         _run_in_real_time(bus, services, col)
     summary = col.summary

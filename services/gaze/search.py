@@ -29,10 +29,7 @@ Random and Round Robin take the search as one more entry of their list of landma
 """
 from __future__ import annotations
 
-import functools
-import json
-from dataclasses import dataclass, field, replace
-from pathlib import Path
+from dataclasses import dataclass, replace
 
 import numpy as np
 
