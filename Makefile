@@ -10,7 +10,7 @@ setup: $(STAMP)
 
 # Every package at the version deploy/requirements.lock pins (the container image installs the same
 # lock), without resolving again: sapien's own requirement would pull in opencv-python, which
-# shadows opencv-python-headless in the same cv2/ folder. tests/test_docker.py checks the lock
+# shadows opencv-python-headless in the same cv2/ folder. tests/deploy/test_docker.py checks the lock
 # covers pyproject's requirements; `deploy/build.sh --relock` rewrites it from this venv.
 $(STAMP): pyproject.toml deploy/requirements.lock
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)

@@ -1,7 +1,7 @@
 """Image frames' cost (issue 11, item 5): render, encode, decode and detect per frame, and the
 wall time of a short trial with image frames against detection frames.
 
-Per frame, on scenes of tests/test_frames.py's kind (objects settled on the table, fixations on
+Per frame, on scenes of tests/drivers/test_frames.py's kind (objects settled on the table, fixations on
 each landmark, every FoV of Sec. 4.3): SAPIEN's picture (update + rasterise + read back), PNG
 encoding, PNG decoding and detection (segmentation, centroids, perspective correction), and the
 PNG's size. The renderer's first picture (Vulkan pipelines compiled by lavapipe) is printed

@@ -3,7 +3,7 @@ publishes and reads which keys (docs/architecture.md, 'Processes'; the keys them
 in protocol/keys.py).
 
 The router's access rules are generated from this table (orchestrator/run/security.py, `acl`),
-and tests/test_graph.py checks every service against it: each key a service's `inputs()`
+and tests/architecture/test_graph.py checks every service against it: each key a service's `inputs()`
 subscribes to lies within what its kind reads here, each key it publishes in a trial within what
 its kind publishes, and everything one kind reads is published by another.
 

@@ -129,7 +129,7 @@ class Robot:
     def container_catch_radius(self) -> float:
         """How far (m) from a container's centre an object's centre can be let go and be counted in:
         the inner half-width (10 cm box, 5 mm walls: 4.5 cm), the footprint `placed` is judged on.
-        Measured in the simulator (tests/test_world.py): released 4.5 cm off centre it tips in,
+        Measured in the simulator (tests/drivers/test_world.py): released 4.5 cm off centre it tips in,
         5 cm off it rests on the wall."""
         return min(self.containers.size[:2]) / 2 - self.containers.wall
 

@@ -1,5 +1,5 @@
 """Fixtures the test modules share (pytest finds them here): the container images, built once per
-session by deploy/build.sh (`image`, for tests/test_docker.py and tests/test_compose.py; skips,
+session by deploy/build.sh (`image`, for tests/deploy/test_docker.py and tests/deploy/test_compose.py; skips,
 saying why, where no Docker engine answers). Plain helpers (the one subprocess helper `gazelab`,
 the comparable trial) are in helpers.py, sample messages in samples.py, constructed results
 stores in stores.py; no test module imports from another.

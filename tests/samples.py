@@ -1,6 +1,6 @@
 """Sample messages for the protocol's tests: one valid message of every type in the schemas
 (`VALID`, built from `EVENT`, `CAMERA`, `BELIEF`), every field path in a message (`paths`) and a
-copy with one field changed (`set_path`). Read by tests/test_fuzz.py and tests/test_protocol_schema.py."""
+copy with one field changed (`set_path`). Read by tests/protocol/test_fuzz.py and tests/protocol/test_protocol_schema.py."""
 import copy
 
 import numpy as np

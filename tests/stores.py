@@ -1,5 +1,5 @@
 """Results stores built by hand for the report's tests: trials whose outcome is chosen, so the
-report's verdicts on them are known (tests/test_report.py, tests/test_johansson_report.py)."""
+report's verdicts on them are known (tests/orchestrator/test_report.py, tests/orchestrator/test_johansson_report.py)."""
 import hashlib
 
 from orchestrator.results.store import open_store, store_trial

@@ -4,7 +4,7 @@ import-linter's `acyclic_siblings` judges whole subpackages (arm, gaze, memory, 
 siblings that may share one way and the other, e.g. perception reads memory's particle filter
 and memory perception's observation model); this one judges modules, which is what a circle
 hidden by an import inside a function is. Registered in pyproject.toml ([tool.importlinter]
-contract_types) and run by `lint-imports` from the repository's root (tests/test_layers.py).
+contract_types) and run by `lint-imports` from the repository's root (tests/architecture/test_layers.py).
 """
 from __future__ import annotations
 

@@ -61,7 +61,7 @@ def cmd_conformance(args) -> int:
         raise ConfigError("the conformance suite plays the pick & place task (its scripted services know no other)")
     if settings.get("frames", "detections") != "detections":
         raise ConfigError("the conformance suite reads detection frames; image frames are checked against them by "
-                          "the test suite (tests/test_frames.py)")
+                          "the test suite (tests/drivers/test_frames.py)")
     config = check_installed(TrialConfig(**{"seed": args.seed, "duration_s": args.duration, "clock": args.clock,
                                             **settings, **({"driver": name} if registered else {})}))
     where = ("in this process" if registered and not args.process else

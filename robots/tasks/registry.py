@@ -8,7 +8,7 @@ the gaze's view of an arm, the simulated world, the stored measures and the repo
 kept in tables keyed by `Task.name` on their own floors (orchestrator/tasks.py gathers the
 orchestrator's). This module and the task's own modules (robots/tasks/, the Johansson modules of
 services/ and orchestrator/) are the only places a task's name is spelled out in a comparison
-(tests/test_task_object.py checks that).
+(tests/architecture/test_task_object.py checks that).
 
 The names are those of protocol.config.TASKS, the wire contract's list; a test pins that both
 list the same tasks.

@@ -48,7 +48,7 @@ def normal_pair(rng: np.random.Generator, shape: tuple[int, ...], dtype=np.float
     normal in 8 ns on this project's machine, the transform of two float32 uniforms in 3 ns
     (160 000 normals: 1.33 vs 0.50 ms, the largest single cost of a gaze decision). In float32 the
     tails are cut at 5.8 sd (u1 resolves 2^-24), which a jitter never reaches in practice.
-    `tests/test_particle_filter.py` checks moments, independence and a KS test."""
+    `tests/science/test_particle_filter.py` checks moments, independence and a KS test."""
     u = rng.random((2, *shape), dtype=dtype)
     r = np.sqrt(-2.0 * np.log1p(-u[0]))
     a = dtype(2.0 * np.pi) * u[1] if dtype == np.float32 else 2.0 * np.pi * u[1]

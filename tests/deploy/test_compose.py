@@ -5,7 +5,7 @@ one's event log equals the same seed's trial run by local processes on the host
 (orchestrator.run.trial.run_local). The compose router refuses a client without a login and drops
 what a logged-in worker publishes on another kind's keys.
 
-Marker `docker`, like tests/test_docker.py (whose `image` fixture builds the images); skipped,
+Marker `docker`, like tests/deploy/test_docker.py (whose `image` fixture builds the images); skipped,
 saying why, where no Docker engine answers or no compose is installed. Every compose project has
 a name of its own and is taken down (`down -v`) however the test ends.
 """

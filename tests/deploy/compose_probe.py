@@ -1,4 +1,4 @@
-"""Run inside a container on a compose project's network by tests/test_compose.py: log in (or not) to
+"""Run inside a container on a compose project's network by tests/deploy/test_compose.py: log in (or not) to
 the compose router and publish on keys each login may and may not publish; print what was heard
 as one JSON line. Arguments: ENDPOINT SECRETS_DIR (a folder with every user's .cred)."""
 import json, sys, time

@@ -12,7 +12,7 @@ from orchestrator.run.services import ROLES, roles
 from protocol import config as protocol_config
 from robots.tasks import registry
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 PACKAGES = ("protocol", "robots", "services", "orchestrator")
 NAMES = set(registry.TASKS)
 

@@ -162,7 +162,7 @@ def test_eq_2_is_written_once():
     """No service keeps its own copy of Q-MDP's success/failure value (Sec. 3.4.2)."""
     import pathlib
     import re
-    root = pathlib.Path(__file__).resolve().parents[1] / "services"
+    root = pathlib.Path(__file__).resolve().parents[2] / "services"
     pattern = re.compile(r"q_second\s*-\s*1|q2\s*-\s*1|- 1\.0\)|\(1\.0 - p\)")
     hits = [str(f.relative_to(root)) for f in root.rglob("*.py") if pattern.search(f.read_text())]
     assert hits == ["arm/qmdp.py"]

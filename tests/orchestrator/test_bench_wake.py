@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-spec = importlib.util.spec_from_file_location("wake", Path(__file__).resolve().parents[1] / "benchmarks" / "wake.py")
+spec = importlib.util.spec_from_file_location("wake", Path(__file__).resolve().parents[2] / "benchmarks" / "wake.py")
 wake = importlib.util.module_from_spec(spec)
 sys.modules.setdefault("wake", wake)       # dataclasses look their module up
 spec.loader.exec_module(wake)
