@@ -24,11 +24,14 @@ run: setup
 	$(BIN)/gazelab report --sweep quick --out report/
 	@echo "report: $(CURDIR)/report/report.html (and report/report.md)"
 
+# The suite runs on every core (pytest-xdist); TEST_WORKERS=0 runs it in one process.
+TEST_WORKERS ?= auto
+
 test: setup
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS)
 
 test-slow: setup
-	$(BIN)/python -m pytest -q -m slow
+	$(BIN)/python -m pytest -q -m slow -n $(TEST_WORKERS)
 
 bench: setup
 	$(BIN)/python benchmarks/trial.py

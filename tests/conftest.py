@@ -4,7 +4,10 @@ saying why, where no Docker engine answers). Plain helpers (the one subprocess h
 the comparable trial) are in helpers.py, sample messages in samples.py, constructed results
 stores in stores.py; no test module imports from another.
 
-The default suite (`make test`) leaves out the tests marked slow and docker (pyproject.toml).
+The default suite (`make test`) leaves out the tests marked slow and docker (pyproject.toml). It
+runs on every core (pytest-xdist, `-n auto`): each xdist worker is given its own share of the CPUs
+(`pytest_configure`), so that the trials of two workers, whose processes each pin themselves to the
+last CPU they may use (orchestrator/run/cluster.py), do not share one core while the other idles.
 """
 import os
 import shutil
@@ -13,6 +16,16 @@ import subprocess
 import pytest
 
 from tests.helpers import BUILD_TIMEOUT_S, IMAGE, REPO
+
+
+def pytest_configure(config):
+    worker = os.environ.get("PYTEST_XDIST_WORKER")            # gw0, gw1, ... under -n
+    if not worker or not hasattr(os, "sched_setaffinity"):
+        return
+    cpus = sorted(os.sched_getaffinity(0))
+    n = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    share = cpus[int(worker[2:]) % len(cpus)::n] or cpus
+    os.sched_setaffinity(0, share)
 
 
 def docker_ok() -> str | None:
