@@ -38,8 +38,18 @@ GRAPH: dict[str, Node] = {
                 reads=("memory/beliefs/**",)),
     "gaze": Node(publishes=("gaze/**", "@ready/gaze"),
                  reads=("memory/beliefs/**", "arm/*/command")),
+    # the ROS 2 bridge (bridges/ros2/, docs/ros2.md): an observer that reads what it republishes
+    # to ROS 2 and publishes nothing on gazelab's keys (nor @errors: it takes no part in a trial)
+    "bridge": Node(publishes=(),
+                   reads=("sim/event/**", "memory/beliefs/**", "arm/*/command", "gaze/command", "sim/summary")),
 }
+WORKER_KINDS = ("sim", "perception", "memory", "arm", "gaze")     # the kinds a trial assigns roles to
 WORKERS_PUBLISH = ("@errors",)      # every worker kind besides its own keys: a rejected message, a failure
+
+
+def extra_publishes(user: str) -> list[str]:
+    """What a user publishes besides its own keys: a worker kind its rejections and failures."""
+    return [absolute(k) for k in WORKERS_PUBLISH] if user in WORKER_KINDS else []
 
 
 def absolute(expr: str) -> str:

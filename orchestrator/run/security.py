@@ -23,7 +23,7 @@ from pathlib import Path
 from protocol import graph, keys
 from protocol.errors import GazelabError
 
-USERS = tuple(graph.GRAPH)      # orchestrator, sim, perception, memory, arm, gaze
+USERS = tuple(graph.GRAPH)      # orchestrator, sim, perception, memory, arm, gaze, bridge
 DICTIONARY = "users.txt"
 T = "gazelab/*"                    # any trial
 ASSIGN = "gazelab/@workers/{kind}/*/assign"
@@ -104,7 +104,7 @@ def router_auth(folder: str | Path) -> dict:
 # from the service graph declared once in protocol/graph.py
 PUBLISHES = {u: graph.publishes(u) for u in USERS}
 READS = {u: graph.reads(u) for u in USERS}
-WORKERS = ("sim", "perception", "memory", "arm", "gaze")
+WORKERS = graph.WORKER_KINDS
 
 
 def acl() -> dict:
@@ -120,10 +120,12 @@ def acl() -> dict:
                      ["egress"], ["gazelab/**", f"{T}/@control", f"{T}/@errors", f"{T}/@ready/*",
                                   f"{T}/@orchestrator", "gazelab/@workers/**"])]
     for u in USERS:
-        mine = [rule(f"{u}-publishes", ["put"], ["ingress"], PUBLISHES[u]),
-                rule(f"{u}-reads", ["declare_subscriber"], ["ingress"], READS[u]),
-                rule(f"{u}-receives", ["put"], ["egress"], READS[u])]
-        if u == "orchestrator":
+        mine = [rule(f"{u}-publishes", ["put"], ["ingress"], PUBLISHES[u])] if PUBLISHES[u] else []
+        mine += [rule(f"{u}-reads", ["declare_subscriber"], ["ingress"], READS[u]),
+                 rule(f"{u}-receives", ["put"], ["egress"], READS[u])]
+        if u == "bridge":
+            pass        # reads only: no token, no assignments, no @errors (bridges/ros2/bridge.py)
+        elif u == "orchestrator":
             mine += [rule("orchestrator-token", ["liveliness_token"], ["ingress"], [f"{T}/@orchestrator"]),
                      rule("orchestrator-watches", ["declare_liveliness_subscriber", "liveliness_query"], ["ingress"],
                           ["gazelab/@workers/**"]),

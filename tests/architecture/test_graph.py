@@ -25,7 +25,7 @@ def test_the_routers_rules_are_the_graphs():
     rules = {r["id"]: r["key_exprs"] for r in a["rules"]}
     assert [p["subjects"] for p in a["policies"]] == [[u] for u in graph.GRAPH]
     for user in graph.GRAPH:
-        assert rules[f"{user}-publishes"] == graph.publishes(user)
+        assert rules.get(f"{user}-publishes", []) == graph.publishes(user)
         assert rules[f"{user}-reads"] == rules[f"{user}-receives"] == graph.reads(user)
 
 
@@ -41,7 +41,7 @@ def test_docs_security_tables_the_graph():
             rows[cells[0]] = [re.findall(r"`([^`]+)`", c) for c in cells[1:3]]
     assert set(rows) == set(graph.GRAPH)
     for user, (pub, read) in rows.items():
-        extra = [short(graph.absolute(k)) for k in graph.WORKERS_PUBLISH] if user != "orchestrator" else []
+        extra = [short(k) for k in graph.extra_publishes(user)]
         assert pub == [short(k) for k in graph.publishes(user)] + extra, user
         assert read == [short(k) for k in graph.reads(user)], user
 
@@ -51,7 +51,7 @@ def test_what_one_kind_reads_another_publishes():
         for expr in graph.reads(user):
             sources = [u for u in graph.GRAPH if u != user and any(
                 zenoh.KeyExpr(p).intersects(zenoh.KeyExpr(expr))
-                for p in graph.publishes(u) + ([graph.absolute(k) for k in graph.WORKERS_PUBLISH] if u != "orchestrator" else []))]
+                for p in graph.publishes(u) + graph.extra_publishes(u))]
             assert sources, f"{user} reads {expr}, which no other kind publishes"
 
 

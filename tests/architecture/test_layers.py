@@ -10,7 +10,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 LINT = str(Path(sys.executable).with_name("lint-imports"))
-TREE = ("protocol", "robots", "services", "orchestrator", "tools", "pyproject.toml")
+TREE = ("protocol", "robots", "services", "orchestrator", "bridges", "tools", "pyproject.toml")
 
 
 def lint(cwd: Path) -> subprocess.CompletedProcess:
@@ -20,7 +20,7 @@ def lint(cwd: Path) -> subprocess.CompletedProcess:
 def test_every_import_contract_is_kept():
     p = lint(REPO)
     assert p.returncode == 0, p.stdout + p.stderr
-    assert "7 kept, 0 broken" in p.stdout
+    assert "8 kept, 0 broken" in p.stdout
 
 
 @pytest.fixture
@@ -47,6 +47,8 @@ def _add(path: Path, code: str):
      "the science knows neither the orchestrator nor any driver"),
     ("robots/kinematic/world.py", "def _hidden():\n    from services.perception import detect  # noqa: F401",
      "a driver imports no science and no orchestrator"),
+    ("bridges/ros2/messages.py", "def _hidden():\n    from services.memory import service  # noqa: F401",
+     "a bridge imports no science, no driver and no orchestrator"),
     ("protocol/schema.py", "def _hidden():\n    from protocol import codec  # noqa: F401",
      "no import circles: no module imports itself through others"),
 ])

@@ -42,7 +42,8 @@ def test_lock_pins_every_dependency_of_the_project_and_of_itself():
     assert "opencv-python" not in pins and "opencv-python-headless" in pins
     project = [Requirement(r) for r in metadata.requires("gazelab") or []]
     for req in project:
-        if req.marker is None or req.marker.evaluate({"extra": "test"}):
+        # the image and `make setup` install the test and ros2 extras too (the bridge's tests run in CI)
+        if req.marker is None or any(req.marker.evaluate({"extra": x}) for x in ("test", "ros2")):
             name = canonicalize_name(SWAPPED.get(req.name, req.name))
             assert name in pins, f"{req} is not in {LOCK.name}"
             assert req.specifier.contains(pins[name], prereleases=True), f"{name}=={pins[name]} breaks {req}"
