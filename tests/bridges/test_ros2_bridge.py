@@ -15,13 +15,13 @@ import zenoh
 from bridges.ros2 import messages as rm
 from bridges.ros2 import rmw_zenoh as rz
 from bridges.ros2.bridge import Ros2Bridge
+from orchestrator import cli
 from orchestrator.run.cluster import LocalCluster, free_port
 from orchestrator.run.trial import run_on_workers, wait_for_workers
 from protocol import keys
 from protocol.codec import encode
 from protocol.config import TrialConfig
 from services.runtime.bus import ZenohBus, zenoh_config
-from tests.helpers import gazelab
 from tests.samples import VALID
 
 
@@ -143,16 +143,18 @@ def test_the_bridge_republishes_a_trials_messages_on_rmw_zenoh_keys(pair):
     (["bridge", "ros2", "--insecure", "--trial", "a/b"], "may only hold"),
     (["bridge", "ros3"], "invalid choice"),
 ])
-def test_bad_arguments_exit_2_with_one_line(args, says):
-    p = gazelab(*args, timeout=60)
-    assert p.returncode == 2 and says in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
+def test_bad_arguments_exit_2_with_one_line(args, says, capsys):
+    assert cli.main(args) == 2
+    err = capsys.readouterr().err
+    assert says in err and len(err.strip().splitlines()) == 1, err
 
 
-def test_without_its_login_the_bridge_says_which_file(tmp_path):
+def test_without_its_login_the_bridge_says_which_file(tmp_path, capsys):
     d = tmp_path / "secrets"
     d.mkdir(mode=0o700)
-    p = gazelab("bridge", "ros2", "--secrets", str(d), "--ros-connect", "tcp/127.0.0.1:1", timeout=60)
-    assert p.returncode == 2 and "bridge.cred" in p.stderr, p.stderr
+    assert cli.main(["bridge", "ros2", "--secrets", str(d), "--ros-connect", "tcp/127.0.0.1:1"]) == 2
+    err = capsys.readouterr().err
+    assert "no credentials for 'bridge'" in err and "bridge.cred" in err, err
 
 
 @pytest.mark.slow
@@ -204,14 +206,15 @@ def test_a_kinematic_trial_over_zenoh_runs_with_the_bridge_in_the_loop(tmp_path)
     for name, ms in by_topic.items():
         assert [s for s, _ in ms] == list(range(1, len(ms) + 1)), name
     fixations = [e for e in res.events if e["kind"] == "fixation"]
-    targets = [m.point for _, m in by_topic[f"{ns}/gaze/target"]]
-    # every gaze command is a fixation the driver logged, at the target it logged
-    assert len(targets) >= len(fixations) - 1 > 0
+    targets = [(m.point.x, m.point.y, m.point.z) for _, m in by_topic[f"{ns}/gaze/target"]]
+    # the first fixation is the home one, no command's; each later one is at the target of the gaze
+    # command before it, as the bridge published it (the last command's fixation had not ended at the end)
     logged = [tuple(f["data"]["target"]) for f in fixations]
-    assert [(p.x, p.y, p.z) for p in targets][:len(logged) - 1] == logged[1:len(targets) + 1] or \
-        [(p.x, p.y, p.z) for p in targets][:len(logged)] == logged[:len(targets)]
-    actions = [e["data"]["action"] for e in res.events if e["kind"] == "action" and e["source"] == "left"]
-    bridged = [m.data for _, m in by_topic[f"{ns}/arm/left/action"]]
-    assert [a for a in bridged if a != "noAction"][:len(actions)] == actions[:len(bridged)]
-    assert len(by_topic[f"{ns}/memory/beliefs"]) >= len(fixations)
-    assert len(by_topic[f"{ns}/head/joint_states"]) >= len(fixations) - 1
+    assert len(fixations) > 5 and len(targets) in (len(logged) - 1, len(logged))
+    assert targets[:len(logged) - 1] == logged[1:]
+    for side in ("left", "right"):
+        actions = [e["data"]["action"] for e in res.events if e["kind"] == "action" and e["source"] == side]
+        bridged = [m.data for _, m in by_topic[f"{ns}/arm/{side}/action"]]
+        assert [a for a in bridged if a != "noAction"] == actions and actions, side
+    assert len(by_topic[f"{ns}/memory/beliefs"]) == stats["received"]["beliefs"] >= len(fixations)
+    assert len(by_topic[f"{ns}/head/joint_states"]) in (len(logged) - 1, len(logged))

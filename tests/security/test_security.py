@@ -44,6 +44,14 @@ def test_each_kind_publishes_only_its_own_keys():
     assert not any("@control" in k or "assign" in k for u in pub if u != "orchestrator" for k in pub[u])
     reads = {u: rules[f"{u}-reads"]["key_exprs"] for u in pub}
     assert [u for u in reads if any(k.endswith("sim/summary") or k.endswith("sim/log") for k in reads[u])] == ["orchestrator"]
+    # the ROS 2 bridge's login reads what it republishes and may put nothing, anywhere
+    bridge = next(p for p in acl()["policies"] if p["subjects"] == ["bridge"])
+    assert "bridge-publishes" not in rules
+    mine = [rules[rid] for rid in bridge["rules"]]
+    assert {r["id"] for r in mine} == {"bridge-reads", "bridge-receives", "declarations-out"}
+    assert not any("put" in r["messages"] and "ingress" in r["flows"] or "liveliness_token" in r["messages"]
+                   for r in mine), mine
+    assert rules["bridge-reads"]["key_exprs"][-1] == "gazelab/*/sim/summary"
 
 
 ATTACK = r"""
@@ -93,7 +101,7 @@ s.close()
 CFG = TrialConfig(strategy="rug", seed=9, duration_s=150)
 
 
-def attacked_trial(tmp_path, secure: bool, attackers):
+def attacked_trial(tmp_path, secure: bool, attackers, script: str = ATTACK):
     """Run CFG on a fresh cluster while each attacker (user or '-', optional password) runs from a
     separate process; store it; return (stored summary, stored events, attackers' outputs)."""
     import zenoh
@@ -111,7 +119,7 @@ def attacked_trial(tmp_path, secure: bool, attackers):
             th = threading.Thread(target=lambda: out.setdefault("res", run_on_workers(bus, cluster.workers, CFG, trial_id="tsec")))
             th.start()
             time.sleep(0.5)
-            procs = [subprocess.Popen([sys.executable, "-c", ATTACK, cluster.endpoint, "tsec", cluster.secrets or "-",
+            procs = [subprocess.Popen([sys.executable, "-c", script, cluster.endpoint, "tsec", cluster.secrets or "-",
                                        *a], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
                      for a in attackers]
             said = [p.communicate(timeout=60) for p in procs]
@@ -134,6 +142,22 @@ def test_forged_summary_commands_and_stop_change_nothing(tmp_path):
     assert said[0].startswith("refused") and said[1].startswith("refused"), said   # no login, no way in
     assert said[2] == said[3] == "joined\nsent", said       # logged in as a worker: it may read, not forge
     assert summary["status"] == "completed" and summary["objects_placed"] != 999
+    assert comparable(summary, events) == comparable(undisturbed.summary, undisturbed.events)
+
+
+@pytest.mark.slow
+def test_the_ros2_bridges_login_reads_events_and_forges_nothing(tmp_path):
+    """The attack above with the bridge's login (docs/ros2.md): it joins and receives the trial's events
+    (each one makes it forge commands), and its summary, commands, stop and errors change nothing."""
+    from orchestrator.run.trial import run_local
+
+    undisturbed = run_local(CFG)
+    # the same attack, counting the events that reached it (each one it answered with forged commands)
+    counting = ATTACK.replace("def on_event(sample):\n", "seen = []\ndef on_event(sample):\n    seen.append(1)\n") \
+                     .replace('print("sent", flush=True)', 'print("sent", len(seen), flush=True)')
+    summary, events, said = attacked_trial(tmp_path, True, [["bridge"]], script=counting)
+    joined, sent, n = said[0].split()
+    assert (joined, sent) == ("joined", "sent") and int(n) > 0, said
     assert comparable(summary, events) == comparable(undisturbed.summary, undisturbed.events)
 
 
