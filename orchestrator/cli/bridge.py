@@ -70,28 +70,31 @@ def cmd_bridge(args) -> int:
     from services.runtime.bus import zenoh_config
 
     auth = None if args.insecure else client_auth(os.path.expanduser(args.secrets), "bridge")
-    g_conf = zenoh_config(connect=args.connect, mode="client", auth=auth)
     stop = {"now": False}
 
     def on_signal(signum, frame):
         stop["now"] = True
-    for sig in (signal.SIGTERM, signal.SIGHUP, signal.SIGINT):
-        signal.signal(sig, on_signal)
-    with zenoh.open(g_conf) as g_session:
-        ros_session = zenoh.open(zenoh_config(connect=args.ros_connect, mode="client")) if args.ros_connect else g_session
-        try:
-            bridge = Ros2Bridge(g_session, ros_session, domain_id=args.domain, namespace=args.namespace,
-                                trial=args.trial or "*")
-            print(f"gazelab bridge: ROS 2 node {bridge.namespace}/bridge on domain {args.domain}, bridging "
-                  f"{'trial ' + args.trial if args.trial else 'every trial'} from {args.connect}"
-                  f"{' to ' + args.ros_connect if args.ros_connect else ''}", file=sys.stderr, flush=True)
+    before = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGHUP, signal.SIGINT)}
+    try:
+        with zenoh.open(zenoh_config(connect=args.connect, mode="client", auth=auth)) as g_session:
+            ros_session = zenoh.open(zenoh_config(connect=args.ros_connect, mode="client")) if args.ros_connect \
+                else g_session
             try:
-                bridge.run(stop=lambda: stop["now"])
+                bridge = Ros2Bridge(g_session, ros_session, domain_id=args.domain, namespace=args.namespace,
+                                    trial=args.trial or "*")
+                print(f"gazelab bridge: ROS 2 node {bridge.namespace}/bridge on domain {args.domain}, bridging "
+                      f"{'trial ' + args.trial if args.trial else 'every trial'} from {args.connect}"
+                      f"{' to ' + args.ros_connect if args.ros_connect else ''}", file=sys.stderr, flush=True)
+                try:
+                    bridge.run(stop=lambda: stop["now"])
+                finally:
+                    bridge.close()
             finally:
-                bridge.close()
-        finally:
-            if ros_session is not g_session:
-                ros_session.close()
+                if ros_session is not g_session:
+                    ros_session.close()
+    finally:
+        for sig, handler in before.items():
+            signal.signal(sig, handler)
     stats = bridge.stats()
     if args.json:
         print(json.dumps(stats, sort_keys=True))

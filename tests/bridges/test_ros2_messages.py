@@ -32,6 +32,7 @@ JAZZY_HASHES = {
     "visualization_msgs/msg/MarkerArray": "RIHS01_86cb8800b6fb05b5eff1abd7a56f62a5641d3ae9a1c29e78e67e704f1d067dcf",
     "visualization_msgs/msg/Marker": "RIHS01_45b13ccf791f225962bf74e746f9644518855d783a6f42ba0cc14fde2b4f3ce0",
     "geometry_msgs/msg/Point": "RIHS01_6963084842a9b04494d6b2941d11444708d892da2f4b09843b9c43f42a7f6881",
+    "sensor_msgs/msg/JointState": "RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e",
 }
 
 
@@ -41,7 +42,7 @@ def test_type_hashes_are_jazzys(ros_type):
 
 
 def test_every_type_the_bridge_publishes_has_a_pinned_hash():
-    assert set(rm.TYPES) - {"sensor_msgs/msg/JointState"} <= set(JAZZY_HASHES)
+    assert set(rm.TYPES) <= set(JAZZY_HASHES)
 
 
 def test_the_fixation_target_decodes_to_the_point_sent():
