@@ -10,7 +10,8 @@ On the ROS 2 side (a session of its own joined to the ROS 2 system's router, or 
 on a router without logins) it is one ROS 2 node, `/gazelab/bridge`: a node liveliness token while
 it runs, and per topic a publisher token (MP) declared when the topic's first sample comes and
 undeclared when its trial ends, so `ros2 topic list` shows what is live. Every sample carries
-rmw_zenoh's attachment (sequence number, source timestamp, the publisher's GID).
+rmw_zenoh's attachment (sequence number, source timestamp, the publisher's GID). A trial that ends
+without a summary (its orchestrator's `@orchestrator` token gone) has its topics removed too.
 
 Samples are received on Zenoh's threads and queued; this process's thread decodes, maps and
 publishes them in the order they came (services/runtime/bus.py `ZenohBus.pump`). A publisher puts
@@ -83,6 +84,9 @@ class Ros2Bridge:
         self._node_token = self.ros_session.liveliness().declare_token(self.node.token())
         self._subs = [self.bus.subscribe(k, lambda key, payload, t=t: self._on(key, payload, t))
                       for k, t in gazelab_keys(self.trial).items()]
+        # a trial that ends without a summary (its orchestrator gone) leaves the graph all the same
+        self._subs.append(self.bus.watch_tokens(keys.orchestrator_token(self.trial) if self.trial != "*"
+                                                else f"{keys.ROOT}/*/@orchestrator", self._on_orchestrator))
 
     # -- the ROS 2 side -------------------------------------------------------------------
     def topic_name(self, trial: str, topic: str) -> str:
@@ -153,6 +157,11 @@ class Ros2Bridge:
             outs = rm.from_gaze_command(msg, self._time(trial, msg["seq"]))
         for out in outs:
             self.publish(trial, out)
+
+    def _on_orchestrator(self, key: str, alive: bool):
+        trial = trial_of(key)
+        if not alive and (trial in self._times or any(k[0] == trial for k in self._pubs)):
+            self.end_trial(trial)
 
     def pump(self, timeout: float) -> bool:
         return self.bus.pump(timeout)

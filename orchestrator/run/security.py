@@ -124,7 +124,11 @@ def acl() -> dict:
         mine += [rule(f"{u}-reads", ["declare_subscriber"], ["ingress"], READS[u]),
                  rule(f"{u}-receives", ["put"], ["egress"], READS[u])]
         if u == "bridge":
-            pass        # reads only: no token, no assignments, no @errors (bridges/ros2/bridge.py)
+            # reads only: no token of its own, no assignments, no @errors (bridges/ros2/bridge.py); it
+            # watches the trials' orchestrator tokens, so a trial that ends without a summary leaves ROS 2's graph
+            mine += [rule("bridge-watches", ["declare_liveliness_subscriber", "liveliness_query"], ["ingress"],
+                          [f"{T}/@orchestrator"]),
+                     rule("bridge-sees", ["liveliness_token", "reply"], ["egress"], [f"{T}/@orchestrator"])]
         elif u == "orchestrator":
             mine += [rule("orchestrator-token", ["liveliness_token"], ["ingress"], [f"{T}/@orchestrator"]),
                      rule("orchestrator-watches", ["declare_liveliness_subscriber", "liveliness_query"], ["ingress"],

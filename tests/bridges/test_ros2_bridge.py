@@ -136,6 +136,34 @@ def test_the_bridge_republishes_a_trials_messages_on_rmw_zenoh_keys(pair):
     assert ros.wait(lambda: node in ros.gone)
 
 
+def test_a_trial_whose_orchestrator_goes_without_a_summary_leaves_the_graph(pair):
+    """Bridging every trial: two trials' gaze commands make two publishers; one trial's orchestrator
+    token goes (the orchestrator died, no summary came): only that trial's publisher token goes."""
+    bridge_side, other = pair
+    ros = RosSide(other, domain=0)
+    bridge = Ros2Bridge(bridge_side, bridge_side, log=open(os.devnull, "w"))
+    try:
+        bus = ZenohBus(other)
+        owners = {t: other.liveliness().declare_token(keys.orchestrator_token(t)) for t in ("ta", "tb")}
+        time.sleep(0.5)
+        for t in owners:
+            bus.publish(keys.gaze_command(t), encode(VALID["gaze_command"]))
+        deadline = time.monotonic() + 20
+        while bridge.received["gaze_command"] < 2 and time.monotonic() < deadline:
+            bridge.pump(0.1)
+        pubs = lambda: {rz.parse_token(k).topic: k for k in ros.tokens if rz.parse_token(k).kind == rz.PUBLISHER}  # noqa: E731
+        assert ros.wait(lambda: set(pubs()) == {"/gazelab/ta/gaze/target", "/gazelab/tb/gaze/target"})
+        owners.pop("ta").undeclare()
+        while not bridge.ended and time.monotonic() < deadline:
+            bridge.pump(0.1)
+        assert bridge.ended == ["ta"]
+        assert ros.wait(lambda: ros.gone == {pubs()["/gazelab/ta/gaze/target"]}), ros.gone
+        owners.pop("tb").undeclare()
+    finally:
+        bridge.close()
+        ros.close()
+
+
 @pytest.mark.parametrize("args, says", [
     (["bridge", "ros2"], "give --ros-connect"),
     (["bridge", "ros2", "--insecure", "--domain", "233"], "outside [0, 232]"),

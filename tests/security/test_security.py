@@ -48,8 +48,9 @@ def test_each_kind_publishes_only_its_own_keys():
     bridge = next(p for p in acl()["policies"] if p["subjects"] == ["bridge"])
     assert "bridge-publishes" not in rules
     mine = [rules[rid] for rid in bridge["rules"]]
-    assert {r["id"] for r in mine} == {"bridge-reads", "bridge-receives", "declarations-out"}
-    assert not any("put" in r["messages"] and "ingress" in r["flows"] or "liveliness_token" in r["messages"]
+    assert {r["id"] for r in mine} == {"bridge-reads", "bridge-receives", "bridge-watches", "bridge-sees",
+                                       "declarations-out"}
+    assert not any({"put", "liveliness_token", "reply", "declare_queryable"} & set(r["messages"]) and "ingress" in r["flows"]
                    for r in mine), mine
     assert rules["bridge-reads"]["key_exprs"][-1] == "gazelab/*/sim/summary"
 
