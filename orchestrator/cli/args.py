@@ -83,3 +83,10 @@ def parse_settings(items) -> dict:
         except ValueError:
             raise ConfigError(f"--set {name}: {value!r} is not a valid {kind.__name__}") from None
     return out
+
+
+def size_args(p):
+    """--max-trials of the verbs that run sweeps (None: orchestrator/run/sweep.py's MAX_TRIALS)."""
+    p.add_argument("--max-trials", type=ranged(int, 1, 2 ** 63 - 1), default=None,
+                   help="refuse a sweep of more trials than this; its size is counted before anything is built "
+                        "(default: 50,000, MAX_TRIALS in orchestrator/run/sweep.py)")

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import argparse
 import os
+import shlex
 import sys
 
-from orchestrator.cli.args import DEFAULT_SECRETS, SEED, endpoint, fmt, pool_args, ranged
+from orchestrator.cli.args import DEFAULT_SECRETS, SEED, endpoint, fmt, pool_args, ranged, size_args
 from protocol.errors import ConfigError
 
 
@@ -40,6 +41,7 @@ def register(sub) -> None:
     s.add_argument("--seed-base", type=SEED, default=argparse.SUPPRESS, help="trial i of every cell has seed SEED_BASE + i (default 1)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     pool_args(s)
+    size_args(s)
     s.add_argument("--router", type=endpoint, default=None,
                    help="zenoh: use the workers joined to this router (`gazelab serve KIND --connect ENDPOINT`) instead "
                         "of a local pool; waits while no full set of six is idle")
@@ -55,20 +57,47 @@ def _resolve_sweep(name, args):
 
     # unset options are absent (argparse.SUPPRESS): the sweep's own defaults apply
     sweep = resolve(name, trials=getattr(args, "trials", None), duration_s=getattr(args, "duration", None),
-                    seed_base=getattr(args, "seed_base", None))
+                    seed_base=getattr(args, "seed_base", None), max_trials=args.max_trials)
     learn_missing_models(sweep.configs())      # a robot variant's models, into the model cache
     return sweep
 
 
-def _report_sweep(sweep, args, out) -> int:
-    """Print what a sweep did and its table; the exit status."""
+def resume_command(args, verb: str = "sweep", names=None) -> str:
+    """The command that finishes what `args` started: the same sweep(s), store and options, plus --resume."""
+    cmd = ["gazelab", verb, *(names if names is not None else [args.name])]
+    for opt, attr in (("--trials", "trials"), ("--duration", "duration"), ("--seed-base", "seed_base"),
+                      ("--workers", "workers"), ("--max-trials", "max_trials")):
+        v = getattr(args, attr, None)
+        if v is not None:
+            cmd += [opt, repr(v) if isinstance(v, float) else str(v)]
+    if getattr(args, "transport", "local") != "local":
+        cmd += ["--transport", args.transport]
+    if getattr(args, "router", None):
+        cmd += ["--router", args.router]
+        cmd += ["--insecure"] if args.insecure else ([] if args.secrets == DEFAULT_SECRETS else ["--secrets", args.secrets])
+    if getattr(args, "retries", 2) != 2:
+        cmd += ["--retries", str(args.retries)]
+    if args.quiet:
+        cmd.append("--quiet")
+    return shlex.join([*cmd, "--db", args.db, "--resume"])
+
+
+def interrupted(resume: str) -> int:
+    """What Ctrl-C (or SIGTERM) ends a sweep with: the line that says how to finish it, and 130."""
+    print(f"gazelab: interrupted; every trial that ended is stored. To finish the sweep: {resume}",
+          file=sys.stderr, flush=True)
+    return 130
+
+
+def _report_sweep(sweep, args, out, resume: str | None = None) -> int:
+    """Print what a sweep did and its table; the exit status (130 and how to resume, if it was interrupted)."""
     from orchestrator.run.runner import table
     from orchestrator.results.store import open_readonly
 
     con = open_readonly(args.db)
     lines = table(con, sweep)
     con.close()
-    n = len(sweep.configs())
+    n = sweep.size()
     print(f"sweep {sweep.name}: {n} trials ({sweep.trials} per strategy and value, {sweep.duration_s:g} s each, "
           f"seeds {sweep.seed_base}-{sweep.seed_base + sweep.trials - 1}); ran {out.ran} now"
           + (f" ({out.failed} failed, stored with their errors)" if out.failed else "")
@@ -78,9 +107,7 @@ def _report_sweep(sweep, args, out) -> int:
           + f"; stored in {args.db}")
     print("\n".join(lines))
     if out.interrupted:
-        print(f"interrupted: every trial that ended is stored; `gazelab sweep {sweep.name} --resume` "
-              "finishes the sweep", file=sys.stderr)
-        return 130
+        return interrupted(resume or resume_command(args))
     return 0
 
 
@@ -95,25 +122,31 @@ def _pool_args_check(args):
 
 
 def cmd_sweep(args) -> int:
+    from orchestrator.results.store import SweepLock, check_writable
     from orchestrator.run.runner import SweepBroken, run_sweep
-    from orchestrator.results.store import check_writable
 
     sweep = _resolve_sweep(args.name, args)
     _pool_args_check(args)
     check_writable(args.db)
     workers = getattr(args, "workers", None)
-    if args.transport == "zenoh":
-        if args.router:
-            out = _sweep_on_router(sweep, args, args.router)
-        else:
-            with _local_pool(args, len(sweep.configs())) as pool:
-                out = _sweep_on_router(sweep, args, pool.endpoint, pool)
-        return _report_sweep(sweep, args, out)
     try:
-        out = run_sweep(sweep, args.db, workers, args.transport, args.resume, progress=not args.quiet)
-    except SweepBroken as e:
-        print(f"gazelab sweep: stopped: {e}", file=sys.stderr)
-        return 1
+        # the sweep's lock before anything starts: the same sweep running on this store is refused
+        # here, in one line, before a pool of workers is started for nothing
+        with SweepLock(args.db, sweep.name):
+            if args.transport == "zenoh":
+                if args.router:
+                    out = _sweep_on_router(sweep, args, args.router)
+                else:
+                    with _local_pool(args, sweep.size()) as pool:
+                        out = _sweep_on_router(sweep, args, pool.endpoint, pool)
+            else:
+                try:
+                    out = run_sweep(sweep, args.db, workers, args.transport, args.resume, progress=not args.quiet)
+                except SweepBroken as e:
+                    print(f"gazelab sweep: stopped: {e}", file=sys.stderr)
+                    return 1
+    except KeyboardInterrupt:          # before the trials ran, or while the pool's processes were ended
+        return interrupted(resume_command(args))
     return _report_sweep(sweep, args, out)
 
 

@@ -4,8 +4,9 @@ from __future__ import annotations
 import argparse
 import os
 
-from orchestrator.cli.args import SEED, fmt, pool_args, ranged
-from orchestrator.cli.sweep import _local_pool, _pool_args_check, _report_sweep, _resolve_sweep, _sweep_on_router
+from orchestrator.cli.args import SEED, fmt, pool_args, ranged, size_args
+from orchestrator.cli.sweep import (_local_pool, _pool_args_check, _report_sweep, _resolve_sweep, _sweep_on_router,
+                                   interrupted, resume_command)
 
 
 def register(sub) -> None:
@@ -29,6 +30,7 @@ def register(sub) -> None:
     u.add_argument("--resume", action="store_true", help="finish sweeps already in the store")
     u.add_argument("--quiet", action="store_true", help="no progress bar")
     pool_args(u)
+    size_args(u)
     u.set_defaults(run=cmd_up)
 
 
@@ -36,16 +38,21 @@ def cmd_up(args) -> int:
     """`gazelab up [SWEEP ...]`: a router and a local pool on this machine, then each sweep on it."""
     from orchestrator.results.store import check_writable
 
-    sweeps = [_resolve_sweep(name, args) for name in (getattr(args, "sweeps", None) or ["quick"])]
+    names = getattr(args, "sweeps", None) or ["quick"]
+    sweeps = [_resolve_sweep(name, args) for name in names]
     _pool_args_check(args)
     check_writable(args.db)
     rc = 0
-    with _local_pool(args) as pool:
-        for sweep in sweeps:
-            out = _sweep_on_router(sweep, args, pool.endpoint, pool)
-            rc = _report_sweep(sweep, args, out) or rc
-            if out.interrupted:
-                break
+    resume = resume_command(args, "up", names)
+    try:
+        with _local_pool(args) as pool:
+            for sweep in sweeps:
+                out = _sweep_on_router(sweep, args, pool.endpoint, pool)
+                rc = _report_sweep(sweep, args, out, resume) or rc
+                if out.interrupted:
+                    break
+    except KeyboardInterrupt:
+        return interrupted(resume)
     names = " ".join(s.name for s in sweeps)
     print(f"results: {os.path.abspath(args.db)} (sweeps {names}); `gazelab report --db {args.db} --out report` "
           f"writes the paper's figures and claims, `gazelab results list --db {args.db}` lists the trials")

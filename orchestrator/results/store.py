@@ -7,12 +7,23 @@ a file that is not a gazelab store (another program's database, not SQLite at al
 schema) is refused with one line, and an older gazelab store gains the columns added since
 (ADDED_COLUMNS) when it is opened for writing. `open_readonly` is what users' queries get:
 the database opened with SQLite's mode=ro, so a query cannot change it, also while a sweep writes.
+
+One row per trial: a sweep's trial (sweep, config_hash: its settings and seed) is stored once, by
+a UNIQUE index (schema 4), whatever runs at once; a store from before keeps its second copies in
+table `duplicate_trials` (moved there by the migration, with the trial they repeat). Every open
+checks the file (PRAGMA quick_check) and refuses a damaged one; a write that fails says why
+(`write_cause`: the file-size limit, a full disk, a read-only file system, permissions).
 """
 from __future__ import annotations
 
+import errno
+import fcntl
 import hashlib
 import json
+import os
+import resource
 import sqlite3
+import sys
 import time
 from pathlib import Path
 
@@ -20,7 +31,7 @@ from orchestrator.measures.johansson import table_row
 from orchestrator.tasks import task_hooks
 from protocol.errors import GazelabError
 
-SCHEMA_VERSION = 3          # PRAGMA user_version; 0 with a trials table = a store from before versions
+SCHEMA_VERSION = 4          # PRAGMA user_version; 0 with a trials table = a store from before versions
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS trials (
@@ -93,6 +104,14 @@ ADDED_COLUMNS = (
     ("rejected", "TEXT"),                           # v3: each service's count of rejected messages (JSON)
 )
 ADDED_INDEXES = "CREATE INDEX IF NOT EXISTS trials_sweep_hash ON trials(sweep, config_hash);"
+# v4: one row per trial of a sweep. A constraint, not a check before the insert: two processes that
+# both find a trial missing cannot both store it. Trials of no sweep (`gazelab trial`) and those
+# stored before v2 (no config_hash) are not a grid's and are left out.
+UNIQUE_TRIAL = ("CREATE UNIQUE INDEX IF NOT EXISTS trials_one_per_trial ON trials(sweep, config_hash) "
+                "WHERE sweep != '' AND config_hash != ''")
+# a store from before v4 may hold a trial twice (two sweeps ran at once): the later copies are
+# moved here, row for row, with the trial id of the copy kept (`duplicate_of`); their events stay
+DUPLICATES_TABLE = "duplicate_trials"
 # the columns of the first schema: a `trials` table without them is not ours
 _BASE_COLUMNS = {"trial_id", "sweep", "task", "strategy", "threshold_cm", "noise", "fov_h", "fov_v", "seed",
                  "status", "config", "summary"}
@@ -101,6 +120,10 @@ _BASE_COLUMNS = {"trial_id", "sweep", "task", "strategy", "threshold_cm", "noise
 class StoreError(GazelabError, RuntimeError):
     """The results store cannot be opened or written; the message says where and why."""
     exit_code = 2
+
+
+class DuplicateTrial(StoreError):
+    """The trial's sweep already holds its configuration and seed: it is not stored twice."""
 
 
 TRIAL_COLUMNS = ("trial_id", "sweep", "task", "strategy", "threshold_cm", "noise", "fov_h", "fov_v", "seed",
@@ -143,18 +166,69 @@ def _recognise(con: sqlite3.Connection, path) -> tuple[int, set[str]]:
         tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
         cols = {r[1] for r in con.execute("PRAGMA table_info(trials)")}
     except sqlite3.DatabaseError as e:
-        raise StoreError(f"--db {path} is not a gazelab results store: not an SQLite database ({e})") from None
+        # the file starts as SQLite does (_not_sqlite): the cause is the file's state or the system's
+        raise StoreError(f"--db {path} cannot be opened: {write_cause(path, e) or damaged(path, e)}") from None
     if version > SCHEMA_VERSION:
         raise StoreError(f"--db {path} has schema version {version}, which this gazelab does not know "
                          f"(it reads versions up to {SCHEMA_VERSION}): a newer gazelab's store or another program's database")
     if tables and not _BASE_COLUMNS <= cols:
         raise StoreError(f"--db {path} is an SQLite database without the gazelab schema, not a gazelab results store "
                          f"(tables: {', '.join(sorted(tables)) or 'none'}); give another --db")
+    if tables:
+        _check_intact(con, path)
     return version, cols
 
 
+def damaged(path, e) -> str:
+    """What a damaged store's user is told to do (one line)."""
+    return (f"the file is damaged ({e}); its trials cannot be trusted: restore it from a copy, or save what "
+            f"can still be read with `sqlite3 {path} .recover | sqlite3 recovered.db` and use that --db")
+
+
+def _check_intact(con: sqlite3.Connection, path):
+    """SQLite's quick_check of the whole file (every page, the b-trees' order; not the indexes'
+    contents against their tables, which integrity_check adds at several times the cost): about
+    0.3 s per 100 MB of store (benchmarks/store_check.py); StoreError naming the first fault."""
+    try:
+        first = con.execute("PRAGMA quick_check(1)").fetchone()[0]
+    except sqlite3.DatabaseError as e:
+        first = str(e)
+    if first != "ok":
+        raise StoreError(f"--db {path} {damaged(path, first)}")
+
+
+def write_cause(path, e: BaseException | None = None) -> str | None:
+    """Why the store at `path` (and its -wal and -shm files beside it) cannot be written, as the
+    system sees it, or None when none of the causes below is there: SQLite reports a file-size
+    limit as "disk I/O error" or "not a database", a full disk as "database or disk is full"."""
+    path = Path(path)
+    folder = path.parent if str(path.parent) else Path(".")
+    soft, _ = resource.getrlimit(resource.RLIMIT_FSIZE)
+    sizes = [p.stat().st_size for p in (path, Path(f"{path}-wal")) if p.exists()]
+    if soft != resource.RLIM_INFINITY and (soft < 32768 or any(sz >= soft - 65536 for sz in sizes)):
+        return (f"the file-size limit (ulimit -f) of {soft} bytes stops it"
+                + (f" (the store is {max(sizes)} bytes, its -shm file 32768)" if sizes else "")
+                + "; raise it (ulimit -f unlimited) or give another --db")
+    try:
+        vfs = os.statvfs(folder)
+    except OSError:
+        vfs = None
+    if vfs is not None and vfs.f_flag & os.ST_RDONLY:
+        return f"{folder} is on a read-only file system; give a --db on a writable one"
+    if vfs is not None and vfs.f_bavail * vfs.f_frsize < 1 << 20:
+        return f"the disk holding {folder} is full ({vfs.f_bavail * vfs.f_frsize} bytes free); free some space or give another --db"
+    if isinstance(e, OSError) and e.errno in (errno.EFBIG, errno.ENOSPC, errno.EROFS):
+        return f"{os.strerror(e.errno)}"
+    if (path.exists() and not os.access(path, os.W_OK)) or not os.access(folder, os.W_OK):
+        return (f"no permission to write {path if path.exists() and not os.access(path, os.W_OK) else folder} "
+                "(SQLite writes the store and its -wal and -shm files beside it)")
+    return None
+
+
 def _migrate(con: sqlite3.Connection, cols: set[str]):
-    """Bring a new or older gazelab store to SCHEMA_VERSION: only additions, in one transaction."""
+    """Bring a new or older gazelab store to SCHEMA_VERSION in one transaction: columns added;
+    second copies of a sweep's trial (a store from before v4) moved to DUPLICATES_TABLE, so the
+    UNIQUE index can be made. Returns how many were moved."""
     with con:
         con.execute("BEGIN IMMEDIATE")
         cols = {r[1] for r in con.execute("PRAGMA table_info(trials)")}      # again, under the write lock
@@ -162,7 +236,30 @@ def _migrate(con: sqlite3.Connection, cols: set[str]):
             if name not in cols:
                 con.execute(f"ALTER TABLE trials ADD COLUMN {name} {decl}")
         con.execute(ADDED_INDEXES)
+        moved = _move_duplicates(con)
+        con.execute(UNIQUE_TRIAL)
         con.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
+    return moved
+
+
+def _move_duplicates(con: sqlite3.Connection) -> int:
+    """Every copy of a sweep's trial but the first stored (created, then rowid) goes to
+    DUPLICATES_TABLE with `duplicate_of` = the kept trial's id. Nothing is deleted from the file:
+    its events stay in `events` under its own trial id."""
+    dups = con.execute(
+        "SELECT t.trial_id, (SELECT k.trial_id FROM trials k WHERE k.sweep=t.sweep AND k.config_hash=t.config_hash "
+        "ORDER BY k.created, k.rowid LIMIT 1) FROM trials t WHERE t.sweep != '' AND t.config_hash != '' "
+        "AND EXISTS (SELECT 1 FROM trials u WHERE u.sweep=t.sweep AND u.config_hash=t.config_hash "
+        "AND (u.created < t.created OR (u.created = t.created AND u.rowid < t.rowid)))").fetchall()
+    if not dups:
+        return 0
+    con.execute(f"CREATE TABLE IF NOT EXISTS {DUPLICATES_TABLE} AS SELECT *, '' AS duplicate_of FROM trials WHERE 0")
+    cols = ", ".join(r[1] for r in con.execute("PRAGMA table_info(trials)"))
+    for tid, kept in dups:
+        con.execute(f"INSERT INTO {DUPLICATES_TABLE} ({cols}, duplicate_of) SELECT {cols}, ? FROM trials "
+                    "WHERE trial_id=?", (kept, tid))
+        con.execute("DELETE FROM trials WHERE trial_id=?", (tid,))
+    return len(dups)
 
 
 def open_store(path: str | Path, write: bool = True, timeout: float | None = None) -> sqlite3.Connection:
@@ -183,7 +280,11 @@ def open_store(path: str | Path, write: bool = True, timeout: float | None = Non
         con.execute("PRAGMA synchronous=NORMAL")
         con.executescript(SCHEMA)
         if version < SCHEMA_VERSION or not {c for c, _ in ADDED_COLUMNS} <= cols:
-            _migrate(con, cols)
+            moved = _migrate(con, cols)
+            if moved:
+                print(f"gazelab: --db {path}: {moved} second cop{'y' if moved == 1 else 'ies'} of trials already stored "
+                      f"(two sweeps ran at once, before schema {SCHEMA_VERSION}) moved to table {DUPLICATES_TABLE}; "
+                      "kept, not counted", file=sys.stderr)
     return _connect(path, str(path), {}, BUSY_TIMEOUT_S if timeout is None else timeout, prepare,
                     "for writing", "; check the path and its permissions")
 
@@ -202,7 +303,9 @@ def _connect(path, target: str, kw: dict, timeout: float, prepare, what: str, hi
     except sqlite3.Error as e:
         if con is not None:
             con.close()
-        raise StoreError(f"--db {path} cannot be opened {what} ({e}){hint}") from None
+        cause = write_cause(path, e) if what == "for writing" else None
+        raise StoreError(f"--db {path} cannot be opened {what}: {cause}" if cause else
+                         f"--db {path} cannot be opened {what} ({e}){hint}") from None
     return con
 
 
@@ -222,6 +325,75 @@ def open_readonly(path: str | Path) -> sqlite3.Connection:
     return _connect(path, f"{path.resolve().as_uri()}?mode=ro", {"uri": True}, BUSY_TIMEOUT_S, prepare, "for reading")
 
 
+class SweepRunning(StoreError):
+    """Another process runs the same sweep on the same store."""
+
+
+class SweepLock:
+    """While held, no other process runs sweep `name` on the store at `path`: an open-file-description
+    lock (Linux F_OFD_SETLK) on one byte of the store's file, far beyond its end and SQLite's own
+    lock bytes, chosen by the sweep's name. The kernel drops it when this process ends, however it
+    ends (SIGKILL included), so a killed sweep never leaves a claim behind; `--resume` takes over.
+    A second sweep of the name is refused at once (SweepRunning), not queued: one sweep name, one
+    grid, one process running it. Where OFD locks do not exist, nothing is locked (the UNIQUE index
+    still stores each trial once).
+
+    The descriptor it locks through stays open until the process ends (_FDS): closing any
+    descriptor of a file drops every POSIX lock the process holds on it, SQLite's own included."""
+
+    BASE = 1 << 62
+
+    def __init__(self, path: str | Path, name: str):
+        self.path, self.name, self.key = Path(path), name, None
+        self.offset = self.BASE + int(hashlib.sha256(name.encode()).hexdigest()[:15], 16)
+
+    def __enter__(self):
+        cmd = getattr(fcntl, "F_OFD_SETLK", None)
+        if cmd is None:
+            return self
+        st = os.stat(self.path)
+        key = (st.st_dev, st.st_ino, self.name)
+        if _HELD.get(key):                  # this process holds it already (the CLI, then the runner)
+            _HELD[key] += 1
+            self.key = key
+            return self
+        fd = _FDS.get(key[:2])
+        if fd is None:
+            fd = _FDS[key[:2]] = os.open(self.path, os.O_RDWR)
+        try:
+            fcntl.fcntl(fd, cmd, _flock(fcntl.F_WRLCK, self.offset))
+        except OSError as e:
+            if e.errno in (errno.EAGAIN, errno.EACCES):
+                raise SweepRunning(f"sweep {self.name!r} is already running on {self.path} (another gazelab process "
+                                   f"holds it); wait for it to end, then `--resume` runs what it left, or give "
+                                   f"another --db") from None
+            if e.errno not in (errno.EINVAL, errno.ENOLCK, errno.EOPNOTSUPP):
+                raise StoreError(f"--db {self.path}: cannot lock sweep {self.name!r} ({e.strerror})") from None
+            return self
+        _HELD[key] = 1
+        self.key = key
+        return self
+
+    def __exit__(self, *exc):
+        key, self.key = self.key, None
+        if key is not None and _HELD.get(key):
+            _HELD[key] -= 1
+            if _HELD[key] == 0:
+                del _HELD[key]
+                fcntl.fcntl(_FDS[key[:2]], fcntl.F_OFD_SETLK, _flock(fcntl.F_UNLCK, self.offset))
+        return False
+
+
+_HELD: dict[tuple, int] = {}             # (dev, inode, sweep) -> times this process holds its SweepLock
+_FDS: dict[tuple, int] = {}              # (dev, inode) -> the descriptor its locks are taken through
+
+
+def _flock(kind: int, offset: int) -> bytes:
+    """A struct flock for one byte at `offset` (l_type, l_whence, l_start, l_len, l_pid; Linux x86-64/aarch64)."""
+    import struct
+    return struct.pack("hhqqi4x", kind, os.SEEK_SET, offset, 1, 0)
+
+
 def check_writable(path: str | Path):
     """Fail early (before a trial runs) if the store cannot be opened for writing."""
     con = open_store(path)
@@ -229,7 +401,7 @@ def check_writable(path: str | Path):
         con.execute("BEGIN IMMEDIATE")
         con.execute("ROLLBACK")
     except sqlite3.Error as e:
-        raise StoreError(f"--db {path} is not writable ({e})") from None
+        raise StoreError(f"--db {path} is not writable: {write_cause(path, e) or e}") from None
     finally:
         con.close()
 
@@ -271,7 +443,8 @@ def store_trial(con: sqlite3.Connection, config: dict, summary: dict, events: li
                 retries: int | None = None, pause_s: float | None = None):
     """Write one trial in one transaction; a locked database is retried `retries` (RETRIES) times,
     `pause_s` (RETRY_PAUSE_S) apart, after the connection's busy timeout. Raises StoreError naming
-    the trial if it still cannot be written."""
+    the trial if it still cannot be written (and why: `write_cause`), DuplicateTrial if its sweep
+    already holds the same configuration and seed (the UNIQUE index; nothing is written)."""
     retries = RETRIES if retries is None else retries
     pause_s = RETRY_PAUSE_S if pause_s is None else pause_s
     try:
@@ -289,12 +462,25 @@ def store_trial(con: sqlite3.Connection, config: dict, summary: dict, events: li
                     con.execute(f"INSERT INTO johansson ({', '.join(JOHANSSON_COLUMNS)}) VALUES "
                                 f"({', '.join('?' * len(JOHANSSON_COLUMNS))})", jrow)
             return
+        except sqlite3.IntegrityError as e:
+            if "trials.sweep, trials.config_hash" in str(e) or "trials_one_per_trial" in str(e):
+                raise DuplicateTrial(f"trial {summary['trial_id']} not stored: sweep {row[1]!r} already holds "
+                                     f"its configuration and seed (config_hash {row[20]})") from None
+            raise StoreError(f"trial {summary['trial_id']} could not be stored ({e})") from None
         except sqlite3.OperationalError as e:
             if attempt == retries or "locked" not in str(e) and "busy" not in str(e):
-                raise StoreError(f"trial {summary['trial_id']} could not be stored ({e})") from None
+                raise StoreError(f"trial {summary['trial_id']} could not be stored: "
+                                 f"{write_cause(_db_file(con), e) or e}") from None
             time.sleep(pause_s)
         except sqlite3.Error as e:
-            raise StoreError(f"trial {summary['trial_id']} could not be stored ({e})") from None
+            raise StoreError(f"trial {summary['trial_id']} could not be stored: {write_cause(_db_file(con), e) or e}") from None
+
+
+def _db_file(con: sqlite3.Connection) -> str:
+    try:
+        return con.execute("PRAGMA database_list").fetchone()[2] or ""
+    except sqlite3.Error:
+        return ""
 
 
 def record_attempt(con: sqlite3.Connection, sweep: str, chash: str, trial_id: str, workers: dict,

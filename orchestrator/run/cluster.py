@@ -10,7 +10,11 @@ leaves placement to the kernel.
 The router asks for logins with secrets made for this cluster alone (a 0700 folder removed at
 the end; docs/security.md); `session_config()` is the orchestrator's login. The children exit
 when this process ends, however it ends: `__exit__` terminates them, and each one also exits
-once this process is no longer its parent (SIGKILL)."""
+once this process is no longer its parent (SIGKILL).
+
+`supervise` keeps a pool whole under a running sweep: a worker that exits is started again, and
+so is the router, on the same endpoint with the same secrets (the workers and the orchestrator's
+session reconnect to it by themselves; the sweep waits meanwhile: orchestrator/run/pool.py)."""
 from __future__ import annotations
 
 import os
@@ -25,7 +29,15 @@ from pathlib import Path
 
 from orchestrator.run.security import client_auth, make_secrets
 from orchestrator.run.services import KIND_OF_ROLE, ROLES
+from protocol.errors import GazelabError
 from services.runtime.bus import zenoh_config
+
+
+class ClusterError(GazelabError, RuntimeError):
+    """The local pool cannot be started or kept up (its router or a worker keeps exiting)."""
+
+
+ROUTER_RESTART_PAUSE_S = 1.0      # a router that exited is started again no sooner than this after its last start
 
 
 def free_port() -> int:
@@ -102,11 +114,12 @@ class LocalCluster:
             common = (*common, "--secrets", self.secrets)
         else:
             common = (*common, "--insecure")
-        self.procs["router"] = subprocess.Popen(_cmd("router", "--listen", self.endpoint, *common), env=env,
-                                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-        tag = f"{os.getpid()}-{port}"
         self._env = env
         self._restarts: dict[str, int] = {}
+        self._started: dict[str, float] = {}
+        self.commands["router"] = _cmd("router", "--listen", self.endpoint, *common)
+        self.start("router")
+        tag = f"{os.getpid()}-{port}"
         for i in range(self.sets):
             for role in ROLES:
                 kind = KIND_OF_ROLE[role]
@@ -130,28 +143,39 @@ class LocalCluster:
                 return
             except OSError:
                 if self.procs["router"].poll() is not None:
-                    raise RuntimeError(f"the router exited at start-up: {self.stderr_tail('router') or 'no output'}")
+                    raise ClusterError(f"the local pool's router exited at start-up: "
+                                       f"{self.stderr_tail('router') or 'no output'}")
                 if time.monotonic() > deadline:
-                    raise RuntimeError(f"the router did not listen on {self.endpoint} within {timeout_s:.0f} s")
+                    raise ClusterError(f"the local pool's router did not listen on {self.endpoint} within {timeout_s:.0f} s")
                 time.sleep(0.1)
 
     def start(self, name: str):
-        """(Re)start worker process `name` with its command line (a restarted worker rejoins the pool)."""
+        """(Re)start process `name` (the router, or a worker) with its command line (a restarted
+        worker rejoins the pool; a restarted router listens on the same endpoint)."""
+        old = self.procs.get(name)
+        if old is not None and old.stderr is not None:
+            old.stderr.close()
         self.procs[name] = subprocess.Popen(self.commands[name], env=self._env, stdout=subprocess.DEVNULL,
                                             stderr=subprocess.PIPE)
+        self._started[name] = time.monotonic()
 
-    def supervise(self, most: int = 3) -> list[str]:
-        """Restart the workers that exited (a local pool keeps its size); what was done, as lines.
-        Raises RuntimeError if the router exited, or a worker keeps exiting (`most` restarts)."""
+    def supervise(self, most: int = 3, router_most: int = 10) -> list[str]:
+        """Restart the router and the workers that exited (a local pool keeps its size); what was
+        done, as lines. Raises ClusterError if a worker exited more than `most` times, or the router
+        more than `router_most` (a router that cannot listen again: its port taken meanwhile)."""
         said = []
         for name in self.dead():
+            limit = router_most if name == "router" else most
+            if name == "router" and time.monotonic() - self._started.get(name, 0.0) < ROUTER_RESTART_PAUSE_S:
+                continue                  # it may be failing to bind the port a moment after the last: wait a little
             tail = self.stderr_tail(name)
-            if name == "router":
-                raise RuntimeError(f"the local pool's router exited: {tail or 'no output'}")
             self._restarts[name] = self._restarts.get(name, 0) + 1
-            if self._restarts[name] > most:
-                raise RuntimeError(f"worker {name} exited {most + 1} times: {tail or 'no output'}")
-            said.append(f"local pool: worker {name} exited ({tail or 'no output'}); restarted")
+            if self._restarts[name] > limit:
+                raise ClusterError(f"the local pool's {'router' if name == 'router' else f'worker {name}'} exited "
+                                   f"{limit + 1} times ({tail or 'no output'})")
+            said.append(f"local pool: {'its router' if name == 'router' else f'worker {name}'} exited "
+                        f"({tail or 'no output'}); restarted"
+                        + (f" on {self.endpoint}; the sweep waits for it and its workers" if name == "router" else ""))
             self.start(name)
         return said
 

@@ -33,7 +33,8 @@ from dataclasses import dataclass, field
 from orchestrator.results import server as results_server
 from orchestrator.run.runner import Outcome, default_workers, plan
 from orchestrator.run.services import KIND_OF_ROLE, KINDS, ROLES, roles as task_roles
-from orchestrator.results.store import config_hash, open_readonly, open_store, record_attempt, store_trial
+from orchestrator.results.store import (DuplicateTrial, SweepLock, config_hash, open_readonly, open_store,
+                                        record_attempt, store_trial)
 from orchestrator.run.trial import TrialResult, _failed_summary, new_trial_id, run_on_workers
 from protocol import keys
 from protocol.codec import encode
@@ -244,10 +245,16 @@ class PoolSweep:
         from tqdm import tqdm
 
         self.con = open_store(self.db)
+        try:
+            with SweepLock(self.db, self.sweep.name):
+                return self._run(zenoh, tqdm)
+        finally:
+            self.con.close()
+
+    def _run(self, zenoh, tqdm):
         p = plan(self.con, self.sweep, self.resume, self.db)
         self.out = out = Outcome(stored_before=p.stored)
         if not p.todo:
-            self.con.close()
             return out
         self.todo = [(c, config_hash(c)) for c in p.todo]
         self.concurrency = self.concurrency or len(self.todo)
@@ -282,7 +289,6 @@ class PoolSweep:
                     except Exception:  # noqa: BLE001
                         pass
                 self.ro.close()
-                self.con.close()
         return out
 
     def _session_config(self):
@@ -365,7 +371,12 @@ class PoolSweep:
                     else f"run again on other workers (retry {self.book.used[a.chash]} of {self.book.limit})"),
                  self.bar)
             return
-        store_trial(self.con, a.cfg, res.summary, res.events, "zenoh")
+        try:
+            store_trial(self.con, a.cfg, res.summary, res.events, "zenoh")
+        except DuplicateTrial as e:        # stored meanwhile by a process that does not hold the lock
+            _say(f"gazelab sweep {self.sweep.name}: {e}", self.bar)
+            self.bar.update(1)
+            return
         out.stored_at.append(time.perf_counter() - self.t0)
         out.ran += 1
         if res.summary["status"] != "completed":

@@ -7,7 +7,10 @@ sweep by `config_hash` (its full configuration: settings, seed, sweep and experi
   * `--resume` runs exactly the trials of the grid whose hash is not stored yet (failed ones
     included: a failed trial is stored with its error, counted, and not run again);
   * without --resume, a sweep name that already has trials in the store is refused (exit 2):
-    one sweep name, one grid, so the report never mixes two runs by accident.
+    one sweep name, one grid, so the report never mixes two runs by accident;
+  * while it runs it holds the sweep's lock on the store (store.SweepLock): the same sweep started
+    again on the same store, resumed or not, is refused with one line (exit 2), and the store's
+    UNIQUE index stores each trial once whatever else writes.
 A trial that raises is stored as failed with the error; the sweep goes on. Ctrl-C stops the
 workers (their trials under way are dropped, and rerun by --resume) and keeps what is stored.
 With transport "zenoh" each trial runs on its own local cluster of processes, the clusters of
@@ -25,7 +28,7 @@ import time
 import traceback
 from dataclasses import dataclass
 
-from orchestrator.results.store import config_hash, open_store, store_trial
+from orchestrator.results.store import DuplicateTrial, SweepLock, config_hash, open_store, store_trial
 from orchestrator.run.sweep import Sweep, value_label
 from orchestrator.tasks import task_hooks
 from orchestrator.run.trial import _failed_summary, new_trial_id, run_local, run_zenoh
@@ -141,9 +144,17 @@ def run_sweep(sweep: Sweep, db: str, workers: int | None = None, transport: str 
     if transport not in ("local", "zenoh"):
         raise ConfigError(f"unknown transport {transport!r}; choose local or zenoh")
     con = open_store(db)
-    p = plan(con, sweep, resume, db)
+    lock = SweepLock(db, sweep.name)
+    try:
+        lock.__enter__()
+        p = plan(con, sweep, resume, db)
+    except BaseException:
+        lock.__exit__()
+        con.close()
+        raise
     out = Outcome(stored_before=p.stored)
     if not p.todo:
+        lock.__exit__()
         con.close()
         return out
     workers = min(workers, len(p.todo))
@@ -166,7 +177,11 @@ def run_sweep(sweep: Sweep, db: str, workers: int | None = None, transport: str 
                                    initargs=(cpus, transport, os.getpid()))
 
     def record(cfg, summary, events):
-        store_trial(con, cfg, summary, events, transport)
+        try:
+            store_trial(con, cfg, summary, events, transport)
+        except DuplicateTrial as e:        # stored meanwhile by a process that does not hold the lock
+            bar.write(f"gazelab sweep {sweep.name}: {e}", file=sys.stderr)
+            return
         out.stored_at.append(time.perf_counter() - t0)
         out.ran += 1
         if summary["status"] != "completed":
@@ -225,6 +240,7 @@ def run_sweep(sweep: Sweep, db: str, workers: int | None = None, transport: str 
         if not out.interrupted:
             pool.shutdown(wait=True)
         con.close()
+        lock.__exit__()
     return out
 
 

@@ -19,6 +19,10 @@ The named sweeps follow Sec. 4, every strategy plus the oracle bound, 15 trials 
   robustness   sensitivity and noise once per setting of the unknowns (orchestrator/run/robustness.py),
                the paper's five strategies, ROBUSTNESS_TRIALS trials
 A sweep file (TOML) names its own; `load_toml` reports a wrong key or value with its line.
+
+A sweep's size (`Sweep.size`: trials x cells x strategies, summed over its experiments) is counted
+before any trial of it is built, and a sweep of more than MAX_TRIALS is refused (SweepTooLarge,
+exit 2, one line with the count); `max_trials` (the CLI's --max-trials) raises the limit.
 """
 from __future__ import annotations
 
@@ -35,6 +39,11 @@ from orchestrator.run.installed import check_installed
 DEFAULT_TRIALS = 15          # Sec. 4: 15 trials of 5 minutes per strategy
 DEFAULT_DURATION_S = 300.0
 DEFAULT_SEED_BASE = 1
+# The most trials a sweep may have unless --max-trials says more: 15 times the largest named sweep
+# (robustness, 3200). Building the plan takes about 0.4 ms and 2.5 KB per trial (2800 configs in
+# ~1.1 s here), so 50,000 is ~20 s and ~130 MB before the first trial runs; the trials themselves,
+# at a few wall seconds each on two cores, would take days.
+MAX_TRIALS = 50_000
 # settings a sweep sets itself: not allowed in a file's [vary] or [fixed]
 OWN_SETTINGS = ("sweep", "experiment", "seed", "strategy")
 TOP_KEYS = ("name", "experiment", "task", "strategies", "trials", "duration_s", "seed_base", "vary", "fixed")
@@ -46,6 +55,13 @@ class Experiment:
     vary: dict[str, list]                # setting -> values (their product); {} = strategies only
     fixed: dict[str, Any]
     strategies: tuple[str, ...] = STRATEGIES
+
+    def size(self) -> int:
+        """How many cells (combinations of the varied values), counted, not built."""
+        n = 1
+        for values in self.vary.values():
+            n *= len(values)
+        return n
 
     def cells(self) -> list[dict]:
         """Every combination of the varied values, each merged over the fixed settings."""
@@ -60,6 +76,10 @@ class Sweep:
     trials: int = DEFAULT_TRIALS
     duration_s: float = DEFAULT_DURATION_S
     seed_base: int = DEFAULT_SEED_BASE
+
+    def size(self) -> int:
+        """Its number of trials, counted before any is built: trials x cells x strategies."""
+        return self.trials * sum(e.size() * len(e.strategies) for e in self.experiments)
 
     def configs(self) -> list[TrialConfig]:
         """The whole grid, trial index outermost: a sweep stopped part-way leaves every cell with
@@ -126,8 +146,12 @@ EXPERIMENTS.update(_robustness.experiments(EXPERIMENTS, PAPER_STRATEGIES))
 NAMED["robustness"] = tuple(e for e in EXPERIMENTS if e.startswith(_robustness.PREFIX))
 
 
+class SweepTooLarge(ConfigError):
+    """A sweep of more trials than the limit (MAX_TRIALS, or --max-trials)."""
+
+
 def named(name: str, trials: int | None = None, duration_s: float | None = None,
-          seed_base: int | None = None) -> Sweep:
+          seed_base: int | None = None, max_trials: int | None = None) -> Sweep:
     if name not in NAMED:
         raise ConfigError(f"unknown sweep {name!r}; choose one of: {', '.join(NAMED)}, or a sweep file NAME.toml")
     default_trials = {"quick": QUICK_TRIALS, "ablation": ABLATION_TRIALS, "johansson": JOHANSSON_TRIALS,
@@ -136,16 +160,25 @@ def named(name: str, trials: int | None = None, duration_s: float | None = None,
     return _checked(Sweep(name, tuple(EXPERIMENTS[e] for e in NAMED[name]),
                           default_trials if trials is None else trials,
                           default_duration if duration_s is None else duration_s,
-                          DEFAULT_SEED_BASE if seed_base is None else seed_base))
+                          DEFAULT_SEED_BASE if seed_base is None else seed_base), max_trials)
 
 
-def _checked(sw: Sweep) -> Sweep:
+def _checked(sw: Sweep, max_trials: int | None = None) -> Sweep:
     if sw.trials < 1:
         raise ConfigError(f"--trials must be >= 1, got {sw.trials}")
     if not sw.duration_s > 0:
         raise ConfigError(f"--duration must be > 0 s, got {sw.duration_s}")
     if sw.seed_base < 0:
         raise ConfigError(f"--seed-base must be >= 0, got {sw.seed_base}")
+    limit = MAX_TRIALS if max_trials is None else max_trials
+    n = sw.size()
+    if n > limit:
+        parts = " + ".join(f"{' x '.join(str(len(v)) for v in e.vary.values()) or '1'} cell(s) x {len(e.strategies)} "
+                           f"strateg{'y' if len(e.strategies) == 1 else 'ies'}" for e in sw.experiments[:3])
+        more = f" + {len(sw.experiments) - 3} more experiments" if len(sw.experiments) > 3 else ""
+        raise SweepTooLarge(f"sweep {sw.name!r} has {n:,} trials ({sw.trials:,} per cell x ({parts}{more})), more "
+                            f"than the limit of {limit:,}; give fewer values or trials, or raise the limit with "
+                            f"--max-trials {n}")
     return sw
 
 
@@ -201,7 +234,7 @@ def _line(text: str, table: str | None, key: str) -> int | None:
 
 
 def load_toml(path: str | Path, trials: int | None = None, duration_s: float | None = None,
-              seed_base: int | None = None) -> Sweep:
+              seed_base: int | None = None, max_trials: int | None = None) -> Sweep:
     """A sweep file. Top level: name (default: the file's stem), experiment (default: name),
     task, strategies (default: all), trials, duration_s, seed_base; [vary]: settings, each a list
     of values; [fixed]: other settings (any TrialConfig field but sweep/experiment/seed/strategy).
@@ -290,7 +323,8 @@ def load_toml(path: str | Path, trials: int | None = None, duration_s: float | N
     return _checked(Sweep(name, (Experiment(experiment, vary, fixed, tuple(strategies)),),
                           trials if trials is not None else doc.get("trials", DEFAULT_TRIALS),
                           duration_s if duration_s is not None else file_duration,
-                          seed_base if seed_base is not None else doc.get("seed_base", DEFAULT_SEED_BASE)))
+                          seed_base if seed_base is not None else doc.get("seed_base", DEFAULT_SEED_BASE)),
+                    max_trials)
 
 
 def resolve(spec: str, **over) -> Sweep:
