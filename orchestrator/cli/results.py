@@ -52,9 +52,7 @@ def _results_over_zenoh(args) -> int:
 
 
 def cmd_results(args) -> int:
-    import sqlite3
-
-    from orchestrator.results.store import open_readonly
+    from orchestrator.results.store import open_readonly, reading
 
     if args.action in ("serve", "fetch"):
         return _results_over_zenoh(args)
@@ -62,61 +60,71 @@ def cmd_results(args) -> int:
         if not args.out:
             raise ConfigError("results export needs --out FILE (e.g. --out trials.csv)")
         out = Path(args.out)
-        if not out.parent.exists() or out.is_dir():
+        if not out.parent.is_dir() or out.is_dir():
             raise ConfigError(f"--out {out}: give a file in an existing folder")
     con = open_readonly(args.db)                 # StoreError: missing, foreign or newer file -> exit 2
     try:
-        if args.action == "list":
-            where, params = ("WHERE sweep=?", (args.sweep,)) if args.sweep else ("", ())
-            rows = con.execute("SELECT trial_id, sweep, strategy, threshold_cm, noise, fov_h, fov_v, seed, status,"
-                               f" objects_placed, fixations FROM trials {where} ORDER BY created, trial_id",
-                               params).fetchall()
-            print(f"{'trial':<15}{'sweep':<22}{'strategy':<12}{'thr':>5}{'noise':>6}{'fov':>8}{'seed':>6}"
-                  f"{'status':>11}{'placed':>7}{'fix':>5}")
-            for r in rows:
-                print(f"{r[0]:<15}{r[1] or '-':<22}{r[2]:<12}{r[3]:>5g}{r[4]:>6g}{f'{r[5]:g}x{r[6]:g}':>8}{r[7]:>6}"
-                      f"{r[8]:>11}{'' if r[9] is None else r[9]:>7}{'' if r[10] is None else r[10]:>5}")
-        elif args.action == "show":
-            if not args.arg:
-                raise ConfigError("results show needs a trial id (see gazelab results list)")
-            row = con.execute("SELECT summary FROM trials WHERE trial_id=?", (args.arg,)).fetchone()
-            if row is None:
-                raise ConfigError(f"no trial {args.arg!r} in {args.db}")
-            print(json.dumps(json.loads(row[0]), indent=2, sort_keys=True))
-            n = con.execute("SELECT kind, count(*) FROM events WHERE trial_id=? GROUP BY kind", (args.arg,)).fetchall()
-            print("events: " + ", ".join(f"{k} {c}" for k, c in n))
-            try:                                     # a Johansson trial's measures (a store from before has no table)
-                cur = con.execute("SELECT * FROM johansson WHERE trial_id=?", (args.arg,))
-                j = cur.fetchone()
-            except sqlite3.OperationalError:
-                j = None
-            if j is not None:
-                j = dict(zip([c[0] for c in cur.description], j))
-                j.update(phases=json.loads(j["phases"]), fixation_log=json.loads(j["fixation_log"]))
-                print("johansson: " + json.dumps(j, sort_keys=True))
-        elif args.action == "export":
-            from orchestrator.results.export import export
-            try:
-                written = export(con, args.format, args.out, events=args.events, sweep=args.sweep)
-            except ImportError as e:
-                raise ConfigError(f"--format parquet needs pandas and pyarrow ({e}); pip install pandas pyarrow") from None
-            for path, n in written:
-                print(f"wrote {path} ({n} rows)")
-        else:
-            if not args.arg:
-                raise ConfigError("results query needs SQL, e.g. \"SELECT strategy, avg(objects_placed) FROM trials GROUP BY strategy\"")
-            try:
-                cur = con.execute(args.arg)
-            except sqlite3.OperationalError as e:
-                if "readonly" in str(e) or "query_only" in str(e) or "read-only" in str(e):
-                    raise ConfigError(f"results query is read-only: {e} (the store is changed only by trials and sweeps)") from None
-                raise ConfigError(f"SQL error: {e}") from None
-            except sqlite3.Error as e:
-                raise ConfigError(f"SQL error: {e}") from None
-            cols = [d[0] for d in cur.description or []]
-            print("\t".join(cols))
-            for r in cur.fetchall():
-                print("\t".join("" if v is None else str(v) for v in r))
+        with reading(args.db):                   # a damaged page met while reading: one line, exit 2
+            _act(args, con)
     finally:
         con.close()
     return 0
+
+
+def _act(args, con) -> None:
+    import sqlite3
+
+    from orchestrator.results.store import read_query
+
+    if args.action == "list":
+        where, params = ("WHERE sweep=?", (args.sweep,)) if args.sweep else ("", ())
+        rows = con.execute("SELECT trial_id, sweep, strategy, threshold_cm, noise, fov_h, fov_v, seed, status,"
+                           f" objects_placed, fixations FROM trials {where} ORDER BY created, trial_id",
+                           params).fetchall()
+        print(f"{'trial':<15}{'sweep':<22}{'strategy':<12}{'thr':>5}{'noise':>6}{'fov':>8}{'seed':>6}"
+              f"{'status':>11}{'placed':>7}{'fix':>5}")
+        for r in rows:
+            print(f"{r[0]:<15}{r[1] or '-':<22}{r[2]:<12}{r[3]:>5g}{r[4]:>6g}{f'{r[5]:g}x{r[6]:g}':>8}{r[7]:>6}"
+                  f"{r[8]:>11}{'' if r[9] is None else r[9]:>7}{'' if r[10] is None else r[10]:>5}")
+    elif args.action == "show":
+        if not args.arg:
+            raise ConfigError("results show needs a trial id (see gazelab results list)")
+        row = con.execute("SELECT summary FROM trials WHERE trial_id=?", (args.arg,)).fetchone()
+        if row is None:
+            raise ConfigError(f"no trial {args.arg!r} in {args.db}")
+        print(json.dumps(json.loads(row[0]), indent=2, sort_keys=True))
+        n = con.execute("SELECT kind, count(*) FROM events WHERE trial_id=? GROUP BY kind", (args.arg,)).fetchall()
+        print("events: " + ", ".join(f"{k} {c}" for k, c in n))
+        try:                                     # a Johansson trial's measures (a store from before has no table)
+            cur = con.execute("SELECT * FROM johansson WHERE trial_id=?", (args.arg,))
+            j = cur.fetchone()
+        except sqlite3.OperationalError:
+            j = None
+        if j is not None:
+            j = dict(zip([c[0] for c in cur.description], j))
+            j.update(phases=json.loads(j["phases"]), fixation_log=json.loads(j["fixation_log"]))
+            print("johansson: " + json.dumps(j, sort_keys=True))
+    elif args.action == "export":
+        from orchestrator.results.export import export
+        try:
+            written = export(con, args.format, args.out, events=args.events, sweep=args.sweep)
+        except ImportError as e:
+            raise ConfigError(f"--format parquet needs pandas and pyarrow ({e}); pip install pandas pyarrow") from None
+        except OSError as e:           # /proc/self/x.csv, a read-only folder, a full disk: one line, exit 2
+            where = e.filename or args.out
+            raise ConfigError(f"--out {args.out}: cannot write {where} ({e.strerror or e}); give a file in a "
+                              "writable folder") from None
+        for path, n in written:
+            print(f"wrote {path} ({n} rows)")
+    else:
+        if not args.arg:
+            raise ConfigError("results query needs SQL, e.g. \"SELECT strategy, avg(objects_placed) FROM trials GROUP BY strategy\"")
+        try:
+            cur = read_query(con, args.arg)      # QueryRefused (exit 2): not a read, or it would write a file
+        except sqlite3.Error as e:
+            raise ConfigError(f"SQL error: {e}") from None
+        cols = [d[0] for d in cur.description or []]
+        print("\t".join(cols))
+        for r in cur.fetchall():
+            print("\t".join("" if v is None else str(v) for v in r))
+

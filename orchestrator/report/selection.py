@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from orchestrator.results.store import StoreError
+from orchestrator.results.store import StoreError, open_readonly
 
 
 class SelectionError(StoreError):
@@ -30,10 +30,11 @@ def connect_ro(path: str) -> sqlite3.Connection:
         raise SelectionError(f"--db {path} does not exist; run a sweep first (gazelab sweep quick --db {path})")
     if p.is_dir():
         raise SelectionError(f"--db {path} is a directory; give the results store's file")
+    con = open_readonly(p)                  # recognised and checked (a damaged store: one line, exit 2)
     try:
-        con = sqlite3.connect(p.resolve().as_uri() + "?mode=ro", uri=True, timeout=30)
         con.execute("SELECT count(*) FROM trials").fetchone()
     except sqlite3.Error as e:
+        con.close()
         raise SelectionError(f"--db {path} is not a readable gazelab results store ({e})") from None
     return con
 

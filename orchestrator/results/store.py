@@ -16,11 +16,13 @@ checks the file (PRAGMA quick_check) and refuses a damaged one; a write that fai
 """
 from __future__ import annotations
 
+import contextlib
 import errno
 import fcntl
 import hashlib
 import json
 import os
+import re
 import resource
 import sqlite3
 import sys
@@ -159,7 +161,7 @@ def config_hash(config: dict) -> str:
     return hashlib.sha256(json.dumps(config, sort_keys=True, separators=(",", ":")).encode()).hexdigest()[:20]
 
 
-def _recognise(con: sqlite3.Connection, path) -> tuple[int, set[str]]:
+def _recognise(con: sqlite3.Connection, path, full: bool = False) -> tuple[int, set[str]]:
     """(schema version, columns of trials) of a gazelab store, (0, set()) of an empty file; else StoreError."""
     try:
         version = con.execute("PRAGMA user_version").fetchone()[0]
@@ -167,7 +169,8 @@ def _recognise(con: sqlite3.Connection, path) -> tuple[int, set[str]]:
         cols = {r[1] for r in con.execute("PRAGMA table_info(trials)")}
     except sqlite3.DatabaseError as e:
         # the file starts as SQLite does (_not_sqlite): the cause is the file's state or the system's
-        raise StoreError(f"--db {path} cannot be opened: {write_cause(path, e) or damaged(path, e)}") from None
+        cause = write_cause(path, e)
+        raise StoreError(f"--db {path} cannot be opened: {cause}" if cause else damaged(path, e)) from None
     if version > SCHEMA_VERSION:
         raise StoreError(f"--db {path} has schema version {version}, which this gazelab does not know "
                          f"(it reads versions up to {SCHEMA_VERSION}): a newer gazelab's store or another program's database")
@@ -175,26 +178,54 @@ def _recognise(con: sqlite3.Connection, path) -> tuple[int, set[str]]:
         raise StoreError(f"--db {path} is an SQLite database without the gazelab schema, not a gazelab results store "
                          f"(tables: {', '.join(sorted(tables)) or 'none'}); give another --db")
     if tables:
-        _check_intact(con, path)
+        _check_intact(con, path, tables, full)
     return version, cols
 
 
 def damaged(path, e) -> str:
-    """What a damaged store's user is told to do (one line)."""
-    return (f"the file is damaged ({e}); its trials cannot be trusted: restore it from a copy, or save what "
-            f"can still be read with `sqlite3 {path} .recover | sqlite3 recovered.db` and use that --db")
+    """What a damaged store's user is told, and what to do, in one line."""
+    why = " ".join(str(e).replace("*** in database main ***", "").split())
+    return (f"--db {path} is damaged ({why}); its trials cannot be trusted: restore it from a copy, or save "
+            f"what can still be read with `sqlite3 {path} .recover | sqlite3 recovered.db` and use that --db")
 
 
-def _check_intact(con: sqlite3.Connection, path):
-    """SQLite's quick_check of the whole file (every page, the b-trees' order; not the indexes'
-    contents against their tables, which integrity_check adds at several times the cost): about
-    0.3 s per 100 MB of store (benchmarks/store_check.py); StoreError naming the first fault."""
+# A store up to this size is checked whole at every open (quick_check reads every page: ~11 ms per
+# MB here, so ~0.35 s at 32 MB); a larger one has its tables but `events` checked at every open
+# (37 ms for 3000 trials), and is checked whole when a sweep starts or resumes on it (6 s for 3000
+# trials, 519 MB: benchmarks/store_check.py). Its events are read through `reading`, which turns
+# SQLite's "malformed" into the same one line.
+FULL_CHECK_BYTES = 32 << 20
+SMALL_TABLES = ("sqlite_schema", "trials", "johansson", "attempts", DUPLICATES_TABLE)
+
+
+def _check_intact(con: sqlite3.Connection, path, tables: set[str], full: bool = False):
+    """SQLite's quick_check (every page of a b-tree, the b-trees' order and their cells; not the
+    indexes' contents against their tables, which integrity_check adds at 3.7 times the cost) of
+    the whole file, or of the tables but `events` of a store above FULL_CHECK_BYTES unless `full`;
+    StoreError naming the first fault."""
+    size = sum(p.stat().st_size for p in (Path(path), Path(f"{path}-wal")) if p.exists())
+    whole = full or size <= FULL_CHECK_BYTES
+    checks = ["PRAGMA quick_check(1)"] if whole else [
+        f"PRAGMA quick_check({t})" for t in SMALL_TABLES if t in tables or t == "sqlite_schema"]
+    for sql in checks:
+        try:
+            first = con.execute(sql).fetchone()[0]
+        except sqlite3.DatabaseError as e:
+            first = str(e)
+        if first != "ok":
+            raise StoreError(damaged(path, first))
+
+
+@contextlib.contextmanager
+def reading(path):
+    """Reads of a store (its events above all, which a large store's open does not check):
+    SQLite's "database disk image is malformed" becomes the one line of `damaged`."""
     try:
-        first = con.execute("PRAGMA quick_check(1)").fetchone()[0]
+        yield
     except sqlite3.DatabaseError as e:
-        first = str(e)
-    if first != "ok":
-        raise StoreError(f"--db {path} {damaged(path, first)}")
+        if "malformed" in str(e) or "not a database" in str(e):
+            raise StoreError(damaged(path, e)) from None
+        raise
 
 
 def write_cause(path, e: BaseException | None = None) -> str | None:
@@ -262,9 +293,11 @@ def _move_duplicates(con: sqlite3.Connection) -> int:
     return len(dups)
 
 
-def open_store(path: str | Path, write: bool = True, timeout: float | None = None) -> sqlite3.Connection:
+def open_store(path: str | Path, write: bool = True, timeout: float | None = None,
+               full_check: bool = False) -> sqlite3.Connection:
     """The store at `path` for writing (created if need be, migrated if older), waiting `timeout` s
-    (default BUSY_TIMEOUT_S) on a busy database; with write=False, `open_readonly`."""
+    (default BUSY_TIMEOUT_S) on a busy database; with write=False, `open_readonly`. Checked
+    (`_check_intact`; whole with `full_check`, as a sweep's start does)."""
     if not write:
         return open_readonly(path)
     path = Path(path)
@@ -275,7 +308,7 @@ def open_store(path: str | Path, write: bool = True, timeout: float | None = Non
     _not_sqlite(path)
 
     def prepare(con):
-        version, cols = _recognise(con, path)
+        version, cols = _recognise(con, path, full_check)
         con.execute("PRAGMA journal_mode=WAL")
         con.execute("PRAGMA synchronous=NORMAL")
         con.executescript(SCHEMA)
@@ -392,6 +425,69 @@ def _flock(kind: int, offset: int) -> bytes:
     """A struct flock for one byte at `offset` (l_type, l_whence, l_start, l_len, l_pid; Linux x86-64/aarch64)."""
     import struct
     return struct.pack("hhqqi4x", kind, os.SEEK_SET, offset, 1, 0)
+
+
+# `results query`: what a user's SQL may be. The connection is already read-only (mode=ro,
+# query_only), which keeps the store as it is but not the file system: ATTACH opens (and creates) the
+# file it names, VACUUM INTO writes one. So the statement must be a query (its first word) and every
+# action SQLite asks its authorizer about must be a read.
+QUERY_WORDS = ("SELECT", "WITH", "VALUES", "EXPLAIN", "PRAGMA")
+# PRAGMAs that only report (with an argument they name a table or an index); any other is refused
+READ_PRAGMAS = {"table_info", "table_xinfo", "table_list", "index_list", "index_info", "index_xinfo",
+                "foreign_key_list", "database_list", "collation_list", "function_list", "module_list", "pragma_list",
+                "compile_options", "user_version", "schema_version", "application_id", "page_count", "page_size",
+                "freelist_count", "encoding", "journal_mode", "quick_check", "integrity_check", "data_version"}
+_COMMENT = re.compile(r"\s*(--[^\n]*(\n|$)|/\*.*?(\*/|$))", re.S)
+
+
+class QueryRefused(StoreError):
+    """A user's SQL that is not a read of the store."""
+
+
+def first_word(sql: str) -> str:
+    """The statement's first keyword, past white space and comments (upper case; '' if none)."""
+    i = 0
+    while True:
+        m = _COMMENT.match(sql, i)
+        if not m or m.end() == i:
+            break
+        i = m.end()
+    m = re.match(r"\s*([A-Za-z]+)", sql[i:])
+    return m.group(1).upper() if m else ""
+
+
+def _authorize_read(action, arg1, arg2, dbname, source):
+    if action in (sqlite3.SQLITE_SELECT, sqlite3.SQLITE_READ, sqlite3.SQLITE_RECURSIVE):
+        return sqlite3.SQLITE_OK
+    if action == sqlite3.SQLITE_FUNCTION:
+        return sqlite3.SQLITE_DENY if (arg2 or "").lower() == "load_extension" else sqlite3.SQLITE_OK
+    if action == sqlite3.SQLITE_PRAGMA and (arg1 or "").lower() in READ_PRAGMAS:
+        names_a_thing = (arg1 or "").lower() in ("table_info", "table_xinfo", "index_list", "index_info",
+                                                "index_xinfo", "foreign_key_list", "table_list", "quick_check",
+                                                "integrity_check")
+        return sqlite3.SQLITE_OK if arg2 is None or names_a_thing else sqlite3.SQLITE_DENY
+    return sqlite3.SQLITE_DENY
+
+
+def read_query(con: sqlite3.Connection, sql: str) -> sqlite3.Cursor:
+    """Run a user's SQL on a read-only connection (open_readonly) if it only reads: its first word
+    one of QUERY_WORDS, every action it takes allowed by `_authorize_read` (checked by SQLite while
+    it prepares the statement, before anything runs). QueryRefused says what was refused."""
+    word = first_word(sql)
+    if word == "EXPLAIN":              # EXPLAIN [QUERY PLAN] of a query, not of anything else
+        rest = re.sub(r"^(\s|--[^\n]*(\n|$)|/\*.*?(\*/|$))*explain(\s+query\s+plan)?", "", sql, flags=re.I | re.S)
+        word = first_word(rest) if first_word(rest) not in QUERY_WORDS[:3] else word
+    if word not in QUERY_WORDS:
+        raise QueryRefused(f"results query is read-only: {word or 'an empty statement'} is refused; give a "
+                           f"{', '.join(QUERY_WORDS[:-1])} or {QUERY_WORDS[-1]} statement (the store is changed only "
+                           "by trials and sweeps)")
+    con.set_authorizer(_authorize_read)
+    try:
+        return con.execute(sql)
+    except sqlite3.DatabaseError as e:
+        if "not authorized" in str(e) or "readonly" in str(e) or "query_only" in str(e) or "read-only" in str(e):
+            raise QueryRefused(f"results query is read-only: {e} (only reads of the store are allowed)") from None
+        raise
 
 
 def check_writable(path: str | Path):

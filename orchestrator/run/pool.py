@@ -244,7 +244,7 @@ class PoolSweep:
         import zenoh
         from tqdm import tqdm
 
-        self.con = open_store(self.db)
+        self.con = open_store(self.db, full_check=True)   # the whole file checked once, before the sweep adds to it
         try:
             with SweepLock(self.db, self.sweep.name):
                 return self._run(zenoh, tqdm)

@@ -143,7 +143,7 @@ def run_sweep(sweep: Sweep, db: str, workers: int | None = None, transport: str 
         raise ConfigError(f"--workers must be >= 1, got {workers}")
     if transport not in ("local", "zenoh"):
         raise ConfigError(f"unknown transport {transport!r}; choose local or zenoh")
-    con = open_store(db)
+    con = open_store(db, full_check=True)      # the whole file checked once, before a sweep adds to it
     lock = SweepLock(db, sweep.name)
     try:
         lock.__enter__()
