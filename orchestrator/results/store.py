@@ -141,11 +141,33 @@ def _not_sqlite(path: Path):
     """Refuse, without opening it, a non-empty file that is not SQLite at all."""
     try:
         if path.exists() and path.stat().st_size > 0:
-            with open(path, "rb") as f:
-                if f.read(16) != b"SQLite format 3\x00":
-                    raise StoreError(f"--db {path} is not an SQLite database (nor a gazelab results store)")
+            if _header(path) != b"SQLite format 3\x00":
+                raise StoreError(f"--db {path} is not an SQLite database (nor a gazelab results store)")
     except OSError as e:
         raise StoreError(f"--db {path} cannot be read ({e.strerror or e})") from None
+
+
+def _header(path: Path) -> bytes:
+    """The file's first 16 bytes, read without closing a descriptor of a file this process has open.
+    Closing any descriptor of a file drops every POSIX lock the process holds on it: SQLite's
+    shared lock of an open connection included, after which another process's connection, closing,
+    takes itself for the last, checkpoints and deletes the WAL under the writer (whose trials then
+    stay invisible to every other reader until it closes). So a descriptor this process already has
+    on the file is read (pread), and one is opened and closed only when there is none."""
+    st = os.stat(path)
+    try:
+        fds = os.listdir("/proc/self/fd")
+    except OSError:
+        fds = []
+    for name in fds:
+        try:
+            fst = os.fstat(int(name))
+            if (fst.st_dev, fst.st_ino) == (st.st_dev, st.st_ino):
+                return os.pread(int(name), 16, 0)
+        except (OSError, ValueError):
+            continue
+    with open(path, "rb") as f:
+        return f.read(16)
 
 
 # settings added after stores were written: at their default they are left out of the hash, so

@@ -129,9 +129,14 @@ def test_the_limit_is_the_users_to_set(tmp_path):
 
 # -- finding 6: clean stops ---------------------------------------------------------------------
 
-def _group_alive(pgid) -> list[int]:
-    out = subprocess.run(["pgrep", "-g", str(pgid)], capture_output=True, text=True).stdout.split()
-    return [int(x) for x in out]
+def _group_alive(pgid, within_s: float = 5.0) -> list[str]:
+    """The processes left in the sweep's process group (pid and command line), waiting up to `within_s`."""
+    deadline = time.monotonic() + within_s
+    while True:
+        out = subprocess.run(["pgrep", "-a", "-g", str(pgid)], capture_output=True, text=True).stdout.splitlines()
+        if not out or time.monotonic() > deadline:
+            return out
+        time.sleep(0.2)
 
 
 def _start_and_wait_for_a_trial(args, db, timeout=180):
@@ -163,15 +168,15 @@ def _resume_printed(stderr: str) -> list[str]:
                          ids=["local-workers", "pool"])
 def test_ctrl_c_stops_the_sweep_keeps_its_trials_ends_its_processes_and_says_how_to_resume(tmp_path, transport):
     db = tmp_path / "r.db"
-    f = sweep_file(tmp_path, trials=4, duration=20.0, strategies=("rug", "random"))
+    f = sweep_file(tmp_path, trials=4, duration=300.0, strategies=("rug", "random"))
     p = _start_and_wait_for_a_trial(["sweep", f, "--db", db, "--quiet", *transport], db)
+    before = counts(db)[0]
     os.killpg(p.pid, signal.SIGINT)                # Ctrl-C at a terminal: the whole foreground group
     t0 = time.monotonic()
     out, err = p.communicate(timeout=60)
     took = time.monotonic() - t0
-    assert p.returncode == 130 and "Traceback" not in err, err
+    assert p.returncode == 130 and "Traceback" not in err, (before, err)
     assert took < 15, took                          # "within a few seconds" (a generous bound on a shared machine)
-    time.sleep(1.0)
     assert _group_alive(p.pid) == [], "processes of the sweep outlived it"
     stored = counts(db)
     assert stored[0] == stored[1] >= 1 and stored[0] < 8
@@ -186,17 +191,18 @@ def test_ctrl_c_stops_the_sweep_keeps_its_trials_ends_its_processes_and_says_how
 @pytest.mark.slow
 def test_a_killed_router_of_the_local_pool_is_restarted_and_the_sweep_goes_on(tmp_path):
     db = tmp_path / "r.db"
-    f = sweep_file(tmp_path, trials=3, duration=20.0, strategies=("rug", "random"))
+    f = sweep_file(tmp_path, trials=3, duration=300.0, strategies=("rug", "random"))
     p = _start_and_wait_for_a_trial(["sweep", f, "--db", db, "--quiet", "--transport", "zenoh", "--workers", "1"], db)
     found = subprocess.run(["pgrep", "-P", str(p.pid), "-f", "orchestrator.cli router"], capture_output=True,
                            text=True).stdout.split()
     assert len(found) == 1, found
+    before = counts(db)[0]
     os.kill(int(found[0]), signal.SIGKILL)
     out, err = p.communicate(timeout=600)
+    assert before < 6, "the sweep had ended before its router was killed"
     assert p.returncode == 0 and "Traceback" not in err, err
     assert "its router exited" in err and "restarted" in err, err
     assert counts(db) == (6, 6)
-    time.sleep(1.0)
     assert _group_alive(p.pid) == []
 
 
