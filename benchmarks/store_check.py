@@ -4,8 +4,10 @@ quick_check on every open) on a store of a few thousand trials.
 Builds a store of `--trials` trials (default 3000) of one sweep: one real 300 s trial (the
 kinematic driver, so it takes seconds) stored again under each seed, every copy with its full
 event log, as a sweep writes them. Then times, best of `--repeat`: PRAGMA quick_check alone,
-PRAGMA integrity_check (for comparison), open_readonly (what `results list/query/export`,
-`report` and `--resume` pay) and open_store, and prints the store's size.
+PRAGMA integrity_check (for comparison), open_readonly (what `results list/query/export` and
+`report` pay: above 32 MB every table but `events` is checked), open_store (`gazelab trial`),
+open_store(full_check=True) (a sweep's start, `--resume` included: the whole file), and prints
+the store's size.
 Run: .venv/bin/python benchmarks/store_check.py [--trials 3000] [--keep results-big.db]
 """
 from __future__ import annotations
@@ -62,8 +64,10 @@ def main():
     raw.close()
     ro = best(lambda: open_readonly(path).close(), a.repeat)
     rw = best(lambda: open_store(path).close(), a.repeat)
+    full = best(lambda: open_store(path, full_check=True).close(), a.repeat)
     print(f"quick_check {qc:.3f} s, integrity_check {ic:.3f} s (x{ic / qc:.1f}); open_readonly {ro:.3f} s, "
-          f"open_store {rw:.3f} s (best of {a.repeat}, file in the page cache)")
+          f"open_store {rw:.3f} s, open_store(full_check) as a sweep's start {full:.3f} s "
+          f"(best of {a.repeat}, file in the page cache)")
 
 
 if __name__ == "__main__":
