@@ -451,9 +451,11 @@ def _flock(kind: int, offset: int) -> bytes:
 
 # `results query`: what a user's SQL may be. The connection is already read-only (mode=ro,
 # query_only), which keeps the store as it is but not the file system: ATTACH opens (and creates) the
-# file it names, VACUUM INTO writes one. So the statement must be a query (its first word) and every
-# action SQLite asks its authorizer about must be a read.
+# file it names, VACUUM INTO writes one. So the statement must not start as another statement (its
+# first word) and every action SQLite asks its authorizer about must be a read.
 QUERY_WORDS = ("SELECT", "WITH", "VALUES", "EXPLAIN", "PRAGMA")
+OTHER_WORDS = {"ALTER", "ANALYZE", "ATTACH", "BEGIN", "COMMIT", "CREATE", "DELETE", "DETACH", "DROP", "END", "INSERT",
+               "REINDEX", "RELEASE", "REPLACE", "ROLLBACK", "SAVEPOINT", "UPDATE", "VACUUM"}   # SQLite's other statements
 # PRAGMAs that only report (with an argument they name a table or an index); any other is refused
 READ_PRAGMAS = {"table_info", "table_xinfo", "table_list", "index_list", "index_info", "index_xinfo",
                 "foreign_key_list", "database_list", "collation_list", "function_list", "module_list", "pragma_list",
@@ -493,13 +495,14 @@ def _authorize_read(action, arg1, arg2, dbname, source):
 
 def read_query(con: sqlite3.Connection, sql: str) -> sqlite3.Cursor:
     """Run a user's SQL on a read-only connection (open_readonly) if it only reads: its first word
-    one of QUERY_WORDS, every action it takes allowed by `_authorize_read` (checked by SQLite while
-    it prepares the statement, before anything runs). QueryRefused says what was refused."""
+    (past comments, and past EXPLAIN [QUERY PLAN]) none of SQLite's other statements (OTHER_WORDS),
+    every action it takes allowed by `_authorize_read` (checked by SQLite while it prepares the
+    statement, before anything runs). QueryRefused says what was refused."""
     word = first_word(sql)
     if word == "EXPLAIN":              # EXPLAIN [QUERY PLAN] of a query, not of anything else
         rest = re.sub(r"^(\s|--[^\n]*(\n|$)|/\*.*?(\*/|$))*explain(\s+query\s+plan)?", "", sql, flags=re.I | re.S)
         word = first_word(rest) if first_word(rest) not in QUERY_WORDS[:3] else word
-    if word not in QUERY_WORDS:
+    if word in OTHER_WORDS:              # any other first word is not SQL: SQLite's syntax error says so
         raise QueryRefused(f"results query is read-only: {word or 'an empty statement'} is refused; give a "
                            f"{', '.join(QUERY_WORDS[:-1])} or {QUERY_WORDS[-1]} statement (the store is changed only "
                            "by trials and sweeps)")
