@@ -17,7 +17,8 @@ def store_constructed(con, cfg: TrialConfig, placed, experiment, status="complet
     tid = "t" + hashlib.sha1(repr((strategy, cfg.threshold_cm, cfg.noise, cfg.fov, cfg.seed, experiment)).encode()).hexdigest()[:12]
     summary = {"trial_id": tid, "status": status, "objects_placed": None if error else placed, "fixations": 0,
                "sim_time_s": cfg.duration_s, "wall_s": 0.0, "error": error}
-    store_trial(con, cfg.to_dict(), summary, [], "local")
+    # the strategy and experiment in the config too: one row per (sweep, configuration, seed)
+    store_trial(con, {**cfg.to_dict(), "strategy": strategy, "experiment": experiment}, summary, [], "local")
     con.execute("UPDATE trials SET experiment=?, strategy=? WHERE trial_id=?", (experiment, strategy, tid))
     con.commit()
 

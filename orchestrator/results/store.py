@@ -296,14 +296,14 @@ def _migrate(con: sqlite3.Connection, cols: set[str]):
 
 
 def _move_duplicates(con: sqlite3.Connection) -> int:
-    """Every copy of a sweep's trial but the first stored (created, then rowid) goes to
+    """Every copy of a sweep's trial but the first stored (the lowest rowid: rows are appended) goes to
     DUPLICATES_TABLE with `duplicate_of` = the kept trial's id. Nothing is deleted from the file:
     its events stay in `events` under its own trial id."""
     dups = con.execute(
         "SELECT t.trial_id, (SELECT k.trial_id FROM trials k WHERE k.sweep=t.sweep AND k.config_hash=t.config_hash "
-        "ORDER BY k.created, k.rowid LIMIT 1) FROM trials t WHERE t.sweep != '' AND t.config_hash != '' "
+        "ORDER BY k.rowid LIMIT 1) FROM trials t WHERE t.sweep != '' AND t.config_hash != '' "
         "AND EXISTS (SELECT 1 FROM trials u WHERE u.sweep=t.sweep AND u.config_hash=t.config_hash "
-        "AND (u.created < t.created OR (u.created = t.created AND u.rowid < t.rowid)))").fetchall()
+        "AND u.rowid < t.rowid)").fetchall()
     if not dups:
         return 0
     con.execute(f"CREATE TABLE IF NOT EXISTS {DUPLICATES_TABLE} AS SELECT *, '' AS duplicate_of FROM trials WHERE 0")

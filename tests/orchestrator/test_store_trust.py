@@ -301,3 +301,41 @@ def test_export_to_a_bad_path_is_one_line(tmp_path, out):
     _store_of_12(db)
     p = gazelab("results", "export", "--out", out.format(tmp=tmp_path), "--db", db)
     assert p.returncode == 2 and "--out" in one_line(p), p.stderr
+
+
+@pytest.mark.slow
+def test_an_external_router_that_dies_is_waited_for_and_the_sweep_goes_on(tmp_path):
+    """`--router`: the sweep's router is not its own, so it is not restarted: the sweep waits
+    until the router is back (here started again on the same port 3 s later) and goes on."""
+    from orchestrator.run.cluster import free_port
+    db = tmp_path / "r.db"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    quiet = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+    def router():
+        return subprocess.Popen([*GAZELAB, "router", "--listen", endpoint, "--insecure"], **quiet)
+    procs = [router()]
+    procs += [subprocess.Popen([*GAZELAB, "serve", kind, "--connect", endpoint, "--insecure"], **quiet)
+              for kind in ("sim", "perception", "memory", "arm", "arm", "gaze")]
+    try:
+        f = sweep_file(tmp_path, trials=3, duration=300.0, strategies=("rug", "random"))
+        p = _start_and_wait_for_a_trial(["sweep", f, "--db", db, "--quiet", "--transport", "zenoh", "--router",
+                                         endpoint, "--insecure"], db)
+        before = counts(db)[0]
+        procs[0].kill()
+        procs[0].wait()
+        time.sleep(3.0)
+        procs.append(router())
+        out, err = p.communicate(timeout=600)
+        assert before < 6, "the sweep had ended before its router was killed"
+        assert p.returncode == 0 and "Traceback" not in err, err
+        assert "waiting for the router" in err or "the router was away" in err, err
+        assert counts(db) == (6, 6)
+    finally:
+        for q in procs:
+            q.terminate()
+        for q in procs:
+            try:
+                q.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                q.kill()
