@@ -7,12 +7,25 @@ a file that is not a gazelab store (another program's database, not SQLite at al
 schema) is refused with one line, and an older gazelab store gains the columns added since
 (ADDED_COLUMNS) when it is opened for writing. `open_readonly` is what users' queries get:
 the database opened with SQLite's mode=ro, so a query cannot change it, also while a sweep writes.
+
+One row per trial: a sweep's trial (sweep, config_hash: its settings and seed) is stored once, by
+a UNIQUE index (schema 4), whatever runs at once; a store from before keeps its second copies in
+table `duplicate_trials` (moved there by the migration, with the trial they repeat). Every open
+checks the file (PRAGMA quick_check) and refuses a damaged one; a write that fails says why
+(`write_cause`: the file-size limit, a full disk, a read-only file system, permissions).
 """
 from __future__ import annotations
 
+import contextlib
+import errno
+import fcntl
 import hashlib
 import json
+import os
+import re
+import resource
 import sqlite3
+import sys
 import time
 from pathlib import Path
 
@@ -20,7 +33,7 @@ from orchestrator.measures.johansson import table_row
 from orchestrator.tasks import task_hooks
 from protocol.errors import GazelabError
 
-SCHEMA_VERSION = 3          # PRAGMA user_version; 0 with a trials table = a store from before versions
+SCHEMA_VERSION = 4          # PRAGMA user_version; 0 with a trials table = a store from before versions
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS trials (
@@ -93,6 +106,14 @@ ADDED_COLUMNS = (
     ("rejected", "TEXT"),                           # v3: each service's count of rejected messages (JSON)
 )
 ADDED_INDEXES = "CREATE INDEX IF NOT EXISTS trials_sweep_hash ON trials(sweep, config_hash);"
+# v4: one row per trial of a sweep. A constraint, not a check before the insert: two processes that
+# both find a trial missing cannot both store it. Trials of no sweep (`gazelab trial`) and those
+# stored before v2 (no config_hash) are not a grid's and are left out.
+UNIQUE_TRIAL = ("CREATE UNIQUE INDEX IF NOT EXISTS trials_one_per_trial ON trials(sweep, config_hash) "
+                "WHERE sweep != '' AND config_hash != ''")
+# a store from before v4 may hold a trial twice (two sweeps ran at once): the later copies are
+# moved here, row for row, with the trial id of the copy kept (`duplicate_of`); their events stay
+DUPLICATES_TABLE = "duplicate_trials"
 # the columns of the first schema: a `trials` table without them is not ours
 _BASE_COLUMNS = {"trial_id", "sweep", "task", "strategy", "threshold_cm", "noise", "fov_h", "fov_v", "seed",
                  "status", "config", "summary"}
@@ -101,6 +122,10 @@ _BASE_COLUMNS = {"trial_id", "sweep", "task", "strategy", "threshold_cm", "noise
 class StoreError(GazelabError, RuntimeError):
     """The results store cannot be opened or written; the message says where and why."""
     exit_code = 2
+
+
+class DuplicateTrial(StoreError):
+    """The trial's sweep already holds its configuration and seed: it is not stored twice."""
 
 
 TRIAL_COLUMNS = ("trial_id", "sweep", "task", "strategy", "threshold_cm", "noise", "fov_h", "fov_v", "seed",
@@ -116,11 +141,33 @@ def _not_sqlite(path: Path):
     """Refuse, without opening it, a non-empty file that is not SQLite at all."""
     try:
         if path.exists() and path.stat().st_size > 0:
-            with open(path, "rb") as f:
-                if f.read(16) != b"SQLite format 3\x00":
-                    raise StoreError(f"--db {path} is not an SQLite database (nor a gazelab results store)")
+            if _header(path) != b"SQLite format 3\x00":
+                raise StoreError(f"--db {path} is not an SQLite database (nor a gazelab results store)")
     except OSError as e:
         raise StoreError(f"--db {path} cannot be read ({e.strerror or e})") from None
+
+
+def _header(path: Path) -> bytes:
+    """The file's first 16 bytes, read without closing a descriptor of a file this process has open.
+    Closing any descriptor of a file drops every POSIX lock the process holds on it: SQLite's
+    shared lock of an open connection included, after which another process's connection, closing,
+    takes itself for the last, checkpoints and deletes the WAL under the writer (whose trials then
+    stay invisible to every other reader until it closes). So a descriptor this process already has
+    on the file is read (pread), and one is opened and closed only when there is none."""
+    st = os.stat(path)
+    try:
+        fds = os.listdir("/proc/self/fd")
+    except OSError:
+        fds = []
+    for name in fds:
+        try:
+            fst = os.fstat(int(name))
+            if (fst.st_dev, fst.st_ino) == (st.st_dev, st.st_ino):
+                return os.pread(int(name), 16, 0)
+        except (OSError, ValueError):
+            continue
+    with open(path, "rb") as f:
+        return f.read(16)
 
 
 # settings added after stores were written: at their default they are left out of the hash, so
@@ -136,25 +183,105 @@ def config_hash(config: dict) -> str:
     return hashlib.sha256(json.dumps(config, sort_keys=True, separators=(",", ":")).encode()).hexdigest()[:20]
 
 
-def _recognise(con: sqlite3.Connection, path) -> tuple[int, set[str]]:
+def _recognise(con: sqlite3.Connection, path, full: bool = False) -> tuple[int, set[str]]:
     """(schema version, columns of trials) of a gazelab store, (0, set()) of an empty file; else StoreError."""
     try:
         version = con.execute("PRAGMA user_version").fetchone()[0]
         tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type='table'")}
         cols = {r[1] for r in con.execute("PRAGMA table_info(trials)")}
     except sqlite3.DatabaseError as e:
-        raise StoreError(f"--db {path} is not a gazelab results store: not an SQLite database ({e})") from None
+        # the file starts as SQLite does (_not_sqlite): the cause is the file's state or the system's
+        cause = write_cause(path, e)
+        raise StoreError(f"--db {path} cannot be opened: {cause}" if cause else damaged(path, e)) from None
     if version > SCHEMA_VERSION:
         raise StoreError(f"--db {path} has schema version {version}, which this gazelab does not know "
                          f"(it reads versions up to {SCHEMA_VERSION}): a newer gazelab's store or another program's database")
     if tables and not _BASE_COLUMNS <= cols:
         raise StoreError(f"--db {path} is an SQLite database without the gazelab schema, not a gazelab results store "
                          f"(tables: {', '.join(sorted(tables)) or 'none'}); give another --db")
+    if tables:
+        _check_intact(con, path, tables, full)
     return version, cols
 
 
+def damaged(path, e) -> str:
+    """What a damaged store's user is told, and what to do, in one line."""
+    why = " ".join(str(e).replace("*** in database main ***", "").split())
+    return (f"--db {path} is damaged ({why}); its trials cannot be trusted: restore it from a copy, or save "
+            f"what can still be read with `sqlite3 {path} .recover | sqlite3 recovered.db` and use that --db")
+
+
+# A store up to this size is checked whole at every open (quick_check reads every page: ~11 ms per
+# MB here, so ~0.35 s at 32 MB); a larger one has its tables but `events` checked at every open
+# (37 ms for 3000 trials), and is checked whole when a sweep starts or resumes on it (6 s for 3000
+# trials, 519 MB: benchmarks/store_check.py). Its events are read through `reading`, which turns
+# SQLite's "malformed" into the same one line.
+FULL_CHECK_BYTES = 32 << 20
+SMALL_TABLES = ("sqlite_schema", "trials", "johansson", "attempts", DUPLICATES_TABLE)
+
+
+def _check_intact(con: sqlite3.Connection, path, tables: set[str], full: bool = False):
+    """SQLite's quick_check (every page of a b-tree, the b-trees' order and their cells; not the
+    indexes' contents against their tables, which integrity_check adds at 3.7 times the cost) of
+    the whole file, or of the tables but `events` of a store above FULL_CHECK_BYTES unless `full`;
+    StoreError naming the first fault."""
+    size = sum(p.stat().st_size for p in (Path(path), Path(f"{path}-wal")) if p.exists())
+    whole = full or size <= FULL_CHECK_BYTES
+    checks = ["PRAGMA quick_check(1)"] if whole else [
+        f"PRAGMA quick_check({t})" for t in SMALL_TABLES if t in tables or t == "sqlite_schema"]
+    for sql in checks:
+        try:
+            first = con.execute(sql).fetchone()[0]
+        except sqlite3.DatabaseError as e:
+            first = str(e)
+        if first != "ok":
+            raise StoreError(damaged(path, first))
+
+
+@contextlib.contextmanager
+def reading(path):
+    """Reads of a store (its events above all, which a large store's open does not check):
+    SQLite's "database disk image is malformed" becomes the one line of `damaged`."""
+    try:
+        yield
+    except sqlite3.DatabaseError as e:
+        if "malformed" in str(e) or "not a database" in str(e):
+            raise StoreError(damaged(path, e)) from None
+        raise
+
+
+def write_cause(path, e: BaseException | None = None) -> str | None:
+    """Why the store at `path` (and its -wal and -shm files beside it) cannot be written, as the
+    system sees it, or None when none of the causes below is there: SQLite reports a file-size
+    limit as "disk I/O error" or "not a database", a full disk as "database or disk is full"."""
+    path = Path(path)
+    folder = path.parent if str(path.parent) else Path(".")
+    soft, _ = resource.getrlimit(resource.RLIMIT_FSIZE)
+    sizes = [p.stat().st_size for p in (path, Path(f"{path}-wal")) if p.exists()]
+    if soft != resource.RLIM_INFINITY and (soft < 32768 or any(sz >= soft - 65536 for sz in sizes)):
+        return (f"the file-size limit (ulimit -f) of {soft} bytes stops it"
+                + (f" (the store is {max(sizes)} bytes, its -shm file 32768)" if sizes else "")
+                + "; raise it (ulimit -f unlimited) or give another --db")
+    try:
+        vfs = os.statvfs(folder)
+    except OSError:
+        vfs = None
+    if vfs is not None and vfs.f_flag & os.ST_RDONLY:
+        return f"{folder} is on a read-only file system; give a --db on a writable one"
+    if vfs is not None and vfs.f_bavail * vfs.f_frsize < 1 << 20:
+        return f"the disk holding {folder} is full ({vfs.f_bavail * vfs.f_frsize} bytes free); free some space or give another --db"
+    if isinstance(e, OSError) and e.errno in (errno.EFBIG, errno.ENOSPC, errno.EROFS):
+        return f"{os.strerror(e.errno)}"
+    if (path.exists() and not os.access(path, os.W_OK)) or not os.access(folder, os.W_OK):
+        return (f"no permission to write {path if path.exists() and not os.access(path, os.W_OK) else folder} "
+                "(SQLite writes the store and its -wal and -shm files beside it)")
+    return None
+
+
 def _migrate(con: sqlite3.Connection, cols: set[str]):
-    """Bring a new or older gazelab store to SCHEMA_VERSION: only additions, in one transaction."""
+    """Bring a new or older gazelab store to SCHEMA_VERSION in one transaction: columns added;
+    second copies of a sweep's trial (a store from before v4) moved to DUPLICATES_TABLE, so the
+    UNIQUE index can be made. Returns how many were moved."""
     with con:
         con.execute("BEGIN IMMEDIATE")
         cols = {r[1] for r in con.execute("PRAGMA table_info(trials)")}      # again, under the write lock
@@ -162,12 +289,37 @@ def _migrate(con: sqlite3.Connection, cols: set[str]):
             if name not in cols:
                 con.execute(f"ALTER TABLE trials ADD COLUMN {name} {decl}")
         con.execute(ADDED_INDEXES)
+        moved = _move_duplicates(con)
+        con.execute(UNIQUE_TRIAL)
         con.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
+    return moved
 
 
-def open_store(path: str | Path, write: bool = True, timeout: float | None = None) -> sqlite3.Connection:
+def _move_duplicates(con: sqlite3.Connection) -> int:
+    """Every copy of a sweep's trial but the first stored (the lowest rowid: rows are appended) goes to
+    DUPLICATES_TABLE with `duplicate_of` = the kept trial's id. Nothing is deleted from the file:
+    its events stay in `events` under its own trial id."""
+    dups = con.execute(
+        "SELECT t.trial_id, (SELECT k.trial_id FROM trials k WHERE k.sweep=t.sweep AND k.config_hash=t.config_hash "
+        "ORDER BY k.rowid LIMIT 1) FROM trials t WHERE t.sweep != '' AND t.config_hash != '' "
+        "AND EXISTS (SELECT 1 FROM trials u WHERE u.sweep=t.sweep AND u.config_hash=t.config_hash "
+        "AND u.rowid < t.rowid)").fetchall()
+    if not dups:
+        return 0
+    con.execute(f"CREATE TABLE IF NOT EXISTS {DUPLICATES_TABLE} AS SELECT *, '' AS duplicate_of FROM trials WHERE 0")
+    cols = ", ".join(r[1] for r in con.execute("PRAGMA table_info(trials)"))
+    for tid, kept in dups:
+        con.execute(f"INSERT INTO {DUPLICATES_TABLE} ({cols}, duplicate_of) SELECT {cols}, ? FROM trials "
+                    "WHERE trial_id=?", (kept, tid))
+        con.execute("DELETE FROM trials WHERE trial_id=?", (tid,))
+    return len(dups)
+
+
+def open_store(path: str | Path, write: bool = True, timeout: float | None = None,
+               full_check: bool = False) -> sqlite3.Connection:
     """The store at `path` for writing (created if need be, migrated if older), waiting `timeout` s
-    (default BUSY_TIMEOUT_S) on a busy database; with write=False, `open_readonly`."""
+    (default BUSY_TIMEOUT_S) on a busy database; with write=False, `open_readonly`. Checked
+    (`_check_intact`; whole with `full_check`, as a sweep's start does)."""
     if not write:
         return open_readonly(path)
     path = Path(path)
@@ -178,12 +330,16 @@ def open_store(path: str | Path, write: bool = True, timeout: float | None = Non
     _not_sqlite(path)
 
     def prepare(con):
-        version, cols = _recognise(con, path)
+        version, cols = _recognise(con, path, full_check)
         con.execute("PRAGMA journal_mode=WAL")
         con.execute("PRAGMA synchronous=NORMAL")
         con.executescript(SCHEMA)
         if version < SCHEMA_VERSION or not {c for c, _ in ADDED_COLUMNS} <= cols:
-            _migrate(con, cols)
+            moved = _migrate(con, cols)
+            if moved:
+                print(f"gazelab: --db {path}: {moved} second cop{'y' if moved == 1 else 'ies'} of trials already stored "
+                      f"(two sweeps ran at once, before schema {SCHEMA_VERSION}) moved to table {DUPLICATES_TABLE}; "
+                      "kept, not counted", file=sys.stderr)
     return _connect(path, str(path), {}, BUSY_TIMEOUT_S if timeout is None else timeout, prepare,
                     "for writing", "; check the path and its permissions")
 
@@ -202,7 +358,9 @@ def _connect(path, target: str, kw: dict, timeout: float, prepare, what: str, hi
     except sqlite3.Error as e:
         if con is not None:
             con.close()
-        raise StoreError(f"--db {path} cannot be opened {what} ({e}){hint}") from None
+        cause = write_cause(path, e) if what == "for writing" else None
+        raise StoreError(f"--db {path} cannot be opened {what}: {cause}" if cause else
+                         f"--db {path} cannot be opened {what} ({e}){hint}") from None
     return con
 
 
@@ -222,6 +380,141 @@ def open_readonly(path: str | Path) -> sqlite3.Connection:
     return _connect(path, f"{path.resolve().as_uri()}?mode=ro", {"uri": True}, BUSY_TIMEOUT_S, prepare, "for reading")
 
 
+class SweepRunning(StoreError):
+    """Another process runs the same sweep on the same store."""
+
+
+class SweepLock:
+    """While held, no other process runs sweep `name` on the store at `path`: an open-file-description
+    lock (Linux F_OFD_SETLK) on one byte of the store's file, far beyond its end and SQLite's own
+    lock bytes, chosen by the sweep's name. The kernel drops it when this process ends, however it
+    ends (SIGKILL included), so a killed sweep never leaves a claim behind; `--resume` takes over.
+    A second sweep of the name is refused at once (SweepRunning), not queued: one sweep name, one
+    grid, one process running it. Where OFD locks do not exist, nothing is locked (the UNIQUE index
+    still stores each trial once).
+
+    The descriptor it locks through stays open until the process ends (_FDS): closing any
+    descriptor of a file drops every POSIX lock the process holds on it, SQLite's own included."""
+
+    BASE = 1 << 62
+
+    def __init__(self, path: str | Path, name: str):
+        self.path, self.name, self.key = Path(path), name, None
+        self.offset = self.BASE + int(hashlib.sha256(name.encode()).hexdigest()[:15], 16)
+
+    def __enter__(self):
+        cmd = getattr(fcntl, "F_OFD_SETLK", None)
+        if cmd is None:
+            return self
+        st = os.stat(self.path)
+        key = (st.st_dev, st.st_ino, self.name)
+        if _HELD.get(key):                  # this process holds it already (the CLI, then the runner)
+            _HELD[key] += 1
+            self.key = key
+            return self
+        fd = _FDS.get(key[:2])
+        if fd is None:
+            fd = _FDS[key[:2]] = os.open(self.path, os.O_RDWR)
+        try:
+            fcntl.fcntl(fd, cmd, _flock(fcntl.F_WRLCK, self.offset))
+        except OSError as e:
+            if e.errno in (errno.EAGAIN, errno.EACCES):
+                raise SweepRunning(f"sweep {self.name!r} is already running on {self.path} (another gazelab process "
+                                   f"holds it); wait for it to end, then `--resume` runs what it left, or give "
+                                   f"another --db") from None
+            if e.errno not in (errno.EINVAL, errno.ENOLCK, errno.EOPNOTSUPP):
+                raise StoreError(f"--db {self.path}: cannot lock sweep {self.name!r} ({e.strerror})") from None
+            return self
+        _HELD[key] = 1
+        self.key = key
+        return self
+
+    def __exit__(self, *exc):
+        key, self.key = self.key, None
+        if key is not None and _HELD.get(key):
+            _HELD[key] -= 1
+            if _HELD[key] == 0:
+                del _HELD[key]
+                fcntl.fcntl(_FDS[key[:2]], fcntl.F_OFD_SETLK, _flock(fcntl.F_UNLCK, self.offset))
+        return False
+
+
+_HELD: dict[tuple, int] = {}             # (dev, inode, sweep) -> times this process holds its SweepLock
+_FDS: dict[tuple, int] = {}              # (dev, inode) -> the descriptor its locks are taken through
+
+
+def _flock(kind: int, offset: int) -> bytes:
+    """A struct flock for one byte at `offset` (l_type, l_whence, l_start, l_len, l_pid; Linux x86-64/aarch64)."""
+    import struct
+    return struct.pack("hhqqi4x", kind, os.SEEK_SET, offset, 1, 0)
+
+
+# `results query`: what a user's SQL may be. The connection is already read-only (mode=ro,
+# query_only), which keeps the store as it is but not the file system: ATTACH opens (and creates) the
+# file it names, VACUUM INTO writes one. So the statement must not start as another statement (its
+# first word) and every action SQLite asks its authorizer about must be a read.
+QUERY_WORDS = ("SELECT", "WITH", "VALUES", "EXPLAIN", "PRAGMA")
+OTHER_WORDS = {"ALTER", "ANALYZE", "ATTACH", "BEGIN", "COMMIT", "CREATE", "DELETE", "DETACH", "DROP", "END", "INSERT",
+               "REINDEX", "RELEASE", "REPLACE", "ROLLBACK", "SAVEPOINT", "UPDATE", "VACUUM"}   # SQLite's other statements
+# PRAGMAs that only report (with an argument they name a table or an index); any other is refused
+READ_PRAGMAS = {"table_info", "table_xinfo", "table_list", "index_list", "index_info", "index_xinfo",
+                "foreign_key_list", "database_list", "collation_list", "function_list", "module_list", "pragma_list",
+                "compile_options", "user_version", "schema_version", "application_id", "page_count", "page_size",
+                "freelist_count", "encoding", "journal_mode", "quick_check", "integrity_check", "data_version"}
+_COMMENT = re.compile(r"\s*(--[^\n]*(\n|$)|/\*.*?(\*/|$))", re.S)
+
+
+class QueryRefused(StoreError):
+    """A user's SQL that is not a read of the store."""
+
+
+def first_word(sql: str) -> str:
+    """The statement's first keyword, past white space and comments (upper case; '' if none)."""
+    i = 0
+    while True:
+        m = _COMMENT.match(sql, i)
+        if not m or m.end() == i:
+            break
+        i = m.end()
+    m = re.match(r"\s*([A-Za-z]+)", sql[i:])
+    return m.group(1).upper() if m else ""
+
+
+def _authorize_read(action, arg1, arg2, dbname, source):
+    if action in (sqlite3.SQLITE_SELECT, sqlite3.SQLITE_READ, sqlite3.SQLITE_RECURSIVE):
+        return sqlite3.SQLITE_OK
+    if action == sqlite3.SQLITE_FUNCTION:
+        return sqlite3.SQLITE_DENY if (arg2 or "").lower() == "load_extension" else sqlite3.SQLITE_OK
+    if action == sqlite3.SQLITE_PRAGMA and (arg1 or "").lower() in READ_PRAGMAS:
+        names_a_thing = (arg1 or "").lower() in ("table_info", "table_xinfo", "index_list", "index_info",
+                                                "index_xinfo", "foreign_key_list", "table_list", "quick_check",
+                                                "integrity_check")
+        return sqlite3.SQLITE_OK if arg2 is None or names_a_thing else sqlite3.SQLITE_DENY
+    return sqlite3.SQLITE_DENY
+
+
+def read_query(con: sqlite3.Connection, sql: str) -> sqlite3.Cursor:
+    """Run a user's SQL on a read-only connection (open_readonly) if it only reads: its first word
+    (past comments, and past EXPLAIN [QUERY PLAN]) none of SQLite's other statements (OTHER_WORDS),
+    every action it takes allowed by `_authorize_read` (checked by SQLite while it prepares the
+    statement, before anything runs). QueryRefused says what was refused."""
+    word = first_word(sql)
+    if word == "EXPLAIN":              # EXPLAIN [QUERY PLAN] of a query, not of anything else
+        rest = re.sub(r"^(\s|--[^\n]*(\n|$)|/\*.*?(\*/|$))*explain(\s+query\s+plan)?", "", sql, flags=re.I | re.S)
+        word = first_word(rest) if first_word(rest) not in QUERY_WORDS[:3] else word
+    if word in OTHER_WORDS:              # any other first word is not SQL: SQLite's syntax error says so
+        raise QueryRefused(f"results query is read-only: {word or 'an empty statement'} is refused; give a "
+                           f"{', '.join(QUERY_WORDS[:-1])} or {QUERY_WORDS[-1]} statement (the store is changed only "
+                           "by trials and sweeps)")
+    con.set_authorizer(_authorize_read)
+    try:
+        return con.execute(sql)
+    except sqlite3.DatabaseError as e:
+        if "not authorized" in str(e) or "readonly" in str(e) or "query_only" in str(e) or "read-only" in str(e):
+            raise QueryRefused(f"results query is read-only: {e} (only reads of the store are allowed)") from None
+        raise
+
+
 def check_writable(path: str | Path):
     """Fail early (before a trial runs) if the store cannot be opened for writing."""
     con = open_store(path)
@@ -229,7 +522,7 @@ def check_writable(path: str | Path):
         con.execute("BEGIN IMMEDIATE")
         con.execute("ROLLBACK")
     except sqlite3.Error as e:
-        raise StoreError(f"--db {path} is not writable ({e})") from None
+        raise StoreError(f"--db {path} is not writable: {write_cause(path, e) or e}") from None
     finally:
         con.close()
 
@@ -271,7 +564,8 @@ def store_trial(con: sqlite3.Connection, config: dict, summary: dict, events: li
                 retries: int | None = None, pause_s: float | None = None):
     """Write one trial in one transaction; a locked database is retried `retries` (RETRIES) times,
     `pause_s` (RETRY_PAUSE_S) apart, after the connection's busy timeout. Raises StoreError naming
-    the trial if it still cannot be written."""
+    the trial if it still cannot be written (and why: `write_cause`), DuplicateTrial if its sweep
+    already holds the same configuration and seed (the UNIQUE index; nothing is written)."""
     retries = RETRIES if retries is None else retries
     pause_s = RETRY_PAUSE_S if pause_s is None else pause_s
     try:
@@ -289,12 +583,25 @@ def store_trial(con: sqlite3.Connection, config: dict, summary: dict, events: li
                     con.execute(f"INSERT INTO johansson ({', '.join(JOHANSSON_COLUMNS)}) VALUES "
                                 f"({', '.join('?' * len(JOHANSSON_COLUMNS))})", jrow)
             return
+        except sqlite3.IntegrityError as e:
+            if "trials.sweep, trials.config_hash" in str(e) or "trials_one_per_trial" in str(e):
+                raise DuplicateTrial(f"trial {summary['trial_id']} not stored: sweep {row[1]!r} already holds "
+                                     f"its configuration and seed (config_hash {row[20]})") from None
+            raise StoreError(f"trial {summary['trial_id']} could not be stored ({e})") from None
         except sqlite3.OperationalError as e:
             if attempt == retries or "locked" not in str(e) and "busy" not in str(e):
-                raise StoreError(f"trial {summary['trial_id']} could not be stored ({e})") from None
+                raise StoreError(f"trial {summary['trial_id']} could not be stored: "
+                                 f"{write_cause(_db_file(con), e) or e}") from None
             time.sleep(pause_s)
         except sqlite3.Error as e:
-            raise StoreError(f"trial {summary['trial_id']} could not be stored ({e})") from None
+            raise StoreError(f"trial {summary['trial_id']} could not be stored: {write_cause(_db_file(con), e) or e}") from None
+
+
+def _db_file(con: sqlite3.Connection) -> str:
+    try:
+        return con.execute("PRAGMA database_list").fetchone()[2] or ""
+    except sqlite3.Error:
+        return ""
 
 
 def record_attempt(con: sqlite3.Connection, sweep: str, chash: str, trial_id: str, workers: dict,
