@@ -2,12 +2,16 @@
 
 Between consecutive waypoints the hand follows the minimum-jerk profile of Flash & Hogan,
 s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5 (tau = normalised time in the segment), so it starts
-and stops each segment at rest. Plain Python floats: it is evaluated once a physics step.
+and stops each segment at rest. `position` is one time in plain Python floats; `positions` is
+many times at once in numpy with the same operations in the same order, so each of its values is
+`position`'s to the bit (a world asks it for all the physics steps of an action at once).
 """
 from __future__ import annotations
 
 from bisect import bisect_right
 from dataclasses import dataclass
+
+import numpy as np
 
 
 def min_jerk(tau: float) -> float:
@@ -67,3 +71,26 @@ class MinJerkPath:
         s = min_jerk((t - t0) / (t1 - t0)) if t1 > t0 else 1.0
         a, b = self.waypoints[i], self.waypoints[i + 1]
         return (a[0] + s * (b[0] - a[0]), a[1] + s * (b[1] - a[1]), a[2] + s * (b[2] - a[2]))
+
+    def positions(self, t: np.ndarray) -> np.ndarray:
+        """Hand positions (n, 3) at the times t (n,), each equal to `position(t[k])` bit for bit:
+        the same IEEE operations in the same order (numpy does not fuse a multiply and an add)."""
+        t = np.asarray(t, dtype=float)
+        w = np.asarray(self.waypoints, dtype=float)                  # (m, 3)
+        times = np.asarray(self.times, dtype=float)
+        i = np.searchsorted(times, t, side="right") - 1                 # bisect_right - 1
+        inside = (i >= 0) & (i < len(times) - 1)
+        out = np.where((i < 0)[:, None], w[0], w[-1])                   # before the first, after the last
+        if not inside.any():
+            return out
+        k = i[inside]
+        t0, t1 = times[k], times[k + 1]
+        span = t1 - t0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tau = (t[inside] - t0) / span
+        s = tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau))
+        s = np.where(tau <= 0.0, 0.0, np.where(tau >= 1.0, 1.0, s))
+        s = np.where(span > 0, s, 1.0)
+        a, b = w[k], w[k + 1]
+        out[inside] = a + s[:, None] * (b - a)
+        return out

@@ -62,6 +62,14 @@ class _Arm:
     held_q: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
     target: tuple | None = None         # the last kinematic target set, and what the hand held then
     target_held: str | None = None
+    planned: MinJerkPath | None = None  # the path whose positions at physics steps k0 .. k1 - 1 ...
+    plan_k0: int = 0
+    plan_k1: int = 0
+    plan: list = field(default_factory=list)    # ... are these (computed at once, `_plan`), and
+    plan32: np.ndarray | None = None    # ... in float32, as a pose takes them (and what it holds, at its offset)
+    plan_held32: np.ndarray | None = None
+    plan_held: str | None = None        # what the hand held when the plan was made
+    plan_ends: bool = False             # the path ends by step plan_k1: after it the hand is at its end
 
 
 @dataclass
@@ -70,6 +78,7 @@ class _Object:
     body: physx.PhysxRigidDynamicComponent
     settled: bool = False   # asleep and found neither fallen nor in a container: a sleeping body
                             # does not move, so it needs no new check until it wakes
+    rest_p: np.ndarray | None = None    # its position when it was found settled (valid while settled)
 
 
 class World(TabletopWorld):
@@ -297,15 +306,33 @@ class World(TabletopWorld):
 
     def _wake_near(self, a: _Arm, p, held: set[str]) -> None:
         """Wake the free objects a low hand (or what it holds) may touch: PhysX does not wake a
-        sleeping body for a kinematic one moving into it."""
+        sleeping body for a kinematic one moving into it. A settled object is where it was found
+        asleep (a sleeping body does not move), so its position is not read again."""
         r = self.robot.hand.radius + self.robot.objects.diameter + 0.01
         if a.held is not None:
             r += math.hypot(a.held_offset[0], a.held_offset[1]) + self.robot.objects.diameter / 2
         for oid, o in self._objects.items():
             if oid not in held and o.body.is_sleeping:
-                q = o.entity.pose.p
+                q = o.rest_p if o.settled else o.entity.pose.p
                 if math.hypot(q[0] - p[0], q[1] - p[1]) < r:
                     o.body.wake_up()
+
+    def _plan(self, a: _Arm, k: int, k_end: int) -> None:
+        """The hand's positions at physics steps k .. (times (k + 1) dt), up to k_end or the end
+        of its path, in one vectorised call (`MinJerkPath.positions`, equal to the per-step
+        `position` bit for bit): a path is known when its action starts, so its positions need
+        not be worked out one physics step at a time."""
+        path = a.path
+        k_last = max(k + 1, int(math.ceil(path.t_end / self.dt)) + 1)     # past it: the path's end
+        k1 = min(k_end, k_last)
+        a.planned, a.plan_k0, a.plan_k1, a.plan_ends, a.plan_held = path, k, k1, k1 == k_last, a.held
+        pos = path.positions((np.arange(k, k1) + 1) * self.dt)
+        a.plan = list(map(tuple, pos.tolist()))
+        # a pose holds float32: the doubles rounded once, here or in the pose's constructor alike
+        a.plan32 = pos.astype(np.float32)
+        if a.held is not None:
+            o = a.held_offset
+            a.plan_held32 = np.column_stack([pos[:, 0] + o[0], pos[:, 1] + o[1], pos[:, 2] + o[2]]).astype(np.float32)
 
     def advance(self, t_end: float) -> list[dict]:
         """Step physics up to t_end; the world events on the way, in time order."""
@@ -326,18 +353,26 @@ class World(TabletopWorld):
                 if a.trigger is not None and a.trigger_t <= t:
                     self._fire(a)       # a new path, and maybe a grasp or a release
                     busy_until, held = self._busy_until(), self._held_ids()
+            k = self._k
             for a in arms:
-                p = a.path.position(t)
+                if a.planned is not a.path or k >= a.plan_k1 or a.held != a.plan_held:
+                    if a.planned is a.path and a.plan_ends and a.held == a.plan_held and k >= a.plan_k1:
+                        i = a.plan_k1 - 1 - a.plan_k0         # the path's end, as its last planned step
+                    else:
+                        self._plan(a, k, k_end)
+                        i = 0
+                else:
+                    i = k - a.plan_k0
+                p = a.plan[i]
                 if p == a.target and a.held == a.target_held:
                     continue        # a hand that stays where it is needs no new target
                 a.target, a.target_held = p, a.held
-                a.body.set_kinematic_target(sapien.Pose(list(p)))
+                a.body.set_kinematic_target(sapien.Pose(a.plan32[i]))
                 if p[2] < self.z_hover - 1e-6:
                     self._wake_near(a, p, held)
                 if a.held is not None:
-                    o = a.held_offset
                     self._objects[a.held].body.set_kinematic_target(
-                        sapien.Pose([p[0] + o[0], p[1] + o[1], p[2] + o[2]], a.held_q))
+                        sapien.Pose(a.plan_held32[i], a.held_q.astype(np.float32)))
             self._physx.step()
             self._k += 1
             self.steps_simulated += 1
@@ -346,28 +381,39 @@ class World(TabletopWorld):
         return events
 
     def _check_objects(self, t: float, events: list[dict], held: set[str]) -> None:
-        """Remove objects that fell below fall_z or came to rest inside a container."""
+        """Remove objects that fell below fall_z or came to rest inside a container. A settled
+        object (asleep, neither fallen nor placed) costs one question, whether it still sleeps."""
         rim = self.robot.containers.size[2]
-        for oid in [i for i in self._objects if i not in held]:
-            o = self._objects[oid]
-            if o.body.is_sleeping:
+        fall_z = self.robot.fall_z
+        gone = None
+        for oid, o in self._objects.items():
+            if oid in held:
+                continue
+            body = o.body
+            if body.is_sleeping:
                 if o.settled:
                     continue
-                p = o.entity.pose.p
+                p = o.entity.get_pose().p
                 resting = True
             else:
                 o.settled = False
-                p = o.entity.pose.p
-                if p[2] >= self.robot.fall_z and p[2] >= rim:
+                p = o.entity.get_pose().p
+                if p[2] >= fall_z and p[2] >= rim:
                     continue
-                resting = (np.linalg.norm(o.body.linear_velocity) < REST_SPEED
-                           and np.linalg.norm(o.body.angular_velocity) < REST_SPIN)
-            if p[2] < self.robot.fall_z:
+                v = body.get_linear_velocity()      # |v| as np.linalg.norm computes it, to the bit
+                resting = np.sqrt(v.dot(v)) < REST_SPEED
+                if resting:
+                    w = body.get_angular_velocity()
+                    resting = np.sqrt(w.dot(w)) < REST_SPIN
+            if p[2] < fall_z:
                 events.append({"t": t, "kind": "fallen", "landmark": oid, "container": None})
             elif resting and p[2] < rim and (cid := self._over_container(p, outer=False)) is not None:
                 events.append({"t": t, "kind": "placed", "landmark": oid, "container": cid})
             else:
-                o.settled = o.body.is_sleeping
+                o.settled = body.is_sleeping
+                o.rest_p = p
                 continue
-            self.scene.remove_entity(o.entity)
+            gone = [oid] if gone is None else [*gone, oid]
+        for oid in gone or ():
+            self.scene.remove_entity(self._objects[oid].entity)
             del self._objects[oid]

@@ -164,16 +164,22 @@ class Imagined:
                          np.einsum("loj,lj->lo", self.weights, self.y[:, 0])], axis=-1)
 
     def _d2(self, target: np.ndarray) -> np.ndarray:       # target (L, O, 2) -> (L, O, J)
-        dx = self.x - target[..., 0, None]
+        dx = self.x - target[..., 0, None]                   # dx dx + dy dy, in place: the same bits
         dy = self.y - target[..., 1, None]
-        return dx * dx + dy * dy
+        dx *= dx
+        dy *= dy
+        dx += dy
+        return dx
 
     def within(self, target: np.ndarray, radius) -> np.ndarray:
         """Posterior probability that the landmark is within radius (m, scalar or (L, 1)) of target
         (L, O, 2): Eq. (2)'s success probability, per landmark and observation (L, O)."""
         r = np.asarray(radius, dtype=float)
         r2 = ((r * r)[..., None] if r.ndim else r * r).astype(self.x.dtype)
-        return self._avg((self._d2(target) <= r2).astype(self.x.dtype))
+        inside = self._d2(target) <= r2
+        if self.weights is None:            # the share of particles inside: a count, exact in any order
+            return inside.mean(axis=-1, dtype=self.x.dtype)
+        return self._avg(inside.astype(self.x.dtype))
 
     def spread(self) -> np.ndarray:
         """dist(G_i^{ω_o}) of Eq. (3): mean distance of the posterior to its mean (L, O)."""

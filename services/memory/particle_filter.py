@@ -50,9 +50,19 @@ def normal_pair(rng: np.random.Generator, shape: tuple[int, ...], dtype=np.float
     tails are cut at 5.8 sd (u1 resolves 2^-24), which a jitter never reaches in practice.
     `tests/science/test_particle_filter.py` checks moments, independence and a KS test."""
     u = rng.random((2, *shape), dtype=dtype)
-    r = np.sqrt(-2.0 * np.log1p(-u[0]))
-    a = dtype(2.0 * np.pi) * u[1] if dtype == np.float32 else 2.0 * np.pi * u[1]
-    return np.stack([r * np.cos(a), r * np.sin(a)])
+    # in place on u (the same ufuncs on the same values as r = sqrt(-2 log1p(-u1)), a = 2π u2,
+    # stack([r cos a, r sin a]): the same bits, two fewer arrays of the batch's size)
+    r, a = u[0], u[1]
+    np.negative(r, out=r)
+    np.log1p(r, out=r)
+    np.multiply(r, -2.0, out=r)
+    np.sqrt(r, out=r)
+    np.multiply(a, dtype(2.0 * np.pi) if dtype == np.float32 else 2.0 * np.pi, out=a)
+    c = np.cos(a)
+    np.sin(a, out=a)
+    a *= r
+    r *= c
+    return u
 
 
 def jitter_scale(rule: str, n_particles: int) -> float:
@@ -140,8 +150,13 @@ def resample_counts(rng: np.random.Generator, weights: np.ndarray) -> np.ndarray
     cdf *= j / cdf[:, -1:]                      # J x cdf; float32 for the gaze
     cdf += 1 - rng.random((rows, 1)).astype(w.dtype)                        # J cdf - u + 1 > 0
     cdf[:, -1] = j
-    upto = np.minimum(cdf.astype(np.int32), j)                             # positions <= cdf_j: floor(J cdf - u) + 1
-    return np.diff(upto, axis=1, prepend=0)
+    upto = cdf.astype(np.int32)
+    np.minimum(upto, j, out=upto)
+    # positions <= cdf_j: floor(J cdf - u) + 1; the counts are its differences (np.diff, prepend 0)
+    counts = np.empty_like(upto)
+    counts[:, 0] = upto[:, 0]
+    np.subtract(upto[:, 1:], upto[:, :-1], out=counts[:, 1:])
+    return counts
 
 
 def _repeat_drawn(v: np.ndarray, counts: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
@@ -176,7 +191,8 @@ def update_xy(rng: np.random.Generator, x: np.ndarray, y: np.ndarray, log_likeli
     resampled particle becomes a x_r + (1 - a) x̄ + N(0, h² V), a = sqrt(1 - h²), h² =
     `kernel_scale(J)`: mean x̄ and covariance a² V + h² V = V are kept, repeated particles are
     separated. "h2" / "full": x_r + N(0, h² Σ_OM) / N(0, Σ_OM)."""
-    w = np.exp(log_likelihood - np.max(log_likelihood, axis=-1, keepdims=True))    # ∝ p(ω|g^j), not normalised
+    w = log_likelihood - np.max(log_likelihood, axis=-1, keepdims=True)
+    np.exp(w, out=w)                                                              # ∝ p(ω|g^j), not normalised
     shape = w.shape
     counts = resample_counts(rng, w)
     j = shape[-1]

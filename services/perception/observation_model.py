@@ -133,9 +133,22 @@ class ObservationModel:
         e1 = centre[..., 1, None] - particles[..., 1]
         inv = (self._inv[b] / (f * f)).astype(dt)                           # (..., 2, 2)
         i00, i01, i10, i11 = (inv[..., i, j, None] for i, j in ((0, 0), (0, 1), (1, 0), (1, 1)))
-        m = e0 * (i00 * e0 + i01 * e1) + e1 * (i10 * e0 + i11 * e1)
         logdet = (self._logdet[b] + 4.0 * np.log(f))[..., None].astype(dt)
-        return -0.5 * m - 0.5 * logdet - dt(np.log(2 * np.pi))
+        # m = e0 (i00 e0 + i01 e1) + e1 (i10 e0 + i11 e1), then -m/2 - logdet/2 - log 2π: the same
+        # operations in the same order, in place over two arrays of the batch's size
+        m = i00 * e0
+        t = i01 * e1
+        m += t
+        m *= e0
+        np.multiply(i10, e0, out=t)
+        np.multiply(i11, e1, out=e0)
+        t += e0
+        t *= e1
+        m += t
+        m *= -0.5
+        m -= 0.5 * logdet
+        m -= dt(np.log(2 * np.pi))
+        return m
 
     def sample(self, rng: np.random.Generator, true_xy, bins, n: int, noise_factor: float = 1.0) -> np.ndarray:
         """Imagined observations (..., n, 2) of landmarks at true_xy (..., 2) seen in bins (...)."""

@@ -200,3 +200,19 @@ def test_a_move_to_the_container_is_judged_by_where_the_hand_is_and_physics_deci
     do(w, arm, "releaseObject")
     w.events_seen.extend(w.advance(w.time + 3.0))
     assert any(e["kind"] == "placed" for e in w.events_seen) == placed
+
+
+def test_a_paths_positions_at_many_times_equal_its_position_at_each_bit_for_bit():
+    # the world plans a hand's positions for all the physics steps of an action at once
+    # (World._plan); the event log stays the same only if every one is position()'s to the bit
+    rng = np.random.default_rng(4)
+    dt = 1 / load_robot().physics_rate_hz
+    for _ in range(300):
+        m = int(rng.integers(1, 4))
+        times = np.sort(rng.uniform(0, 6, m))
+        if m > 1 and rng.random() < 0.2:
+            times[1] = times[0]                      # a segment of no length: at its end at once
+        path = MinJerkPath.through(rng.normal(0, 0.3, (m, 3)), times)
+        k = np.arange(int(rng.integers(0, 600)), int(rng.integers(600, 1500)))
+        many = path.positions((k + 1) * dt)
+        assert list(map(tuple, many.tolist())) == [path.position((int(i) + 1) * dt) for i in k]

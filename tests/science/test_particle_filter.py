@@ -138,3 +138,38 @@ def test_the_gaze_layout_is_the_memory_update(kernel):
     if kernel == "shrink":      # each row keeps its weighted cloud's mean
         w = pf.normalised_weights(ll.astype(float))
         assert np.allclose(a[0].mean(-1), np.sum(w * x, -1), atol=3e-4)
+
+
+def test_the_in_place_kernels_give_the_bits_of_their_plain_formulas():
+    # normal_pair, resample_counts and the OM's log-likelihood work in place to spare the gaze's
+    # batch its temporaries (issue 21); they must give exactly what the plain formulas give
+    from services.perception.observation_model import DEFAULT_PATH, ObservationModel
+    shape = (8, 20, 500)
+    for dtype in (np.float32, np.float64):
+        u = np.random.default_rng(5).random((2, *shape), dtype=dtype)
+        r = np.sqrt(-2.0 * np.log1p(-u[0]))
+        a = dtype(2.0 * np.pi) * u[1] if dtype == np.float32 else 2.0 * np.pi * u[1]
+        plain = np.stack([r * np.cos(a), r * np.sin(a)])
+        assert pf.normal_pair(np.random.default_rng(5), shape, dtype).tobytes() == plain.tobytes()
+    w = np.random.default_rng(6).random((160, 500)).astype(np.float32) ** 8
+    rng = np.random.default_rng(7)
+    j = w.shape[-1]
+    cdf = np.cumsum(w, axis=1, dtype=w.dtype)
+    cdf *= j / cdf[:, -1:]
+    cdf += 1 - rng.random((len(w), 1)).astype(w.dtype)
+    cdf[:, -1] = j
+    plain = np.diff(np.minimum(cdf.astype(np.int32), j), axis=1, prepend=0)
+    assert np.array_equal(pf.resample_counts(np.random.default_rng(7), w), plain)
+    om = ObservationModel.load(DEFAULT_PATH)
+    g = np.random.default_rng(8)
+    omega, parts = g.normal(0.4, 0.1, (8, 20, 2)), g.normal(0.4, 0.1, (8, 1, 500, 2)).astype(np.float32)
+    bins = g.integers(om.n_bins, size=(8, 20))
+    for f in (1.0, 2.5):
+        centre = (omega - om.mean[bins] * f).astype(np.float32)
+        e0, e1 = centre[..., 0, None] - parts[..., 0], centre[..., 1, None] - parts[..., 1]
+        inv = (om._inv[bins] / (f * f)).astype(np.float32)
+        i00, i01, i10, i11 = (inv[..., i, k, None] for i, k in ((0, 0), (0, 1), (1, 0), (1, 1)))
+        m = e0 * (i00 * e0 + i01 * e1) + e1 * (i10 * e0 + i11 * e1)
+        logdet = (om._logdet[bins] + 4.0 * np.log(f))[..., None].astype(np.float32)
+        plain = -0.5 * m - 0.5 * logdet - np.float32(np.log(2 * np.pi))
+        assert om.log_likelihood(omega, parts, bins, f).tobytes() == plain.tobytes()
