@@ -68,7 +68,8 @@ class _Arm:
     plan: list = field(default_factory=list)    # ... are these (computed at once, `_plan`), and
     plan32: np.ndarray | None = None    # ... in float32, as a pose takes them (and what it holds, at its offset)
     plan_held32: np.ndarray | None = None
-    plan_held: str | None = None        # what the hand held when the plan was made
+    plan_held: str | None = None        # what the hand held when the plan was made, in what turn
+    plan_held_q32: np.ndarray | None = None
     plan_ends: bool = False             # the path ends by step plan_k1: after it the hand is at its end
 
 
@@ -333,6 +334,7 @@ class World(TabletopWorld):
         if a.held is not None:
             o = a.held_offset
             a.plan_held32 = np.column_stack([pos[:, 0] + o[0], pos[:, 1] + o[1], pos[:, 2] + o[2]]).astype(np.float32)
+            a.plan_held_q32 = a.held_q.astype(np.float32)
 
     def advance(self, t_end: float) -> list[dict]:
         """Step physics up to t_end; the world events on the way, in time order."""
@@ -372,7 +374,7 @@ class World(TabletopWorld):
                     self._wake_near(a, p, held)
                 if a.held is not None:
                     self._objects[a.held].body.set_kinematic_target(
-                        sapien.Pose(a.plan_held32[i], a.held_q.astype(np.float32)))
+                        sapien.Pose(a.plan_held32[i], a.plan_held_q32))
             self._physx.step()
             self._k += 1
             self.steps_simulated += 1
