@@ -8,11 +8,19 @@ Prints the median and 95th percentile of wall time per strategy and size, and th
 (steadier on a shared host). Single-threaded BLAS is not needed: nothing here calls BLAS.
 
     .venv/bin/python benchmarks/gaze.py [--repeats 200] [--strategy rug]
+    .venv/bin/python benchmarks/gaze.py --against ../other-checkout [--rounds 3]
+
+--against loads a second checkout's gaze code into the same process beside this one's and times
+the two in turn, round after round, on the same beliefs and seeds: it prints, per size, whether
+every decision was the same (landmark, arm, score and every candidate, to the bit) and the median
+ratio of this checkout's time to the other's (a before/after that the host's drift weighs on alike).
 """
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -50,11 +58,67 @@ def beliefs(L: int, J: int, rng) -> GazeInput:
     return GazeInput(lms, kinds, arms, 10.0, seen)
 
 
+OURS = ("protocol", "robots", "services", "orchestrator")
+
+
+def checkout_strategy(root: str | None):
+    """make_strategy, TrialConfig and load_robot of the checkout at root (None: this one), each
+    from its own fresh import of our packages (the modules of the other are put aside, not mixed)."""
+    for m in [m for m in sys.modules if m.split(".")[0] in OURS]:
+        del sys.modules[m]
+    if root:
+        sys.path.insert(0, root)
+    try:
+        from protocol.config import TrialConfig as Config
+        from robots.description import load_robot as load
+        from services.gaze.registry import make_strategy as make
+        make("rug", np.random.default_rng(0), robot=load(), config=Config(strategy="rug"))   # its lazy imports
+    finally:
+        if root:
+            sys.path.remove(root)
+    return make, Config, load
+
+
+def against(other: str, strategy: str, repeats: int, rounds: int) -> None:
+    sides = {"other": checkout_strategy(str(Path(other).resolve())), "this": checkout_strategy(None)}
+    print(f"this checkout against {other}: {strategy}, {repeats} decisions a side a round, {rounds} rounds")
+    for L, J, O, update in SIZES:
+        ratios, t_side = [], {"this": [], "other": []}
+        for _ in range(rounds):
+            out = {}
+            for name, (make, Config, load) in sides.items():
+                cfg = Config(strategy=strategy, particles=J, imagined_observations=O, imagined_update=update)
+                strat = make(strategy, cfg.rng("gaze"), robot=load(), config=cfg)
+                inp = beliefs(L, J, np.random.default_rng(2))
+                decisions, times = [], []
+                for k in range(repeats + 10):
+                    t0 = time.perf_counter()
+                    c = strat.choose(inp)
+                    if k >= 10:
+                        times.append(time.perf_counter() - t0)
+                    decisions.append(repr((c.landmark, c.arm, c.score, c.candidates)))
+                out[name] = decisions
+                t_side[name].append(float(np.median(times)))
+            if out["this"] != out["other"]:
+                raise SystemExit(f"{L} x {J} x {O} {update}: the decisions differ")
+            ratios.append(t_side["this"][-1] / t_side["other"][-1])
+        print(f"{L} x {J} x {O} {update:>9}: decisions identical; this {1e3 * np.median(t_side['this']):.2f} ms, "
+              f"other {1e3 * np.median(t_side['other']):.2f} ms; this/other {np.median(ratios):.3f} "
+              f"(rounds {', '.join(f'{r:.2f}' for r in ratios)})")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=200, help="decisions timed per size")
+    ap.add_argument("--repeats", type=int, default=None,
+                    help="decisions timed per size (default 200; --against: 60 a side a round)")
     ap.add_argument("--strategy", default="rug", help="unc, ru or rug")
+    ap.add_argument("--against", metavar="CHECKOUT", help="another checkout of gazelab to time this one against")
+    ap.add_argument("--rounds", type=int, default=3, help="--against: rounds of both sides in turn")
     args = ap.parse_args()
+    if args.against:
+        against(args.against, args.strategy, args.repeats or 60, args.rounds)
+        return
+    args.repeats = args.repeats or 200
     robot = load_robot()
     print(f"{'strategy':<9}{'landmarks':>10}{'particles':>10}{'obs':>5}{'update':>11}{'median ms':>11}{'p95 ms':>9}{'CPU ms':>10}")
     for L, J, O, update in SIZES:
