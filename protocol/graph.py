@@ -1,5 +1,5 @@
 """The service graph, declared once (as dora declares a dataflow): which user of a trial's router
-publishes and reads which keys (docs/architecture.md, 'Processes'; the keys themselves are spelled
+publishes and reads which keys: one login per worker instance, the role it serves (docs/architecture.md, 'Processes'; the keys themselves are spelled
 in protocol/keys.py).
 
 The router's access rules are generated from this table (orchestrator/run/security.py, `acl`),
@@ -25,21 +25,26 @@ class Node:
     reads: tuple[str, ...]          # the keys it subscribes to (and so receives)
 
 
+def _worker(login: str, publishes: tuple[str, ...], reads: tuple[str, ...]) -> Node:
+    """A worker's node: its own keys, and its readiness and errors under its own name (a
+    receiver takes the sender from the key: protocol/keys.sender)."""
+    return Node(publishes=(*publishes, f"@ready/{login}", f"@errors/{login}"), reads=reads)
+
+
+# One login per instance: each arm has its own, so neither can speak for the other
+# (docs/security.md, 'Logins'). A worker's login is the role it serves.
 GRAPH: dict[str, Node] = {
     "orchestrator": Node(publishes=("@control", f"{ROOT}/@workers/*/*/assign"),
-                         reads=("sim/log", "sim/summary", "@errors", "@ready/*")),
-    "sim": Node(publishes=("sim/**", "@ready/sim"),
-                reads=("@control", "arm/*/command", "gaze/command")),
-    "perception": Node(publishes=("perception/**", "@ready/perception"),
-                       reads=("sim/event/**", "memory/beliefs/**")),
-    "memory": Node(publishes=("memory/**", "@ready/memory"),
-                   reads=("sim/event/**", "perception/observations")),
-    "arm": Node(publishes=("arm/*/command", "@ready/arm-left", "@ready/arm-right"),
-                reads=("memory/beliefs/**",)),
-    "gaze": Node(publishes=("gaze/**", "@ready/gaze"),
-                 reads=("memory/beliefs/**", "arm/*/command")),
+                         reads=("sim/log", "sim/summary", "@errors/*", "@ready/*")),
+    "sim": _worker("sim", ("sim/**",), ("@control", "arm/*/command", "gaze/command")),
+    "perception": _worker("perception", ("perception/**",), ("sim/event/**", "memory/beliefs/**")),
+    "memory": _worker("memory", ("memory/**",), ("sim/event/**", "perception/observations")),
+    "arm-left": _worker("arm-left", ("arm/left/command",), ("memory/beliefs/**",)),
+    "arm-right": _worker("arm-right", ("arm/right/command",), ("memory/beliefs/**",)),
+    "gaze": _worker("gaze", ("gaze/**",), ("memory/beliefs/**", "arm/*/command")),
 }
-WORKERS_PUBLISH = ("@errors",)      # every worker kind besides its own keys: a rejected message, a failure
+LOGINS = tuple(GRAPH)
+WORKERS = LOGINS[1:]                # the workers' logins: the roles of a trial
 
 
 def absolute(expr: str) -> str:

@@ -97,8 +97,19 @@ def orchestrator_token(t: str) -> str:   # liveliness token of the orchestrator 
     return f"{trial(t)}/@orchestrator"
 
 
-def errors(t: str) -> str:          # a rejected message or a failure
-    return f"{trial(t)}/@errors"
+def errors(t: str, sender: str) -> str:   # a rejected message or a failure, under its sender's login
+    return f"{trial(t)}/@errors/{_check(sender)}"
+
+
+def errors_all(t: str) -> str:      # the orchestrator: every sender's errors
+    return f"{trial(t)}/@errors/*"
+
+
+def sender(key: str) -> str:
+    """The login a key speaks for: its last chunk (@errors/<sender>, @ready/<sender>). The router's
+    rules let each login publish only under its own name (protocol/graph.py), so a receiver takes
+    the sender from the key, never from a field of the payload."""
+    return str(key).rsplit("/", 1)[-1]
 
 
 # -- workers (long-lived processes, docs/architecture.md, 'Scale') -----------------

@@ -18,7 +18,7 @@ def gazelab(*args, cwd=None, timeout: float = 300, env=None) -> subprocess.Compl
     return subprocess.run([*GAZELAB, *map(str, args)], capture_output=True, text=True, cwd=cwd, timeout=timeout,
                           env=env)
 
-STRIP = ("trial_id", "wall_s", "rejected")   # rejected: counted, not part of the trial
+STRIP = ("trial_id", "wall_s", "rejected", "interference")   # what was rejected: counted, not part of the trial
 
 
 def comparable(summary: dict, events: list[dict]):

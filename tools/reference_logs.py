@@ -7,7 +7,7 @@ johansson), each on the local and on the Zenoh transport and with each driver (s
 kinematic; the kinematic driver has the pick & place task only): 6 x 2 x 3 = 36 short trials (--duration, 90 simulated seconds by default, enough
 for several reaches). Each trial's event log is exported with `gazelab results export --events`
 and reduced to what does not vary between two runs of the same seed (tests/helpers.py's STRIP:
-the trial id, the wall time, the count of rejected messages, which are dropped from every event
+the trial id, the wall time, the count of rejected messages and the interference line, which are dropped from every event
 and from the end event's data); its sha256 and that of its summary (same fields dropped) are
 written to a JSON file.
 
@@ -32,7 +32,7 @@ STRATEGIES = ("unc", "ru", "rug", "random", "roundrobin", "oracle")
 TASKS = ("pickplace", "johansson")
 TRANSPORTS = ("local", "zenoh")
 DRIVERS = ("sapien", "kinematic")
-STRIP = ("trial_id", "wall_s", "rejected")    # as tests/helpers.py: what differs between two runs
+STRIP = ("trial_id", "wall_s", "rejected", "interference")    # as tests/helpers.py: what differs between two runs
 
 
 def _sha(obj) -> str:

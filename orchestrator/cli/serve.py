@@ -1,16 +1,21 @@
-"""`gazelab serve KIND` and `gazelab router`: a long-lived worker joined to a router, and the router."""
+"""`gazelab serve ROLE` and `gazelab router`: a long-lived worker joined to a router, and the router."""
 from __future__ import annotations
 
+import argparse
 import os
 
 from orchestrator.cli.args import DEFAULT_SECRETS, MAX_LEASE_MS, MIN_LEASE_MS, endpoint, fmt, ranged, worker_id
 from protocol.errors import UsageError
+from protocol.graph import WORKERS as ROLES
 
 
 def register(sub) -> None:
     sv = sub.add_parser("serve", formatter_class=fmt, help="run one long-lived worker joined to a router",
-                        description="A worker process: declares its liveliness and serves trials as assigned.")
-    sv.add_argument("kind", choices=("sim", "perception", "memory", "arm", "gaze"), help="service kind")
+                        description="A worker process: logs in as its role, declares its liveliness and serves "
+                                    "that role in trials as assigned. Each role has its own login (ROLE.cred), "
+                                    "each arm too, so a worker can speak only for itself (docs/security.md).")
+    sv.add_argument("role", type=role_name, metavar="ROLE",
+                    help=f"the role it serves, and its login: {', '.join(ROLES)}")
     sv.add_argument("--connect", type=endpoint, default="tcp/127.0.0.1:7447", help="router endpoint")
     sv.add_argument("--id", type=worker_id, default=None, help="worker id: letters, digits, _ . - (default: kind-host-pid)")
     sv.add_argument("--lease-ms", type=ranged(int, MIN_LEASE_MS, MAX_LEASE_MS), default=1000,
@@ -18,7 +23,7 @@ def register(sub) -> None:
                          "(and its trial run again elsewhere); longer across a slow network (docs/deploy.md)")
     sv.add_argument("--cpu", type=int, default=None, help="run on this CPU only, as a batch task (the local cluster puts a trial's processes on one core)")
     sv.add_argument("--parent", type=int, default=None, help="exit once process PARENT is no longer this one's parent (the local cluster sets it)")
-    sv.add_argument("--secrets", default=DEFAULT_SECRETS, help="folder of the router's secrets (0700): this worker logs in with its kind's KIND.cred (docs/security.md)")
+    sv.add_argument("--secrets", default=DEFAULT_SECRETS, help="folder of the router's secrets (0700): this worker logs in with its role's ROLE.cred (docs/security.md)")
     sv.add_argument("--insecure", action="store_true", help="join a router that asks no credentials (benchmarks; never on a shared host)")
     r = sub.add_parser("router", formatter_class=fmt, help="run a Zenoh router",
                        description="A Zenoh router (the same Zenoh runtime in router mode).")
@@ -39,8 +44,17 @@ def cmd_serve(args) -> int:
     from orchestrator.run.worker import serve
     if args.cpu is not None:
         pin_cpu(args.cpu)
-    auth = None if args.insecure else client_auth(os.path.expanduser(args.secrets), args.kind)
-    return serve(args.kind, args.connect, args.id, args.lease_ms, parent=args.parent, auth=auth)
+    auth = None if args.insecure else client_auth(os.path.expanduser(args.secrets), args.role)
+    return serve(args.role, args.connect, args.id, args.lease_ms, parent=args.parent, auth=auth)
+
+
+def role_name(text: str) -> str:
+    """A role to serve; `arm` (one login for both arms before issue 19) names which arm it is not."""
+    if text in ROLES:
+        return text
+    if text == "arm":
+        raise argparse.ArgumentTypeError("each arm has its own worker and login: serve arm-left or arm-right")
+    raise argparse.ArgumentTypeError(f"unknown role {text!r}; roles are {', '.join(ROLES)}")
 
 
 def cmd_router(args) -> int:

@@ -90,8 +90,11 @@ class _Routed:
 
     @staticmethod
     def _user(key: str, publish: bool) -> str:
-        if publish:
-            return "arm" if "/arm/" in key else ("gaze" if "/gaze/" in key else "orchestrator")
+        if publish:         # each arm has its own login (docs/security.md)
+            for arm in ("left", "right"):
+                if f"/arm/{arm}/" in key:
+                    return f"arm-{arm}"
+            return "gaze" if "/gaze/" in key else "orchestrator"
         return "perception" if "/sim/event/" in key else "orchestrator"
 
     def subscribe(self, key, cb):
@@ -124,7 +127,7 @@ def run_zenoh(config: TrialConfig, command: str | None = None, timeout_s: float 
     try:
         procs.append(subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE))
         buses = {}
-        for user in ("orchestrator", "perception", "arm", "gaze"):
+        for user in ("orchestrator", "perception", "arm-left", "arm-right", "gaze"):
             s = zenoh.open(zenoh_config(connect=endpoint, mode="client", auth=client_auth(secrets, user)))
             sessions.append(s)
             buses[user] = ZenohBus(s)
@@ -182,7 +185,7 @@ def _bad_assignment(bus, orch, wid: str, config: TrialConfig, timeout_s: float) 
     name = "a bad assignment is refused with the reason on the trial's @errors"
     trial = f"conformance-{os.getpid()}-bad-assignment"
     got: list = []
-    h = orch.subscribe(keys.errors(trial), lambda k, p: got.append(p))
+    h = orch.subscribe(keys.errors(trial, "sim"), lambda k, p: got.append(p))
     bus.publish(keys.worker_assign("sim", wid), encode(make(
         "assign", trial=trial, role="sim", config={**config.to_dict(), "threshold_cm": -1.0})))
     deadline = time.monotonic() + min(timeout_s, 10.0)
@@ -190,7 +193,7 @@ def _bad_assignment(bus, orch, wid: str, config: TrialConfig, timeout_s: float) 
         bus.pump(0.05)
     orch.unsubscribe(h)
     if not got:
-        return Check(name, False, f"no error on {keys.errors(trial)} within {min(timeout_s, 10.0):.0f} s of an "
+        return Check(name, False, f"no error on {keys.errors(trial, 'sim')} within {min(timeout_s, 10.0):.0f} s of an "
                                   "assignment with threshold_cm = -1")
     try:
         e = validate(decode(got[0]), "error")

@@ -70,7 +70,7 @@ class Player:
         self.handles = [self.bus.subscribe(keys.sim_event(t, keys.any_tag()), self.on_event),
                         self.bus.subscribe(keys.sim_log(t), self._on("log", self.on_log)),
                         self.bus.subscribe(keys.sim_summary(t), self._on("summary", self.on_summary)),
-                        self.bus.subscribe(keys.errors(t), self._on("error", self.errors.append))]
+                        self.bus.subscribe(keys.errors(t, "sim"), self._on("error", self.errors.append))]
 
     def _on(self, typ, fn):
         def cb(key, payload):

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from orchestrator.run.security import client_auth, make_secrets
-from orchestrator.run.services import KIND_OF_ROLE, ROLES
+from orchestrator.run.services import ROLES
 from services.runtime.bus import zenoh_config
 
 
@@ -57,7 +57,8 @@ def _cmd(*args) -> list[str]:
 
 @dataclass
 class LocalCluster:
-    """Start with `with LocalCluster() as c:`; c.endpoint, c.workers (role -> (kind, id)), c.procs."""
+    """Start with `with LocalCluster() as c:`; c.endpoint, c.workers (role -> (login, id): each
+    worker logs in as its role), c.procs."""
     lease_ms: int = 3000
     cpu: int | None | str = "auto"
     tied: bool = True                   # the children exit when this process dies
@@ -66,7 +67,7 @@ class LocalCluster:
     sets: int = 1                       # full sets of workers (one per role each): a pool for `sets` trials at once
     endpoint: str = ""
     procs: dict[str, subprocess.Popen] = field(default_factory=dict)
-    workers: dict[str, tuple[str, str]] = field(default_factory=dict)      # role -> (kind, id) of the first set
+    workers: dict[str, tuple[str, str]] = field(default_factory=dict)      # role -> (login, id) of the first set
     commands: dict[str, list[str]] = field(default_factory=dict)           # process name -> its command line
 
     def __enter__(self):
@@ -109,12 +110,11 @@ class LocalCluster:
         self._restarts: dict[str, int] = {}
         for i in range(self.sets):
             for role in ROLES:
-                kind = KIND_OF_ROLE[role]
                 name = role if i == 0 else f"{role}-{i}"          # the first set keeps the roles' names
                 wid = f"{name}-{tag}"
                 if i == 0:
-                    self.workers[role] = (kind, wid)
-                self.commands[name] = _cmd("serve", kind, "--connect", self.endpoint, "--id", wid,
+                    self.workers[role] = (role, wid)
+                self.commands[name] = _cmd("serve", role, "--connect", self.endpoint, "--id", wid,
                                            "--lease-ms", str(self.lease_ms), *common)
                 self.start(name)
         self._wait_router()

@@ -1,8 +1,9 @@
 """The worker pool: a sweep's trials run on long-lived workers found through their liveliness.
 
-Workers (`gazelab serve KIND`) declare gazelab/@workers/<kind>/<id> on a router. `Pool` keeps
+Workers (`gazelab serve ROLE`) declare gazelab/@workers/<role>/<id> on a router, each logged in as
+the role it serves (docs/security.md). `Pool` keeps
 the book: which workers are alive, which of them are idle and which busy; `form()` takes one
-idle worker of each role of a trial (sim, perception, memory, two arm, gaze) and `free()` gives
+idle worker of each role of a trial (sim, perception, memory, arm-left, arm-right, gaze) and `free()` gives
 them back at the trial's end, only those still alive. `Retries` decides what becomes of a
 failed attempt. Both are plain bookkeeping, tested with fakes.
 
@@ -32,7 +33,7 @@ from dataclasses import dataclass, field
 
 from orchestrator.results import server as results_server
 from orchestrator.run.runner import Outcome, default_workers, plan
-from orchestrator.run.services import KIND_OF_ROLE, KINDS, ROLES, roles as task_roles
+from orchestrator.run.services import ROLES, roles as task_roles
 from orchestrator.results.store import config_hash, open_readonly, open_store, record_attempt, store_trial
 from orchestrator.run.trial import TrialResult, _failed_summary, new_trial_id, run_on_workers
 from protocol import keys
@@ -40,7 +41,7 @@ from protocol.codec import encode
 from protocol.config import TrialConfig
 from services.runtime.bus import ZenohBus, zenoh_config
 
-NEEDED = {k: sum(1 for r in ROLES if KIND_OF_ROLE[r] == k) for k in KINDS}   # workers of each kind per trial
+NEEDED = {r: 1 for r in ROLES}   # a trial takes one worker per role: each logs in as its role (docs/security.md)
 POOL_LEASE_MS = 1000          # the orchestrator's and the local pool's lease: a frozen worker is seen within ~1 s
 # A trial is one chain of messages: alone it keeps about 1.05 cores busy, and one trial per core
 # leaves a fifth of the cores idle while a woken worker waits behind another core's thread
@@ -85,8 +86,8 @@ class Pool:
     def __init__(self):
         self._lock = threading.Lock()
         self.alive: set[tuple[str, str]] = set()
-        self.idle: dict[str, OrderedDict] = {k: OrderedDict() for k in KINDS}   # kind -> ids, longest idle first
-        self.busy: dict[tuple[str, str], str] = {}                              # (kind, id) -> trial id
+        self.idle: dict[str, OrderedDict] = {r: OrderedDict() for r in ROLES}   # login (role) -> ids, longest idle first
+        self.busy: dict[tuple[str, str], str] = {}                              # (login, id) -> trial id
 
     def joined(self, kind: str, wid: str):
         """A worker's token appeared (a new worker, a restarted one, or one back from a cut)."""
@@ -105,18 +106,16 @@ class Pool:
                 self.idle[kind].pop(wid, None)
 
     def form(self, trial_id: str, roles=ROLES) -> dict[str, tuple[str, str]] | None:
-        """role -> (kind, id) of idle workers for `roles` (a task's: services.roles), now busy with
-        `trial_id`; None if no full set is idle."""
-        need = {k: sum(1 for r in roles if KIND_OF_ROLE[r] == k) for k in KINDS}
+        """role -> (login, id) of idle workers for `roles` (a task's: services.roles), now busy with
+        `trial_id`; None if no full set is idle. A worker's login is the role it serves."""
         with self._lock:
-            if any(len(self.idle[k]) < n for k, n in need.items()):
+            if any(not self.idle[r] for r in roles):
                 return None
             out = {}
             for role in roles:
-                kind = KIND_OF_ROLE[role]
-                wid, _ = self.idle[kind].popitem(last=False)
-                self.busy[(kind, wid)] = trial_id
-                out[role] = (kind, wid)
+                wid, _ = self.idle[role].popitem(last=False)
+                self.busy[(role, wid)] = trial_id
+                out[role] = (role, wid)
             return out
 
     def free(self, workers: dict[str, tuple[str, str]]):

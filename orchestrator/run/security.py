@@ -3,12 +3,15 @@
 Every router requires Zenoh's user/password authentication. The secrets are made per run (the
 local cluster) or per deployment (`gazelab router --secrets DIR`) into a folder only its owner
 may enter (0700): `users.txt`, the router's dictionary (one `user:password` per line), and one
-`<user>.cred` per user (the same line), each 0600. A worker reads only its kind's file. In a
+`<user>.cred` per user (the same line), each 0600. A worker reads only its own login's file. In a
 container the files are mounted one by one into /run/secrets, a folder root owns and only root
 may change: that folder is accepted too, and the files must still be this user's, 0600 or 0400.
 
 The router's access control denies by default and allows each user exactly the keys of
-PROTOCOL.md it publishes or reads: a worker kind publishes only its own keys, only the
+PROTOCOL.md it publishes or reads. Each worker instance has a login of its own, the role it
+serves (sim, perception, memory, arm-left, arm-right, gaze): it publishes only its own keys,
+its readiness and errors under its own name (@ready/<login>, @errors/<login>), and is found and
+assigned under it (@workers/<login>/<id>), so no login can speak for another. Only the
 orchestrator publishes @control and assignments, holds a trial's orchestrator token and reads
 logs, summaries and errors. Authenticated processes are clients of the router (they never link
 to each other directly), so every message passes the router's checks.
@@ -23,11 +26,11 @@ from pathlib import Path
 from protocol import graph, keys
 from protocol.errors import GazelabError
 
-USERS = tuple(graph.GRAPH)      # orchestrator, sim, perception, memory, arm, gaze
+USERS = graph.LOGINS            # orchestrator, sim, perception, memory, arm-left, arm-right, gaze
 DICTIONARY = "users.txt"
 T = "gazelab/*"                    # any trial
-ASSIGN = "gazelab/@workers/{kind}/*/assign"
-TOKEN = "gazelab/@workers/{kind}/*"
+ASSIGN = "gazelab/@workers/{login}/*/assign"      # a worker is found, and assigned, under its login
+TOKEN = "gazelab/@workers/{login}/*"
 RESULTS = keys.results_all()
 
 
@@ -104,7 +107,7 @@ def router_auth(folder: str | Path) -> dict:
 # from the service graph declared once in protocol/graph.py
 PUBLISHES = {u: graph.publishes(u) for u in USERS}
 READS = {u: graph.reads(u) for u in USERS}
-WORKERS = ("sim", "perception", "memory", "arm", "gaze")
+WORKERS = graph.WORKERS
 
 
 def acl() -> dict:
@@ -117,7 +120,7 @@ def acl() -> dict:
     # declarations travel out to everyone: a publisher learns who listens (none carries data);
     # `**` matches no chunk that starts with '@', so those keys are named
     everyone = [rule("declarations-out", ["declare_subscriber", "declare_queryable", "declare_liveliness_subscriber"],
-                     ["egress"], ["gazelab/**", f"{T}/@control", f"{T}/@errors", f"{T}/@ready/*",
+                     ["egress"], ["gazelab/**", f"{T}/@control", f"{T}/@errors/*", f"{T}/@ready/*",
                                   f"{T}/@orchestrator", "gazelab/@workers/**"])]
     for u in USERS:
         mine = [rule(f"{u}-publishes", ["put"], ["ingress"], PUBLISHES[u]),
@@ -136,10 +139,9 @@ def acl() -> dict:
                      rule("orchestrator-results", ["declare_queryable", "query", "reply"], ["ingress", "egress"],
                           [RESULTS])]
         else:
-            mine += [rule(f"{u}-errors", ["put"], ["ingress"], [graph.absolute(k) for k in graph.WORKERS_PUBLISH]),
-                     rule(f"{u}-assigned", ["declare_subscriber"], ["ingress"], [ASSIGN.format(kind=u)]),
-                     rule(f"{u}-assignments", ["put"], ["egress"], [ASSIGN.format(kind=u)]),
-                     rule(f"{u}-token", ["liveliness_token"], ["ingress"], [TOKEN.format(kind=u)]),
+            mine += [rule(f"{u}-assigned", ["declare_subscriber"], ["ingress"], [ASSIGN.format(login=u)]),
+                     rule(f"{u}-assignments", ["put"], ["egress"], [ASSIGN.format(login=u)]),
+                     rule(f"{u}-token", ["liveliness_token"], ["ingress"], [TOKEN.format(login=u)]),
                      rule(f"{u}-watches", ["declare_liveliness_subscriber", "liveliness_query"], ["ingress"],
                           [f"{T}/@orchestrator"]),
                      rule(f"{u}-sees", ["liveliness_token", "reply"], ["egress"], [f"{T}/@orchestrator"])]

@@ -2,10 +2,12 @@
 from __future__ import annotations
 
 from orchestrator.tasks import task_hooks
+from protocol.graph import WORKERS
 from robots.description import robot_named
 from robots.tasks.registry import task_named
 
-ROLES = ("sim", "perception", "memory", "arm-left", "arm-right", "gaze")
+# A trial's roles; each is also the login its worker serves under (protocol/graph.py, docs/security.md)
+ROLES = WORKERS            # sim, perception, memory, arm-left, arm-right, gaze
 KIND_OF_ROLE = {"sim": "sim", "perception": "perception", "memory": "memory",
                 "arm-left": "arm", "arm-right": "arm", "gaze": "gaze"}
 KINDS = ("sim", "perception", "memory", "arm", "gaze")

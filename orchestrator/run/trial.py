@@ -72,14 +72,15 @@ def run_local(config: TrialConfig, trial_id: str | None = None) -> TrialResult:
         _run_in_real_time(bus, services, col)
     summary = col.summary
     if col.fatal:
-        summary = _failed_summary(trial_id, config, col.fatal, time.perf_counter() - t0)
+        summary = _failed_summary(trial_id, config, col.fatal + col.first_rejection(), time.perf_counter() - t0)
     elif summary is None:
         sim = services[0]
         summary = _failed_summary(trial_id, config, f"trial stalled at event {sim.seq}: the sim waits for "
-                                  f"{', '.join(sorted(sim.awaiting)) or 'nothing'}", time.perf_counter() - t0)
+                                  f"{', '.join(sorted(sim.awaiting)) or 'nothing'}{col.first_rejection()}",
+                                  time.perf_counter() - t0)
     for s in services:
         s.detach()
-    return TrialResult({**summary, "rejected": col.rejected()}, col.events, col.errors, "local")
+    return TrialResult(col.with_rejected(summary), col.events, col.errors, "local")
 
 
 def _run_in_real_time(bus, services, col):
@@ -105,13 +106,18 @@ def run_on_workers(bus, workers: dict[str, tuple[str, str]], config: TrialConfig
     col = Collector(bus, trial_id)
     ready: set[str] = set()
     gone: list[str] = []
-    role_of = {f"{k}/{w}": r for r, (k, w) in workers.items()}
+    role_of = {f"{k}/{w}": r for r, (k, w) in workers.items()}      # k: the worker's login, its role
 
     def on_ready(key, payload):
         try:
-            ready.add(receive(payload, "ready")["service"])
-        except (DecodeError, InvalidMessage):
-            col.malformed += 1
+            said = receive(payload, "ready")["service"]
+        except (DecodeError, InvalidMessage) as e:
+            col.reject(f"{key}: {e}")
+            return
+        if said != keys.sender(key):        # a login speaks only for itself (its key names it)
+            col.reject(f"{key}: a ready from the {keys.sender(key)} login names service {said!r}")
+            return
+        ready.add(said)
 
     def on_alive(key, alive):
         kind, wid = keys.parse_worker_token(key)
@@ -151,8 +157,8 @@ def run_on_workers(bus, workers: dict[str, tuple[str, str]], config: TrialConfig
         limit = trial_timeout_s or max(120.0, config.duration_s)
         while not col.finished and not gone:
             if time.perf_counter() - t_start > limit:
-                return _fail(trial_id, config, col, f"trial did not finish within {limit:.0f} wall seconds", t0,
-                             fault=True)
+                return _fail(trial_id, config, col, f"trial did not finish within {limit:.0f} wall seconds"
+                             f"{col.first_rejection()}", t0, fault=True)
             bus.pump(0.05)
         # what is already under way (the last log records travel just before the summary)
         while bus.pump(0.02):
@@ -163,8 +169,8 @@ def run_on_workers(bus, workers: dict[str, tuple[str, str]], config: TrialConfig
                          "went away (process killed, frozen past the Zenoh lease, or cut off); the trial is not scored", t0,
                          fault=True)
         if col.fatal:
-            return _fail(trial_id, config, col, col.fatal, t0, fault=refused is not None)
-        return TrialResult({**col.summary, "rejected": col.rejected()}, col.events, col.errors, "zenoh")
+            return _fail(trial_id, config, col, col.fatal + col.first_rejection(), t0, fault=refused is not None)
+        return TrialResult(col.with_rejected(col.summary), col.events, col.errors, "zenoh")
     finally:
         for role, (kind, wid) in workers.items():
             bus.publish(keys.worker_assign(kind, wid), encode(make("release", trial=trial_id)))
@@ -178,8 +184,8 @@ def run_on_workers(bus, workers: dict[str, tuple[str, str]], config: TrialConfig
 
 def _fail(trial_id, config, col, error, t0, fault: bool = False) -> TrialResult:
     """A failed trial; `fault`: lost to its workers (gone, not joined, refused, too slow), not to itself."""
-    return TrialResult({**_failed_summary(trial_id, config, error, time.perf_counter() - t0),
-                        "rejected": col.rejected()}, col.events, col.errors, "zenoh", fault=error if fault else None)
+    return TrialResult(col.with_rejected(_failed_summary(trial_id, config, error, time.perf_counter() - t0)),
+                       col.events, col.errors, "zenoh", fault=error if fault else None)
 
 
 def wait_for_workers(bus, workers: dict[str, tuple[str, str]], timeout_s: float, cluster=None):

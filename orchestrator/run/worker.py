@@ -1,5 +1,7 @@
-"""A long-lived worker process (`gazelab serve KIND`): joins the router, declares its liveliness
-token gazelab/@workers/<kind>/<id>, and runs one trial service at a time as assigned.
+"""A long-lived worker process (`gazelab serve ROLE`): joins the router logged in as its role (each
+worker instance, left arm and right arm too, has its own login: docs/security.md), declares its
+liveliness token gazelab/@workers/<role>/<id>, and runs that role's service for one trial at a time
+as assigned.
 
 The orchestrator assigns it (role + trial config) on .../assign and releases it when the trial
 ends. The service's messages are handled on the Zenoh thread that received them, under the
@@ -25,7 +27,7 @@ from protocol.config import ConfigError, TrialConfig
 from protocol.messages import InvalidMessage, make
 from services.runtime.bus import WORKER_RUNTIME, ZenohBus, zenoh_config
 from orchestrator.run.installed import check_installed
-from orchestrator.run.services import KIND_OF_ROLE, build
+from orchestrator.run.services import build
 from robots.description import DescriptionError, receive_description
 from protocol.errors import GazelabError
 
@@ -33,8 +35,8 @@ from protocol.errors import GazelabError
 BUSY_GRACE_S = 3.0      # how long an assignment that finds the worker busy waits for it to free up
 
 
-def default_worker_id(kind: str) -> str:
-    return f"{kind}-{socket.gethostname()}-{os.getpid()}".replace("/", "-")
+def default_worker_id(role: str) -> str:
+    return f"{role}-{socket.gethostname()}-{os.getpid()}".replace("/", "-")
 
 
 def runtime_default():
@@ -47,9 +49,10 @@ class AssignmentError(GazelabError, ValueError):
     """An assignment this worker refuses; str() is the reason it reports."""
 
 
-def check_assignment(msg: dict, kind: str) -> tuple[str, str, TrialConfig]:
-    """(trial, role, config) of a decoded assign message for a worker of `kind`, validated like
-    every other message: the trial id must make keys, the role must be one of this kind's, and the
+def check_assignment(msg: dict, login: str) -> tuple[str, str, TrialConfig]:
+    """(trial, role, config) of a decoded assign message for a worker logged in as `login`, validated
+    like every other message: the trial id must make keys, the role must be the worker's own (its
+    login may publish only that role's keys), and the
     config must be a valid TrialConfig (ranges, a shipped robot's name, never a path)."""
     try:
         msg = validate(msg, "assign")
@@ -57,8 +60,8 @@ def check_assignment(msg: dict, kind: str) -> tuple[str, str, TrialConfig]:
     except (InvalidMessage, ValueError) as e:
         raise AssignmentError(f"malformed assignment: {e}") from None
     role = msg["role"]
-    if KIND_OF_ROLE.get(role) != kind:
-        raise AssignmentError(f"a {kind} worker cannot take role {role!r}")
+    if role != login:
+        raise AssignmentError(f"a worker logged in as {login} cannot take role {role!r}")
     if msg.get("robot") is not None:        # the robot description by content: this worker needs no file of it
         try:
             receive_description(msg["robot"])
@@ -71,13 +74,14 @@ def check_assignment(msg: dict, kind: str) -> tuple[str, str, TrialConfig]:
     return msg["trial"], role, config
 
 
-def serve(kind: str, connect: str, worker_id: str | None = None, lease_ms: int = 3000,
+def serve(login: str, connect: str, worker_id: str | None = None, lease_ms: int = 3000,
           parent: int | None = None, auth=None):
-    """Serve trials until SIGTERM/SIGINT/SIGHUP, or (`parent`) until process `parent` is no longer
+    """Serve trials of role `login` (the worker's login: sim, perception, memory, arm-left, arm-right,
+    gaze) until SIGTERM/SIGINT/SIGHUP, or (`parent`) until process `parent` is no longer
     this one's parent: a worker of a local cluster does not outlive its orchestrator."""
     import zenoh
 
-    wid = worker_id or default_worker_id(kind)
+    wid = worker_id or default_worker_id(login)
     # Few cycles are made while serving (messages are plain maps and arrays, freed by reference
     # counting), but every decoded message counts towards a collection: at the default threshold
     # the sim ran ~15 young and 1 older collection per 300 s trial (~10 ms), the others 1-2.
@@ -93,15 +97,15 @@ def serve(kind: str, connect: str, worker_id: str | None = None, lease_ms: int =
         deferred: dict[bytes, float] = {}        # assignments that came while busy -> when first seen
 
         def say(line: str):
-            print(f"gazelab serve {kind} {wid}: {line}", flush=True)
+            print(f"gazelab serve {login} {wid}: {line}", flush=True)
 
         def refuse(trial: str | None, role: str, why: str):
             """A refused assignment: reported to its trial (so its orchestrator fails at once, not on
             a join timeout) and printed; the worker stays up and idle."""
             say(f"refused an assignment{f' to trial {trial}' if trial else ''}: {why}")
             if trial is not None:
-                bus.publish(keys.errors(trial), encode(make("error", service=role or kind, error=f"worker {wid}: {why}",
-                                                            fatal=True, count=0)))
+                bus.publish(keys.errors(trial, login), encode(make("error", service=login, error=f"worker {wid}: {why}",
+                                                                  fatal=True, count=0)))
 
         def drop(why: str | None):
             """Leave the current trial (`why`, printed, unless it was simply released)."""
@@ -130,12 +134,12 @@ def serve(kind: str, connect: str, worker_id: str | None = None, lease_ms: int =
                         drop(None)
                     return
             except (DecodeError, InvalidMessage) as e:
-                refuse(None, kind, f"malformed assignment: {e}")
+                refuse(None, login, f"malformed assignment: {e}")
                 return
             trial = msg.get("trial") if isinstance(msg.get("trial"), str) and keys._ID.match(msg["trial"]) else None
-            role = msg.get("role") if isinstance(msg.get("role"), str) else kind
+            role = login
             try:
-                trial, role, config = check_assignment(msg, kind)
+                trial, role, config = check_assignment(msg, login)
             except AssignmentError as e:
                 refuse(trial, role, str(e))
                 return
@@ -177,8 +181,8 @@ def serve(kind: str, connect: str, worker_id: str | None = None, lease_ms: int =
             bus.publish(keys.ready(trial, role), encode(make("ready", service=role, worker=wid)))
             say(f"joined trial {trial} as {role}")
 
-        bus.subscribe(keys.worker_assign(kind, wid), on_assign, direct=False)
-        token = session.liveliness().declare_token(keys.worker_token(kind, wid))
+        bus.subscribe(keys.worker_assign(login, wid), on_assign, direct=False)
+        token = session.liveliness().declare_token(keys.worker_token(login, wid))
         wake = None                              # when the service asked to be woken (Service.tick)
         try:
             while not stop["flag"]:

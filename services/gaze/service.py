@@ -38,7 +38,8 @@ class GazeService(Service):
         d = {keys.beliefs(self.trial, keys.frame_tags()): ("beliefs", self.on_beliefs)}
         if self.strategy.reads_arms:
             for arm in ARMS:
-                d[keys.arm_command(self.trial, arm)] = ("arm_command", self.on_arm)
+                key = keys.arm_command(self.trial, arm)
+                d[key] = ("arm_command", self.speaks_for(key, "arm", arm, self.on_arm))
         return d
 
     def on_beliefs(self, msg):

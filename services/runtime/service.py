@@ -77,6 +77,18 @@ class Service:
                 self.fail(f"{type(e).__name__}: {e}", detail=traceback.format_exc(limit=-6))
         return dispatch
 
+    def speaks_for(self, key: str, field: str, value: str, handler: Handler) -> Handler:
+        """The handler of `key`, which only `value`'s login may publish on (the router's rules,
+        protocol/graph.py): a message whose `field` names another sender is rejected, not believed
+        (a login speaks only for itself, docs/security.md)."""
+        def checked(msg):
+            if msg[field] != value:
+                self.reject(f"{key}: {msg['type']} names {field} {msg[field]!r}, but only {value}'s login "
+                            "may publish on this key")
+                return
+            handler(msg)
+        return checked
+
     # -- 'at least seq N' work (docs/architecture.md, 'Time') ---------------------------------------------
     def expect(self, seq: int):
         """Queue the work of event `seq`; it runs, in seq order, once `ready(seq)` holds."""
@@ -101,12 +113,12 @@ class Service:
         self.rejected += 1
         if len(why) > 2000:         # the report must stay small whatever the input was
             why = why[:2000] + "..."
-        self.send(keys.errors(self.trial), "error", service=self.name, error=why, fatal=False, count=self.rejected)
+        self.send(keys.errors(self.trial, self.name), "error", service=self.name, error=why, fatal=False, count=self.rejected)
 
     def fail(self, why: str, detail: str = ""):
         self.failed = why
         where = [ln.strip() for ln in detail.strip().splitlines() if ln.strip().startswith("File ")]
-        self.send(keys.errors(self.trial), "error", service=self.name,
+        self.send(keys.errors(self.trial, self.name), "error", service=self.name,
                   error=f"{why}{' (at ' + where[-1] + ')' if where else ''}", fatal=True, count=self.rejected)
 
 

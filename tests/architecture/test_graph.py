@@ -1,6 +1,6 @@
 """The service graph is declared once (protocol/graph.py): the router's access rules come from it,
 and every service's subscriptions and publications in a real trial lie within what the graph
-gives its kind."""
+gives its login (one per role: each arm its own)."""
 import re
 
 import pytest
@@ -9,7 +9,7 @@ import zenoh
 from orchestrator.run.collector import Collector
 from orchestrator.run.security import acl
 from orchestrator.run.trial import start_local
-from orchestrator.run.services import KIND_OF_ROLE, build, roles
+from orchestrator.run.services import build, roles
 from protocol import graph
 from protocol.config import TrialConfig
 from services.runtime.bus import LocalBus
@@ -41,8 +41,7 @@ def test_docs_security_tables_the_graph():
             rows[cells[0]] = [re.findall(r"`([^`]+)`", c) for c in cells[1:3]]
     assert set(rows) == set(graph.GRAPH)
     for user, (pub, read) in rows.items():
-        extra = [short(graph.absolute(k)) for k in graph.WORKERS_PUBLISH] if user != "orchestrator" else []
-        assert pub == [short(k) for k in graph.publishes(user)] + extra, user
+        assert pub == [short(k) for k in graph.publishes(user)], user
         assert read == [short(k) for k in graph.reads(user)], user
 
 
@@ -51,7 +50,7 @@ def test_what_one_kind_reads_another_publishes():
         for expr in graph.reads(user):
             sources = [u for u in graph.GRAPH if u != user and any(
                 zenoh.KeyExpr(p).intersects(zenoh.KeyExpr(expr))
-                for p in graph.publishes(u) + ([graph.absolute(k) for k in graph.WORKERS_PUBLISH] if u != "orchestrator" else []))]
+                for p in graph.publishes(u))]
             assert sources, f"{user} reads {expr}, which no other kind publishes"
 
 
@@ -85,15 +84,14 @@ def test_every_service_stays_within_its_kinds_keys(setting):
     bus = LocalBus()
     col = Collector(bus, tid)
     seen = {"reads": [], "publishes": []}
-    services = [build(role, tid, config, Tap(bus, KIND_OF_ROLE[role], seen)) for role in roles(config.task)]
+    services = [build(role, tid, config, Tap(bus, role, seen)) for role in roles(config.task)]
     start_local(bus, tid, services, col)
     for s in services:
         s.detach()
     assert col.summary is not None and col.summary["status"] == "completed"
-    kinds = {KIND_OF_ROLE[r] for r in roles(config.task)}
+    kinds = set(roles(config.task))             # each role its own login
     assert {k for k, _ in seen["reads"]} == kinds and {k for k, _ in seen["publishes"]} == kinds
     for kind, key in seen["reads"]:
         assert within(key, graph.reads(kind)), f"{kind} subscribes to {key}, outside protocol/graph.py"
     for kind, key in set(seen["publishes"]):
-        allowed = graph.publishes(kind) + [graph.absolute(k) for k in graph.WORKERS_PUBLISH]
-        assert within(key, allowed), f"{kind} publishes on {key}, outside protocol/graph.py"
+        assert within(key, graph.publishes(kind)), f"{kind} publishes on {key}, outside protocol/graph.py"

@@ -32,7 +32,7 @@ def test_a_sweep_on_one_router_runs_on_the_workers_of_a_linked_router(tmp_path):
         procs.append(subprocess.Popen([*GAZELAB, "router", "--listen", a, "--insecure"], stderr=subprocess.PIPE))
         procs.append(subprocess.Popen([*GAZELAB, "router", "--listen", b, "--connect", a, "--insecure"],
                                       stderr=subprocess.PIPE))
-        for kind in ("sim", "perception", "memory", "arm", "arm", "gaze"):     # every worker on router B only
+        for kind in ("sim", "perception", "memory", "arm-left", "arm-right", "gaze"):     # every worker on router B only
             procs.append(subprocess.Popen([*GAZELAB, "serve", kind, "--connect", b, "--insecure"],
                                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE))
         time.sleep(2)

@@ -77,8 +77,9 @@ CASES = [
     ("sweep --duration 1e9", "duration", FOUND),
     ("sweep --db {foreign}", "gazelab schema", FOUND),
     # serve, router
-    ("serve juggler", "kind", ""),
-    ("serve", "kind", ""),
+    ("serve juggler", "unknown role", ""),
+    ("serve arm", "arm-left or arm-right", ""),
+    ("serve", "ROLE", ""),
     ("serve sim --id a/b", "--id", FOUND),
     ("serve sim --id *", "--id", FOUND),
     ("serve sim --connect garbage", "endpoint", FOUND),

@@ -30,12 +30,12 @@ def join_sets(pool, n, tag=""):
 def test_a_trial_is_formed_from_one_idle_worker_per_role_and_only_from_a_full_set():
     pool = Pool()
     join_sets(pool, 1)
-    pool.left("arm", "arm-0-1")                      # one arm short of a set
+    pool.left("arm-right", "arm-right-0-0")          # one arm short of a set
     assert pool.form("t1") is None and pool.sets_idle() == 0
-    pool.joined("arm", "arm-0-1")
+    pool.joined("arm-right", "arm-right-0-0")
     ws = pool.form("t1")
     assert set(ws) == set(ROLES)
-    assert ws["arm-left"][0] == ws["arm-right"][0] == "arm" and ws["arm-left"] != ws["arm-right"]
+    assert ws["arm-left"][0] == "arm-left" and ws["arm-right"][0] == "arm-right"   # each arm its own login
     assert all(pool.busy[w] == "t1" for w in ws.values())
     assert pool.form("t2") is None                   # all busy
     pool.joined("sim", "late-sim")                   # a new worker alone makes no set
@@ -48,7 +48,7 @@ def test_a_one_arm_task_takes_one_arm_worker():
     join_sets(pool, 1)
     ws = pool.form("tj", roles("johansson"))
     assert set(ws) == set(roles("johansson")) and "arm-left" not in ws
-    assert len(pool.idle["arm"]) == 1 and pool.form("tp") is None
+    assert len(pool.idle["arm-left"]) == 1 and pool.form("tp") is None
 
 
 def test_as_many_trials_at_once_as_full_sets_and_no_worker_twice():

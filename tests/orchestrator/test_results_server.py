@@ -135,7 +135,7 @@ def test_results_are_served_over_a_router_to_the_orchestrator_login_only(db, tmp
         assert code == 2 and "results fetch needs a key" in err and "Traceback" not in err
         assert server.poll() is None                           # still serving after the bad keys
         # another kind's login: the router drops its query, so it hears nothing
-        with zenoh.open(zenoh_config(connect=endpoint, auth=client_auth(secrets, "arm"), mode="client")) as s:
+        with zenoh.open(zenoh_config(connect=endpoint, auth=client_auth(secrets, "arm-left"), mode="client")) as s:
             replies = [r for r in s.get(keys.results_trial("t-rug-1-2"), timeout=2.0) if r.ok is not None]
         assert replies == []
         # while the orchestrator's login, in the same way, is answered (the control)

@@ -25,10 +25,11 @@ TABLE = [
     ("gazelab/*", keys.sim_log(T), False),             # * is exactly one chunk
     ("gazelab/*/sim/*", keys.sim_log(T), True),
     # '@' chunks are verbatim: no wildcard matches them, only the same chunk written out
-    ("gazelab/**", keys.errors(T), False),
+    ("gazelab/**", keys.errors(T, "sim"), False),
     ("gazelab/**", keys.ready(T, "memory"), False),
-    ("gazelab/*/*", keys.errors(T), False),
-    ("gazelab/*/@errors", keys.errors(T), True),
+    ("gazelab/*/*", keys.errors(T, "sim"), False),
+    ("gazelab/*/@errors", keys.errors(T, "sim"), False),
+    (keys.errors_all(T), keys.errors(T, "sim"), True),
     (keys.ready_all(T), keys.ready(T, "memory"), True),
     (f"{keys.trial(T)}/@ready/**", keys.ready(T, "memory"), True),
     (keys.workers(), keys.worker_token("sim", "w1"), True),

@@ -114,6 +114,7 @@ def assign(**over):
     (assign(config={"colour": "red"}), "sim", "unknown"),
     (assign(role="arm-left"), "sim", "cannot take role"),
     (assign(role="root"), "sim", "cannot take role"),
+    (assign(role="arm-right"), "arm-left", "cannot take role"),     # each arm its own login (issue 19)
     (assign(trial="a/b"), "sim", "malformed"),
     (assign(trial="**"), "sim", "malformed"),
     ({**assign(), "config": "x"}, "sim", "malformed"),
@@ -126,7 +127,7 @@ def test_bad_assignments_are_refused_with_a_reason(msg, kind, why):
 
 
 def test_a_good_assignment_passes():
-    trial, role, cfg = check_assignment(assign(role="arm-right", config={"seed": 2 ** 63 - 1}), "arm")
+    trial, role, cfg = check_assignment(assign(role="arm-right", config={"seed": 2 ** 63 - 1}), "arm-right")
     assert (trial, role, cfg.seed) == ("t1", "arm-right", 2 ** 63 - 1)
     assert check_assignment(assign(config={"robot": "gazebot"}), "sim")[2].robot == "gazebot"
 
@@ -371,7 +372,7 @@ def test_workers_of_a_killed_orchestrator_return_to_the_pool(pool, tmp_path):
 
 def _errors_of(bus, trial):
     got = []
-    h = bus.subscribe(keys.errors(trial), lambda k, p: got.append(decode(p)))
+    h = bus.subscribe(keys.errors_all(trial), lambda k, p: got.append(decode(p)))
     return got, h
 
 
