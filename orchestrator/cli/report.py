@@ -96,7 +96,8 @@ def cmd_report(args) -> int:
     created = sorted(trials.created.dropna())
     header = {"db": args.db, "sweep": args.sweep or "all sweeps (" + ", ".join(sorted({s or "''" for s in trials.sweep})) + ")",
               "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "trials": len(trials), "completed": done,
-              "failed": len(trials) - done, "stored_from": created[0] if created else "-",
+              "failed": len(trials) - done, "interfered": int(trials.interference.fillna("").astype(bool).sum()),
+              "stored_from": created[0] if created else "-",
               "stored_to": created[-1] if created else "-"}
     try:
         written = report.write(report.build(exps, header, johansson), out)

@@ -68,14 +68,17 @@ def cmd_results(args) -> int:
     try:
         if args.action == "list":
             where, params = ("WHERE sweep=?", (args.sweep,)) if args.sweep else ("", ())
+            have = {r[1] for r in con.execute("PRAGMA table_info(trials)")}      # a store from before v4 has none
+            interference = "interference" if "interference" in have else "NULL"
             rows = con.execute("SELECT trial_id, sweep, strategy, threshold_cm, noise, fov_h, fov_v, seed, status,"
-                               f" objects_placed, fixations FROM trials {where} ORDER BY created, trial_id",
+                               f" objects_placed, fixations, {interference} FROM trials {where} ORDER BY created, trial_id",
                                params).fetchall()
             print(f"{'trial':<15}{'sweep':<22}{'strategy':<12}{'thr':>5}{'noise':>6}{'fov':>8}{'seed':>6}"
-                  f"{'status':>11}{'placed':>7}{'fix':>5}")
+                  f"{'status':>11}{'placed':>7}{'fix':>5}  interfered")
             for r in rows:
                 print(f"{r[0]:<15}{r[1] or '-':<22}{r[2]:<12}{r[3]:>5g}{r[4]:>6g}{f'{r[5]:g}x{r[6]:g}':>8}{r[7]:>6}"
-                      f"{r[8]:>11}{'' if r[9] is None else r[9]:>7}{'' if r[10] is None else r[10]:>5}")
+                      f"{r[8]:>11}{'' if r[9] is None else r[9]:>7}{'' if r[10] is None else r[10]:>5}"
+                      f"  {'yes: ' + r[11][:120] if r[11] else '-'}")
         elif args.action == "show":
             if not args.arg:
                 raise ConfigError("results show needs a trial id (see gazelab results list)")

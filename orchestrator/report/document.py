@@ -273,7 +273,9 @@ def build(exps: list[Experiment], header: dict, johansson=None) -> list:
                   else "gazelab report: Nunez-Varela & Wyatt (2013), Sec. 5")]
     doc.append(("p", f"Store {header['db']}; sweep {header['sweep']}; generated {header['date']}. "
                      f"{header['trials']} trials selected: {header['completed']} completed, {header['failed']} failed "
-                     f"(failed trials are listed and not used); stored {header['stored_from']} to {header['stored_to']}."))
+                     f"(failed trials are listed and not used); stored {header['stored_from']} to {header['stored_to']}."
+                     + (f" {header['interfered']} trials were interfered with: messages were rejected while they ran "
+                        "(listed under 'Interfered trials')." if header.get("interfered") else "")))
     doc.append(("p", "Error bars and intervals: t-based 95% confidence intervals of the mean. "
                      "Oracle (acts on the true positions, not in the paper) is an upper bound: shown in the figures "
                      "and tables, left out of the ANOVA, t-tests and claims."))
@@ -297,6 +299,17 @@ def build(exps: list[Experiment], header: dict, johansson=None) -> list:
         for r in failed.itertuples():
             rows.append([r.trial_id, r.exp, r.strategy, r.value, str(r.seed), r.status, (r.error or "")[:160]])
         doc += [("h", 2, f"Failed trials ({len(failed)})"), ("table", rows)]
+    interfered = pd.concat([e.trials[e.trials.interference.fillna("").astype(bool)].assign(exp=e.title)
+                            for e in exps]) if exps and "interference" in exps[0].trials else pd.DataFrame()
+    if len(interfered):
+        rows = [["trial", "experiment", "strategy", "value", "seed", "status", "interference"]]
+        for r in interfered.itertuples():
+            rows.append([r.trial_id, r.exp, r.strategy, r.value, str(r.seed), r.status, r.interference[:200]])
+        doc += [("h", 2, f"Interfered trials ({len(interfered)})"),
+                ("p", "Messages were rejected while these trials ran (a malformed or unexpected message, or one "
+                      "that named another sender: docs/security.md). They are kept in the analysis; each row says "
+                      "how many were rejected, by whom, and the first one's reason."),
+                ("table", rows)]
     from orchestrator.report import robustness as robustness_report   # the unknowns' map; its experiments get no detail of their own
     doc += robustness_report.section(exps)
     for exp in robustness_report.others(exps):

@@ -21,7 +21,7 @@ class SelectionError(StoreError):
     """The store or the selection of trials cannot be read as asked; one line for the user."""
 
 TRIAL_COLUMNS = ("trial_id", "sweep", "experiment", "task", "strategy", "threshold_cm", "noise", "fov_h", "fov_v", "seed",
-                 "duration_s", "status", "objects_placed", "error", "config", "created")
+                 "duration_s", "status", "objects_placed", "error", "config", "created", "interference")
 
 
 def connect_ro(path: str) -> sqlite3.Connection:

@@ -20,7 +20,7 @@ from orchestrator.measures.johansson import table_row
 from orchestrator.tasks import task_hooks
 from protocol.errors import GazelabError
 
-SCHEMA_VERSION = 3          # PRAGMA user_version; 0 with a trials table = a store from before versions
+SCHEMA_VERSION = 4          # PRAGMA user_version; 0 with a trials table = a store from before versions
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS trials (
@@ -91,6 +91,7 @@ ADDED_COLUMNS = (
     ("experiment", "TEXT NOT NULL DEFAULT ''"),     # v2: the experiment of the sweep (sensitivity, noise, fov, ...)
     ("config_hash", "TEXT NOT NULL DEFAULT ''"),    # v2: config_hash(config): a sweep's trial identity for --resume
     ("rejected", "TEXT"),                           # v3: each service's count of rejected messages (JSON)
+    ("interference", "TEXT"),                       # v4: NULL, or what was rejected during the trial (one line)
 )
 ADDED_INDEXES = "CREATE INDEX IF NOT EXISTS trials_sweep_hash ON trials(sweep, config_hash);"
 # the columns of the first schema: a `trials` table without them is not ours
@@ -105,7 +106,7 @@ class StoreError(GazelabError, RuntimeError):
 
 TRIAL_COLUMNS = ("trial_id", "sweep", "task", "strategy", "threshold_cm", "noise", "fov_h", "fov_v", "seed",
                  "duration_s", "status", "objects_placed", "fixations", "sim_time_s", "wall_s", "error", "config",
-                 "summary", "transport", "experiment", "config_hash", "rejected")
+                 "summary", "transport", "experiment", "config_hash", "rejected", "interference")
 EVENT_COLUMNS = ("trial_id", "seq", "t", "source", "kind", "data")
 BUSY_TIMEOUT_S = 30.0
 RETRIES = 3                         # after the busy timeout, this many more tries ...
@@ -243,7 +244,7 @@ def trial_row(config: dict, summary: dict, events: list[dict], transport: str) -
            summary.get("objects_placed"), summary.get("fixations"), summary.get("sim_time_s"),
            summary.get("wall_s"), summary.get("error"), json.dumps(config, allow_nan=False),
            json.dumps(summary, allow_nan=False), transport, config.get("experiment", ""), config_hash(config),
-           json.dumps(summary.get("rejected") or {}))
+           json.dumps(summary.get("rejected") or {}), summary.get("interference"))
     for v in row:
         if isinstance(v, int) and not -2 ** 63 <= v < 2 ** 63:
             raise StoreError(f"trial {summary['trial_id']}: {v} does not fit an SQLite integer")
