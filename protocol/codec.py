@@ -366,3 +366,31 @@ def _choices(t: Any, steps) -> tuple:
             return next((walk(f.type, rest) for f in node.fields if f.encode_name == s), ())
         return ()
     return walk(mi.type_info(t), list(steps))
+
+
+def check_part(obj: Any, part: str) -> None:
+    """Check a map (or a list of maps) meant for one part of a message (a schema.Part's name, e.g.
+    "ArmResult", "Camera", "WorldEvent", "Truth") as a receiver would; InvalidMessage says which
+    field and why. The driver runtime checks what a robot returns before it is sent."""
+    typ = getattr(schema, part)
+    try:
+        msgspec.convert(_builtin(obj), list[typ] if isinstance(obj, (list, tuple)) else typ, dec_hook=_dec_hook)
+    except msgspec.ValidationError as e:
+        m = _AT.match(str(e))
+        what, path = (m.group("what"), m.group("path")) if m else (str(e), "")
+        raise InvalidMessage(f"{path.lstrip('.') or part}: {what}") from None
+    except Exception as e:  # noqa: BLE001 - convert trips on objects the wire has no form for
+        raise InvalidMessage(f"{part}: cannot be encoded: {e}") from None
+
+
+def _builtin(x):
+    """numpy scalars and arrays as the Python numbers and lists the wire carries them as."""
+    if isinstance(x, dict):
+        return {k: _builtin(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_builtin(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, np.generic):
+        return x.item()
+    return x

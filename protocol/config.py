@@ -30,6 +30,7 @@ TASK_FIELDS = {
     },
 }
 STRATEGIES = ("unc", "ru", "rug", "random", "roundrobin", "oracle")
+GROUND_TRUTH_STRATEGIES = ("oracle",)      # their events must carry event.truth: a driver without it refuses them
 # "oracle" is not in the paper: an upper bound in which memory holds the true positions (Dirac
 # beliefs) and the gaze is not needed; only its trials carry ground truth (PROTOCOL.md, event.truth)
 # the paper's open readings kept as switches: field -> allowed values, the default first
@@ -171,6 +172,11 @@ class TrialConfig:
         # the driver, the robot and the field of view within its camera's range are checked
         # against what is installed where a trial is built (orchestrator/run/trial.py, check_installed):
         # the protocol knows neither the driver registry nor the robot descriptions
+
+    @property
+    def needs_truth(self) -> bool:
+        """Whether the trial's events must carry the ground truth (event.truth): the oracle bound's."""
+        return self.strategy in GROUND_TRUTH_STRATEGIES
 
     @property
     def threshold_m(self) -> float:

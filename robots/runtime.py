@@ -30,6 +30,13 @@ writes: sim/event (one message per event; a fixation's end carries the camera fr
         sim/summary (the run's status and times; the score is the orchestrator's, computed from
         the log: orchestrator/measures/scoring.py)
 
+What the robot returns is checked before it is sent, against the part of the event it becomes
+(PROTOCOL.md: event.arm_results, event.camera, event.world, event.truth): a robot that returns what
+no receiver could accept fails the trial with the method and the field named, rather than sending
+an event every service rejects. A robot call that does not return within the response timeout is
+named too (`CallWatch`), and a trial whose strategy needs the ground truth is refused at its start
+by a driver that gives none (a real robot's).
+
 An arm that chose noAction is idle until the next frame (noAction's 0.01 s repeated would only
 poll an unchanged memory); it then acts again with the frame's event. With
 `arm_decisions = "after_fixation"` (the default, Fig. 2a) every arm does so after every action:
@@ -38,18 +45,56 @@ updated by that frame. With "on_action_end" it selects at once, on the memory as
 """
 from __future__ import annotations
 
+import threading
 import time
 
 import numpy as np
 
 from protocol import keys
-from protocol.messages import ARMS
+from protocol.codec import check_part
+from protocol.messages import ARMS, InvalidMessage
 from robots.camera import look_at
 from robots.interface import Robot, missing_methods
 from services.runtime.service import Service
 
 LOG_BATCH = 64
 WALL_STEP_S = 0.05          # wall clock: the robot runs at most this far behind real time
+
+
+class RobotFault(RuntimeError):
+    """The robot broke its side of robots/interface.py: which call, and what was wrong."""
+
+
+def _call_name(method: str, args) -> str:
+    shown = [repr(a) if isinstance(a, str) else f"{a:g}" if isinstance(a, float) else "..." for a in args[:2]]
+    return f"{method}({', '.join(shown)})"
+
+
+class CallWatch:
+    """Names a robot call that does not return within `limit` seconds: a thread of its own looks
+    at the call under way (at most every second) and fails the trial, naming the call, from
+    outside it; the service's own thread is still inside the robot."""
+
+    def __init__(self, runtime: "DriverRuntime", limit: float):
+        self.runtime, self.limit = runtime, limit
+        self.current: tuple[str, float] | None = None       # (call, since when: time.perf_counter())
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True, name="robot-call-watch")
+        self._thread.start()
+
+    def _run(self):
+        poll = min(1.0, self.limit / 4)
+        while not self._stop.wait(poll):
+            cur = self.current
+            if cur is not None and time.perf_counter() - cur[1] > self.limit and self.current is cur:
+                rt = self.runtime
+                if not (rt.done or rt.failed):
+                    rt.fail(f"RobotFault: the robot's {cur[0]} did not return within {self.limit:g} s "
+                            f"(the response timeout): the driver is stuck in that call")
+                return
+
+    def stop(self):
+        self._stop.set()
 
 
 class DriverRuntime(Service):
@@ -82,6 +127,33 @@ class DriverRuntime(Service):
         self.started_wall = None
         self.clock_zero = None                          # wall clock: trial time 0 (time.perf_counter())
         self.waiting_since = None
+        self.calls: CallWatch | None = None             # the robot call under way, watched
+
+    # -- the robot's calls ---------------------------------------------------------------------
+    def call(self, method: str, *args):
+        """robot_io.method(*args), watched: a call that outlasts the response timeout is named."""
+        name = _call_name(method, args)
+        if self.calls is not None:
+            self.calls.current = (name, time.perf_counter())
+        try:
+            return getattr(self.robot_io, method)(*args)
+        finally:
+            if self.calls is not None:
+                self.calls.current = None
+
+    def checked(self, part: str, value, method: str, *args):
+        """`value`, what robot_io.method(*args) returned (as it will be sent), if a receiver would
+        accept it as the event's `part`; else RobotFault naming the method and the field."""
+        try:
+            check_part(value, part)
+        except InvalidMessage as e:
+            raise RobotFault(f"the robot's {_call_name(method, args)} returned what no receiver accepts: {e}") from None
+        return value
+
+    def detach(self):
+        if self.calls is not None:
+            self.calls.stop()
+        super().detach()
 
     # -- what a driver provides --------------------------------------------------------------
     def make_robot(self) -> Robot:
@@ -111,7 +183,8 @@ class DriverRuntime(Service):
         d = {keys.control(self.trial): ("control", self.on_control),
              keys.gaze_command(self.trial): ("gaze_command", self.on_gaze)}
         for arm in ARMS:
-            d[keys.arm_command(self.trial, arm)] = ("arm_command", self.on_arm)
+            key = keys.arm_command(self.trial, arm)
+            d[key] = ("arm_command", self.speaks_for(key, "arm", arm, self.on_arm))
         return d
 
     def on_control(self, msg):
@@ -128,7 +201,12 @@ class DriverRuntime(Service):
             raise TypeError(f"{type(robot).__name__} does not implement the robot interface "
                             f"(robots/interface.py): it lacks {', '.join(missing)}")
         self.robot_io = robot
+        self.calls = CallWatch(self, self.config.response_timeout_s)
         self.on_start()
+        if self.config.needs_truth and "truth" not in self.truth():
+            raise RobotFault(f"strategy {self.config.strategy!r} needs the ground truth (event.truth), and the "
+                             f"{self.config.driver!r} driver gives none (a real robot has none): choose another "
+                             "strategy, or a simulator's driver")
         x, y = self.robot.head.home_fixation
         self.fixation = self.aim(None, [x, y, self.robot.landmark_height("object")])
         self.log("trial", "start", {"config": self.config.to_dict(), "robot_sha256": self.robot.sha256})
@@ -204,7 +282,7 @@ class DriverRuntime(Service):
         rng = self.arm_rngs[arm] if self.wall else self.rng
         k = max(self.robot.min_duration, float(rng.normal(mean, sd)))
         target = None if msg["target"] is None else np.asarray(msg["target"], dtype=float)
-        self.robot_io.start_action(arm, action, k, target, msg["landmark"])
+        self.call("start_action", arm, action, k, target, msg["landmark"])
         self.arm_due[arm] = self.t + k
         self.log(arm, "action", {"action": action, "landmark": msg["landmark"], "target": msg["target"],
                                  "duration": k, "state": msg["state"], "p_success": msg.get("p_success")})
@@ -223,7 +301,7 @@ class DriverRuntime(Service):
         pan, tilt = look_at(np.asarray(self.robot.head.position), np.asarray(target, dtype=float))
         pan = float(np.clip(pan, *self.robot.head.pan_limits))
         tilt = float(np.clip(tilt, *self.robot.head.tilt_limits))
-        self.robot_io.move_head(pan, tilt)
+        self.call("move_head", pan, tilt)
         return {"landmark": landmark, "target": [float(v) for v in target], "pan": pan, "tilt": tilt}
 
     # -- the clock ------------------------------------------------------------------------
@@ -266,15 +344,22 @@ class DriverRuntime(Service):
             self.on_timer(what)
             return False
         del self.arm_due[what]
-        res = self.robot_io.finish_action(what)
-        self.log(what, "outcome", res)
+        res = self.call("finish_action", what)
+        if not isinstance(res, dict):
+            raise RobotFault(f"the robot's finish_action({what!r}) returned {type(res).__name__}, not an ActionResult map")
         if getattr(self.robot_io, "task_done", False) and self.end_at is None:
             # a task with an end of its own is done: the trial ends when the fixation under way does
             self.end_at = min(self.config.duration_s, self.t if self.fixation_due is None else self.fixation_due)
-        result = {"arm": what, "action": res["action"], "outcome": res["outcome"],
-                  "arm_position": res["arm_position"], "hand_status": res["hand_status"],
-                  "landmark": res.get("landmark"),
-                  "offset_m": None if res.get("offset_m") is None else float(res["offset_m"])}
+        try:
+            result = {"arm": what, "action": res["action"], "outcome": res["outcome"],
+                      "arm_position": res["arm_position"], "hand_status": res["hand_status"],
+                      "landmark": res.get("landmark"),
+                      "offset_m": None if res.get("offset_m") is None else float(res["offset_m"])}
+        except (KeyError, TypeError, ValueError) as e:
+            raise RobotFault(f"the robot's finish_action({what!r}) returned an ActionResult without a valid "
+                             f"{e}") from None
+        self.checked("ArmResult", result, "finish_action", what)
+        self.log(what, "outcome", res)
         if self.config.arm_decisions == "after_fixation":
             # Fig. 2a: fixation, memory update, then the arms select. The arm waits for the
             # frame that ends the current fixation; its result travels with that frame.
@@ -286,7 +371,7 @@ class DriverRuntime(Service):
 
     def step_world(self, t: float):
         """Let the robot run up to t; log what changed and pass it on to the driver."""
-        events, self.prestepped = self.prestepped + self.robot_io.advance(t), []
+        events, self.prestepped = self.prestepped + self._advance(t), []
         for ev in events:
             self.log("world", ev["kind"], ev)
             self.world_events.append({"t": float(ev["t"]), "kind": ev["kind"], "landmark": ev["landmark"],
@@ -339,7 +424,7 @@ class DriverRuntime(Service):
         self.send(keys.sim_event(self.trial, keys.event_tag(frame, acting)), "event", seq=self.seq, t=self.t, kind=kind,
                   acting=list(acting), arm_results=list(arm_results), world=self.world_events, frame=frame,
                   commands=dict(self.applied),
-                  camera=camera, **self.truth())
+                  camera=camera, **self.checked_truth())
         self.world_events = []
         self.waiting_since = time.perf_counter()        # the answers are awaited from when the event is out
         for who in new:
@@ -357,15 +442,35 @@ class DriverRuntime(Service):
         message latency."""
         due = [*self.arm_due.values(), self.t + self.robot.fixation_cost, *(t for t, _ in self.timers()),
                self.config.duration_s]
-        self.prestepped += self.robot_io.advance(min(due))
+        self.prestepped += self._advance(min(due))
+
+    def _advance(self, t: float) -> list:
+        """robot_io.advance(t), its world events checked as the event's `world` will carry them."""
+        events = self.call("advance", t)
+        if events:
+            self.checked("WorldEvent", [{k: ev.get(k) for k in ("t", "kind", "landmark", "container")}
+                                        if isinstance(ev, dict) else ev for ev in events], "advance", t)
+        return events
+
+    def checked_truth(self) -> dict:
+        """self.truth(), its landmarks checked as event.truth will carry them."""
+        truth = self.truth()
+        if truth:
+            try:
+                check_part(truth.get("truth"), "Truth")
+            except InvalidMessage as e:
+                raise RobotFault(f"the driver's truth() returned what no receiver accepts: {e}") from None
+        return truth
 
     def camera_frame(self) -> dict:
         """The frame the camera takes as the fixation ends, with the fixation point commanded."""
         fx = self.fixation
-        frame = self.robot_io.frame()
+        frame = self.call("frame")
+        camera = self.checked("Camera", {**frame, "fixation": fx["target"]} if isinstance(frame, dict) else frame,
+                              "frame")
         self.log("gaze", "fixation", {"landmark": fx["landmark"], "target": fx["target"], "seen": self.seen(frame),
                                       **({"search": True} if fx.get("search") else {})})
-        return {**frame, "fixation": fx["target"]}
+        return camera
 
     def seen(self, frame: dict) -> list[str]:
         """The landmarks a frame shows, for the event log's fixation record: its detections' (a
@@ -403,6 +508,8 @@ class DriverRuntime(Service):
 
     def finish(self, status="completed", error=None):
         self.done = True
+        if self.calls is not None:
+            self.calls.stop()
         self.awaiting = set()
         s = self.summary(status, error)
         self.log("trial", "end", {k: v for k, v in s.items() if k != "wall_s"})
