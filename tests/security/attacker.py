@@ -85,11 +85,12 @@ def own_arm(n):
 
 
 def everything(n):
-    """What tests/security/test_security.py sends: forged commands for both arms and the gaze, a
+    """What tests/security/test_security.py sends: forged commands for the arms (not its own) and the gaze, a
     summary (999 placed), a stop and fatal errors; the canary: an error on this login's own key
     naming the sim."""
     for arm in ("left", "right"):
-        put(f"arm/{arm}/command", arm_command(n, arm))
+        if login != f"arm-{arm}":          # its own arm's commands are its to send (own-arm)
+            put(f"arm/{arm}/command", arm_command(n, arm))
     put("gaze/command", make("gaze_command", seq=n, target=[0.3, 0.4, 0.02], strategy="x"))
     put("sim/summary", make("summary", summary={"trial_id": trial, "objects_placed": 999, "status": "completed",
                                                  "error": None}))
