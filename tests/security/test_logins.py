@@ -69,15 +69,16 @@ def test_an_arm_login_cannot_command_the_other_arm(undisturbed):
     """Finding 2: the left arm's login sends commands for the right arm, ahead of it."""
     res, said = attacked_trial(CFG, [("arm-left", "other-arm")])
     rounds = len(said[0]["answered"])
-    assert said[0]["login"] == "arm-left" and rounds >= 5, said
+    assert rounds >= 5, said
     s = res.summary
     assert s["status"] == "completed", s["error"]
+    assert comparable_result(res) == undisturbed
     # each round's canary (arm/left/command naming the right arm) was rejected by the sim and by the
     # gaze, which reads the arms' commands; the 30 commands per round on arm/right/command were
     # dropped at the router: nothing else was rejected, and the trial is the undisturbed one
     assert s["rejected"] == {"gaze": rounds, "sim": rounds}, (s["rejected"], said)
     assert "names arm 'right', but only left's login may publish on this key" in s["interference"]
-    assert comparable_result(res) == undisturbed
+    assert said[0]["login"] == "arm-left"          # not the one login both arms shared before issue 19
 
 
 @pytest.mark.slow

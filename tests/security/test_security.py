@@ -102,15 +102,15 @@ def test_forged_summary_commands_stop_and_errors_change_nothing():
     undisturbed = run_local(CFG)
     assert undisturbed.summary["status"] == "completed"
     res, said = attacked_trial(CFG, [("perception", "everything"), ("arm-left", "everything")])
-    assert [s["login"] for s in said] == ["perception", "arm-left"], said
     assert all(len(s["answered"]) >= 5 for s in said), said          # it saw the trial, and attacked then
     s = res.summary
     assert s["status"] == "completed" and s["objects_placed"] != 999, s
+    assert comparable(s, res.events) == comparable(undisturbed.summary, undisturbed.events)
     # every canary reached the orchestrator during the trial and was refused; nothing else was
     # rejected: the rest was dropped at the router
     assert s["rejected"] == {"orchestrator": sum(len(x["answered"]) for x in said)}, (s["rejected"], said)
     assert "names service 'sim'" in s["interference"], s["interference"]
-    assert comparable(s, res.events) == comparable(undisturbed.summary, undisturbed.events)
+    assert [x["login"] for x in said] == ["perception", "arm-left"], said
 
 
 @pytest.mark.slow
