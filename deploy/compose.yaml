@@ -1,7 +1,8 @@
 # gazelab's sweeps in containers (issue 10; docs/deploy.md): a Zenoh router, a pool of long-lived
 # workers of each kind, and the orchestrator, which runs one sweep on the pool, writes the report
-# and exits. Every trial needs one worker of each kind and two arms, so the replicas set how many
-# trials run at once: N of sim, perception, memory and gaze and 2N of arm give N.
+# and exits. Every trial needs one worker of each role (the left and the right arm are roles of
+# their own, each with its own login: docs/security.md), so the replicas set how many trials run
+# at once: N of each gives N.
 #
 # The one command (builds the images and the secrets, runs the sweep, leaves the store and the
 # report on the host, removes the containers):
@@ -9,7 +10,7 @@
 # By hand, with either spelling of compose (docker-compose 1.29, or the v2 plugin `docker compose`):
 #     export GAZELAB_UID=$(id -u) GAZELAB_GID=$(id -g) GAZELAB_SWEEP=quick
 #     docker-compose -f deploy/compose.yaml -p gazelab up -d --scale sim=3 --scale perception=3 \
-#         --scale memory=3 --scale gaze=3 --scale arm=6
+#         --scale memory=3 --scale gaze=3 --scale arm-left=3 --scale arm-right=3
 #     docker compose  -f deploy/compose.yaml -p gazelab up -d ...        (the same arguments)
 #     docker wait gazelab_orchestrator_1        (v2 names it gazelab-orchestrator-1)
 #     docker-compose -f deploy/compose.yaml -p gazelab down -v
@@ -130,13 +131,17 @@ services:
               "--lease-ms", "${GAZELAB_LEASE_MS:-1000}"]
     secrets: [gaze.cred]
 
-  arm:
+  arm-left:
     <<: *worker
-    command: ["serve", "arm", "--connect", "${GAZELAB_ROUTER:-tcp/router:7447}", "--secrets", "/run/secrets",
+    command: ["serve", "arm-left", "--connect", "${GAZELAB_ROUTER:-tcp/router:7447}", "--secrets", "/run/secrets",
               "--lease-ms", "${GAZELAB_LEASE_MS:-1000}"]
-    secrets: [arm.cred]
-    deploy:
-      replicas: 4          # two per trial: the left and the right arm
+    secrets: [arm-left.cred]
+
+  arm-right:
+    <<: *worker
+    command: ["serve", "arm-right", "--connect", "${GAZELAB_ROUTER:-tcp/router:7447}", "--secrets", "/run/secrets",
+              "--lease-ms", "${GAZELAB_LEASE_MS:-1000}"]
+    secrets: [arm-right.cred]
 
 networks:
   gazelab:
@@ -155,5 +160,7 @@ secrets:
     file: ${GAZELAB_SECRETS:-./secrets}/memory.cred
   gaze.cred:
     file: ${GAZELAB_SECRETS:-./secrets}/gaze.cred
-  arm.cred:
-    file: ${GAZELAB_SECRETS:-./secrets}/arm.cred
+  arm-left.cred:
+    file: ${GAZELAB_SECRETS:-./secrets}/arm-left.cred
+  arm-right.cred:
+    file: ${GAZELAB_SECRETS:-./secrets}/arm-right.cred

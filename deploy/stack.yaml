@@ -57,8 +57,12 @@ services:
     secrets: [{<<: *secret, source: gaze.cred, target: gaze.cred}]
     volumes: [*tmp]
     deploy: *worker-deploy
-  arm:
-    secrets: [{<<: *secret, source: arm.cred, target: arm.cred}]
+  arm-left:
+    secrets: [{<<: *secret, source: arm-left.cred, target: arm-left.cred}]
+    volumes: [*tmp]
+    deploy: *worker-deploy
+  arm-right:
+    secrets: [{<<: *secret, source: arm-right.cred, target: arm-right.cred}]
     volumes: [*tmp]
     deploy: *worker-deploy
 

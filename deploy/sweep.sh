@@ -2,7 +2,7 @@
 # Run a sweep in containers with deploy/compose.yaml (issue 10; docs/deploy.md), in one command:
 #   1. the images (deploy/build.sh: what is missing is built, the rest comes from its caches);
 #   2. the router's secrets, made once in a folder of the host (0700, this user's own);
-#   3. `compose up`: the router, N trials' worth of workers (N of each kind, 2N arms) and the
+#   3. `compose up`: the router, N trials' worth of workers (N of each role, each arm a role) and the
 #      orchestrator, which runs the sweep on them and then `gazelab report`;
 #   4. waits for the orchestrator, then removes the containers and the network (`down -v`).
 # The store OUT/NAME.db and the report OUT/NAME-report/ stay on the host. Run again, the same
@@ -102,7 +102,7 @@ compose() { "${DC[@]}" -f "$HERE/compose.yaml" -p "$PROJECT" "$@"; }
 trap 'compose down -v --remove-orphans >/dev/null 2>&1 || true' EXIT
 echo "sweep.sh: sweep $SWEEP, $SETS trial(s) at once, store $OUT/$NAME.db (${DC[*]}, project $PROJECT)"
 compose up -d --scale sim="$SETS" --scale perception="$SETS" --scale memory="$SETS" --scale gaze="$SETS" \
-    --scale arm=$((2 * SETS))
+    --scale arm-left="$SETS" --scale arm-right="$SETS"
 ORCH=$(compose ps -q orchestrator)
 [ -n "$ORCH" ] || die "the orchestrator's container did not start"
 compose logs -f --no-color orchestrator &

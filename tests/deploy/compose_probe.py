@@ -22,13 +22,13 @@ def login(user, password=None):
 
 
 out = {}
-for name, user, password in (("anonymous", None, None), ("wrong_password", "arm", "not-the-password")):
+for name, user, password in (("anonymous", None, None), ("wrong_password", "arm-left", "not-the-password")):
     try:
         login(user, password).close()
         out[name] = "joined"
     except zenoh.ZError:
         out[name] = "refused"
-s = {u: login(u) for u in ("orchestrator", "sim", "perception", "memory", "arm", "gaze")}
+s = {u: login(u) for u in ("orchestrator", "sim", "perception", "memory", "arm-left", "arm-right", "gaze")}
 out["workers"] = sorted(str(r.ok.key_expr) for r in s["orchestrator"].liveliness().get("gazelab/@workers/**", timeout=3)
                         if r.ok is not None)
 heard = []
@@ -36,10 +36,10 @@ subs = [s["orchestrator"].declare_subscriber(f"{P}/sim/summary", lambda x: heard
         s["sim"].declare_subscriber(f"{P}/arm/left/command", lambda x: heard.append(("sim", str(x.key_expr), x.payload.to_bytes().decode()))),
         s["sim"].declare_subscriber(f"{P}/@control", lambda x: heard.append(("sim", str(x.key_expr), x.payload.to_bytes().decode())))]
 time.sleep(1.0)
-# (who publishes, on which key): the first of each key is allowed, the others are another kind's keys
-puts = [("sim", "sim/summary"), ("arm", "sim/summary"), ("perception", "sim/summary"),
-        ("arm", "arm/left/command"), ("gaze", "arm/left/command"), ("perception", "arm/left/command"),
-        ("orchestrator", "@control"), ("memory", "@control"), ("arm", "@control")]
+# (who publishes, on which key): the first of each key is allowed, the others are another login's keys
+puts = [("sim", "sim/summary"), ("arm-left", "sim/summary"), ("perception", "sim/summary"),
+        ("arm-left", "arm/left/command"), ("arm-right", "arm/left/command"), ("gaze", "arm/left/command"),
+        ("perception", "arm/left/command"), ("orchestrator", "@control"), ("memory", "@control"), ("arm-left", "@control")]
 for _ in range(3):
     for user, key in puts:
         s[user].put(f"{P}/{key}", user.encode(), congestion_control=zenoh.CongestionControl.BLOCK)

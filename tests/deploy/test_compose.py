@@ -101,7 +101,7 @@ def check_containers(name: str) -> dict[str, int]:
     only its own secret mounted (the orchestrator also /data); returns the count per service."""
     count = {}
     for service, secret in [("router", "users.txt"), ("orchestrator", "orchestrator.cred"),
-                            *((k, f"{k}.cred") for k in ("sim", "perception", "memory", "arm", "gaze"))]:
+                            *((k, f"{k}.cred") for k in ("sim", "perception", "memory", "arm-left", "arm-right", "gaze"))]:
         for cid in containers(name, service, "-a"):
             info = inspect(cid)
             assert info["Config"]["User"] == f"{os.getuid()}:{os.getgid()}", (service, info["Config"]["User"])
@@ -204,7 +204,7 @@ def test_compose_router_refuses_strangers_and_other_kinds_keys(project):
     assert [tuple(h) for h in said["heard"]] == sorted([
         ("orchestrator", "gazelab/tprobe/sim/summary", "sim"),
         ("sim", "gazelab/tprobe/@control", "orchestrator"),
-        ("sim", "gazelab/tprobe/arm/left/command", "arm")]), said
+        ("sim", "gazelab/tprobe/arm/left/command", "arm-left")]), said
 
 
 @pytest.mark.parametrize("args, says", [
