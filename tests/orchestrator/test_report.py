@@ -125,3 +125,26 @@ def test_the_ablation_table_stars_a_switch_whose_ci_leaves_the_defaults(tmp_path
     rug, rnd = rows["forgetting=once"]
     assert rug.startswith("5.00") and rug.endswith("*") and rnd.startswith("10.00") and not rnd.endswith("*")
     assert not any(c.endswith("*") for c in rows["defaults"])
+
+
+def test_an_interfered_trial_is_shown_by_the_report_and_results_list(tmp_path, capsys):
+    """Issue 19, item 2: a trial messages were rejected in says so where its results are read."""
+    import sqlite3
+
+    db = tmp_path / "c.db"
+    constructed_store(db)
+    line = "3 messages rejected (sim 3); the first, by sim: arm_command names arm 'right'"
+    with sqlite3.connect(db) as con:
+        tid = con.execute("SELECT trial_id FROM trials WHERE experiment='noise' AND status='completed' "
+                          "ORDER BY trial_id LIMIT 1").fetchone()[0]
+        con.execute("UPDATE trials SET interference=? WHERE trial_id=?", (line, tid))
+    assert main(["report", "--db", str(db), "--sweep", "paper", "--out", str(tmp_path / "rep")]) == 0
+    md = (tmp_path / "rep" / "report.md").read_text()
+    assert "1 trials were interfered with" in md and "## Interfered trials (1)" in md
+    assert tid in md.split("## Interfered trials (1)")[1] and "names arm 'right'" in md
+    capsys.readouterr()
+    assert main(["results", "list", "--db", str(db)]) == 0
+    rows = capsys.readouterr().out.splitlines()
+    assert rows[0].endswith("interfered")
+    assert [r for r in rows if "yes: 3 messages rejected" in r] == [r for r in rows if r.startswith(tid)]
+    assert sum(r.endswith("  -") for r in rows) == len(rows) - 2          # the others: nothing rejected
