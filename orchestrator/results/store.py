@@ -104,6 +104,7 @@ ADDED_COLUMNS = (
     ("experiment", "TEXT NOT NULL DEFAULT ''"),     # v2: the experiment of the sweep (sensitivity, noise, fov, ...)
     ("config_hash", "TEXT NOT NULL DEFAULT ''"),    # v2: config_hash(config): a sweep's trial identity for --resume
     ("rejected", "TEXT"),                           # v3: each service's count of rejected messages (JSON)
+    ("interference", "TEXT"),                       # v4: NULL, or what was rejected during the trial (one line)
 )
 ADDED_INDEXES = "CREATE INDEX IF NOT EXISTS trials_sweep_hash ON trials(sweep, config_hash);"
 # v4: one row per trial of a sweep. A constraint, not a check before the insert: two processes that
@@ -130,7 +131,7 @@ class DuplicateTrial(StoreError):
 
 TRIAL_COLUMNS = ("trial_id", "sweep", "task", "strategy", "threshold_cm", "noise", "fov_h", "fov_v", "seed",
                  "duration_s", "status", "objects_placed", "fixations", "sim_time_s", "wall_s", "error", "config",
-                 "summary", "transport", "experiment", "config_hash", "rejected")
+                 "summary", "transport", "experiment", "config_hash", "rejected", "interference")
 EVENT_COLUMNS = ("trial_id", "seq", "t", "source", "kind", "data")
 BUSY_TIMEOUT_S = 30.0
 RETRIES = 3                         # after the busy timeout, this many more tries ...
@@ -536,7 +537,7 @@ def trial_row(config: dict, summary: dict, events: list[dict], transport: str) -
            summary.get("objects_placed"), summary.get("fixations"), summary.get("sim_time_s"),
            summary.get("wall_s"), summary.get("error"), json.dumps(config, allow_nan=False),
            json.dumps(summary, allow_nan=False), transport, config.get("experiment", ""), config_hash(config),
-           json.dumps(summary.get("rejected") or {}))
+           json.dumps(summary.get("rejected") or {}), summary.get("interference"))
     for v in row:
         if isinstance(v, int) and not -2 ** 63 <= v < 2 ** 63:
             raise StoreError(f"trial {summary['trial_id']}: {v} does not fit an SQLite integer")
