@@ -75,6 +75,28 @@ def _in(name: str, x, lo: float, hi: float, integer: bool = False, lo_open: bool
         raise ConfigError(f"{name} must be {'an integer' if integer else 'a finite number'} in {rng}{unit}, got {x!r}")
 
 
+# every number's range: field -> (its name in the error, lo, hi, how), checked by TrialConfig and
+# exported in its JSON Schema (`json_schema`); duration_s's upper end is the spawner's (below)
+RANGES = {
+    "imagined_observations": ("imagined_observations", 1, 1000, {"integer": True}),
+    "seed": ("--seed", 0, SEED_END, {"integer": True, "hi_open": True}),
+    "threshold_cm": ("--threshold", 0, MAX_THRESHOLD_CM, {"lo_open": True, "unit": " cm"}),
+    "noise": ("--noise", 0, MAX_NOISE, {"lo_open": True}),
+    "particles": ("particles", 10, 100_000, {"integer": True}),
+    "initial_objects": ("initial_objects", 0, SPAWN_CAPACITY, {"integer": True}),
+    "spawn_interval_s": ("spawn_interval_s", 1.0, 3600.0, {}),
+    "forget_after_s": ("forget_after_s", 0, 3600.0, {"lo_open": True}),
+    "forget_sd_m": ("forget_sd_m", 0, 1.0, {}),
+    "response_timeout_s": ("response_timeout_s", 0, 3600.0, {"lo_open": True}),
+    "duration_s": ("--duration", MIN_DURATION_S, SPAWN_CAPACITY * 3600.0, {"unit": " s"}),
+}
+
+
+def _ranged(config, name: str):
+    label, lo, hi, how = RANGES[name]
+    _in(label, getattr(config, name), lo, hi, **how)
+
+
 def parse_fov(text: str) -> tuple[float, float]:
     try:
         h, v = (float(p) for p in str(text).lower().split("x"))
@@ -141,19 +163,13 @@ class TrialConfig:
         for name, (only, why) in TASK_FIELDS[self.task].items():
             if getattr(self, name) != only:
                 raise ConfigError(why)
-        _in("imagined_observations", self.imagined_observations, 1, 1000, integer=True)
+        _ranged(self, "imagined_observations")
         if not isinstance(self.experiment, str) or len(self.experiment) > 200:
             raise ConfigError("experiment must be a name of at most 200 characters")
         # -- ranges: every number finite and within what the trial can serve (README "Using it") --
-        _in("--seed", self.seed, 0, SEED_END, integer=True, hi_open=True)
-        _in("--threshold", self.threshold_cm, 0, MAX_THRESHOLD_CM, lo_open=True, unit=" cm")
-        _in("--noise", self.noise, 0, MAX_NOISE, lo_open=True)
-        _in("particles", self.particles, 10, 100_000, integer=True)
-        _in("initial_objects", self.initial_objects, 0, SPAWN_CAPACITY, integer=True)
-        _in("spawn_interval_s", self.spawn_interval_s, 1.0, 3600.0)
-        _in("forget_after_s", self.forget_after_s, 0, 3600.0, lo_open=True)
-        _in("forget_sd_m", self.forget_sd_m, 0, 1.0)
-        _in("response_timeout_s", self.response_timeout_s, 0, 3600.0, lo_open=True)
+        for name in ("seed", "threshold_cm", "noise", "particles", "initial_objects", "spawn_interval_s",
+                     "forget_after_s", "forget_sd_m", "response_timeout_s"):
+            _ranged(self, name)
         # the spawner: nothing placed, one object more per spawn interval, into a region that holds
         # SPAWN_CAPACITY objects (docs/choices.md); a longer trial would fail with "no free spot"
         longest = (SPAWN_CAPACITY - self.initial_objects) * self.spawn_interval_s
@@ -209,3 +225,67 @@ class TrialConfig:
         look-ahead draws 160 000 of them per decision (benchmarks/gaze.py)."""
         seq = np.random.SeedSequence([int(self.seed), zlib.crc32(component.encode())])
         return np.random.Generator(np.random.SFC64(seq))
+
+
+# -- the JSON Schema of a TrialConfig (exported with the messages' by `gazelab protocol schema`) ------
+
+NOT_NAN = {"not": {"minimum": 1, "maximum": 0}}
+"""A number node's guard against NaN: no number is both >= 1 and <= 0, but a validator that lets
+NaN pass comparisons (NaN < x is false) lets NaN pass both, so `not` rejects it; one that fails
+NaN on comparisons already rejects it by the node's own minimum/maximum (protocol/document.py)."""
+_FINITE = 1.7976931348623157e308
+_STRINGS = {"task": TASKS, "strategy": STRATEGIES, "visual_search": VISUAL_SEARCH, "clock": CLOCKS,
+            "frames": FRAMES, **SWITCHES}
+_NOTES = {
+    "duration_s": f"s; at most (SPAWN_CAPACITY - initial_objects) x spawn_interval_s, SPAWN_CAPACITY = "
+                  f"{SPAWN_CAPACITY}: the spawner's region holds no more (checked by TrialConfig)",
+    "robot": "a robot description's name (shipped, registered by a package, or the one assign.robot carries); "
+             "\"\" = gazebot",
+    "driver": "the sim role's driver, by its name in the gazelab.drivers registry",
+    "sweep": "the sweep's name", "experiment": "the experiment of the sweep",
+}
+
+
+def _number_schema(name: str, integer: bool) -> dict:
+    node: dict = {"type": "integer" if integer else "number"}
+    if name in RANGES:
+        _, lo, hi, how = RANGES[name]
+        node["exclusiveMinimum" if how.get("lo_open") else "minimum"] = lo
+        node["exclusiveMaximum" if how.get("hi_open") else "maximum"] = hi
+    elif not integer:
+        node.update(minimum=-_FINITE, maximum=_FINITE)
+    return node if integer else {**node, **NOT_NAN}
+
+
+def json_schema() -> dict:
+    """TrialConfig as JSON Schema (draft 2020-12): every field's type, enum and range, and the
+    fields a task fixes (TASK_FIELDS) as if/then rules. A field left out takes its default."""
+    props = {}
+    for name, f in TrialConfig.__dataclass_fields__.items():
+        default = f.default
+        if name in _STRINGS:
+            node = {"enum": list(_STRINGS[name])}
+        elif name == "fov":
+            angle = {"type": "number", "exclusiveMinimum": 0, "exclusiveMaximum": 180, **NOT_NAN}
+            node = {"anyOf": [{"type": "array", "items": angle, "minItems": 2, "maxItems": 2},
+                              {"type": "string", "pattern": r"^[0-9.]+[xX][0-9.]+$"}],
+                    "description": "[h, v] degrees (or \"HxV\"), each in (0, 180)"}
+        elif isinstance(default, bool):
+            node = {"type": "boolean"}
+        elif isinstance(default, int):
+            node = _number_schema(name, integer=True)
+        elif isinstance(default, float):
+            node = _number_schema(name, integer=False)
+        else:
+            node = {"type": "string", **({"maxLength": 200} if name in ("sweep", "experiment") else {})}
+        node.setdefault("default", list(default) if isinstance(default, tuple) else default)
+        if name in _NOTES:
+            node["description"] = _NOTES[name]
+        props[name] = node
+    rules = [{"if": {"properties": {"task": {"const": task}}, "required": ["task"]},
+              "then": {"properties": {k: {"const": v, "description": why} for k, (v, why) in fixed.items()}}}
+             for task, fixed in TASK_FIELDS.items() if fixed]
+    return {"title": "TrialConfig", "type": "object",
+            "description": "The trial configuration (protocol/config.py TrialConfig): what assign.config and the "
+                           "start record's config carry. Every field is optional (its default).",
+            "properties": props, "additionalProperties": False, "allOf": rules}

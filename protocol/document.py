@@ -16,7 +16,7 @@ from pathlib import Path
 import msgspec
 import numpy as np
 
-from protocol import schema
+from protocol import config, schema
 
 DIALECT = "https://json-schema.org/draft/2020-12/schema"
 BEGIN = "<!-- BEGIN FIELD TABLES: generated from protocol/schema.py by `gazelab protocol tables --write`; do not edit -->"
@@ -51,8 +51,10 @@ def json_schema(names: list[str] | None = None) -> dict:
     unknown = [n for n in names if n not in schema.MESSAGES]
     if unknown:
         raise KeyError(f"no message type {', '.join(unknown)} (there are: {', '.join(message_names())})")
-    refs, defs = msgspec.json.schema_components([schema.MESSAGES[n] for n in names], schema_hook=_hook,
-                                                ref_template="#/$defs/{name}")
+    refs, defs = msgspec.json.schema_components([*(schema.MESSAGES[n] for n in names), *schema.EXPORTED_PARTS],
+                                                schema_hook=_hook, ref_template="#/$defs/{name}")
+    refs = refs[:len(names)]
+    defs = complete(defs)
     title = names[0] if len(names) == 1 else "message"
     return {
         "$schema": DIALECT,
@@ -64,6 +66,32 @@ def json_schema(names: list[str] | None = None) -> dict:
         **(refs[0] if len(refs) == 1 else {"oneOf": list(refs)}),
         "$defs": defs,
     }
+
+
+def complete(defs: dict) -> dict:
+    """The definitions with what msgspec's own schema leaves out: the TrialConfig (a dataclass
+    validated by its own code), the rules across fields (schema.RULES: a frame carries a camera,
+    a log record's data by its kind), the export-only enums, and a NaN guard on every number
+    (JSON Schema's minimum/maximum let NaN through in validators that test `x < minimum`)."""
+    defs = {**defs, "TrialConfig": config.json_schema()}
+    for name, rules in schema.RULES.items():
+        if name in defs:
+            defs[name] = {**defs[name], "allOf": [*defs[name].get("allOf", ()), *rules]}
+    for name, enums in schema.RULE_ENUMS.items():
+        for field, values in (enums.items() if name in defs else ()):
+            defs[name]["properties"][field] = {**defs[name]["properties"][field], "enum": values}
+    return _guard_nan(defs)
+
+
+def _guard_nan(node):
+    if isinstance(node, list):
+        return [_guard_nan(n) for n in node]
+    if not isinstance(node, dict):
+        return node
+    out = {k: _guard_nan(v) for k, v in node.items()}
+    if out.get("type") == "number" and "not" not in out:
+        out.update(config.NOT_NAN)
+    return out
 
 
 def jsonable(msg):

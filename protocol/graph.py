@@ -39,6 +39,11 @@ GRAPH: dict[str, Node] = {
     "gaze": Node(publishes=("gaze/**", "@ready/gaze"),
                  reads=("memory/beliefs/**", "arm/*/command")),
 }
+# who reads a trial without taking part: the wire tap (`gazelab tap`, orchestrator/run/tap.py) reads
+# every key and publishes none; `**` matches no '@' chunk, so the @ keys are named
+OBSERVERS: dict[str, Node] = {
+    "tap": Node(publishes=(), reads=("gazelab/**", "@control", "@errors", "@ready/*", f"{ROOT}/@workers/*/*/assign")),
+}
 WORKERS_PUBLISH = ("@errors",)      # every worker kind besides its own keys: a rejected message, a failure
 
 
@@ -52,4 +57,4 @@ def publishes(user: str) -> list[str]:
 
 
 def reads(user: str) -> list[str]:
-    return [absolute(k) for k in GRAPH[user].reads]
+    return [absolute(k) for k in {**GRAPH, **OBSERVERS}[user].reads]

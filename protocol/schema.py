@@ -53,6 +53,12 @@ def optional(typ, description: str | None = None):
     return Annotated[typ | None | UnsetType, Meta(description=description)]
 
 
+def positive(description: str | None = None):
+    """A finite number > 0; an integer stays an integer."""
+    return Annotated[Annotated[int, Meta(gt=0)] | Annotated[float, Meta(gt=0.0, le=_MAX)],
+                     Meta(description=description)]
+
+
 def doc(typ, description: str):
     return Annotated[typ, Meta(description=description)]
 
@@ -60,6 +66,13 @@ def doc(typ, description: str):
 # A map whose content is the receiver's business (a trial config, a summary, a log record's data):
 # any values, but string keys at every depth, as in JSON (codec.receive checks the nested keys).
 Open = dict[str, Any]
+
+
+def typed(name: str, description: str):
+    """An open map for the decoder whose exported JSON Schema is the definition `name` (a TrialConfig,
+    a robot description, a log record's data): the receiver checks it with its own code (TrialConfig,
+    robots/description.py), the export lets a validator in another language check the same."""
+    return Annotated[Open, Meta(description=description, extra_json_schema={"$ref": f"#/$defs/{name}"})]
 
 
 class FloatArray(np.ndarray):
@@ -234,8 +247,8 @@ class LogRecord(Part, kw_only=True):
     t: SimTime
     source: doc(str, "left, right, gaze, world, trial")
     kind: doc(str, "start, end, fixation, decision, action, outcome, spawned, placed, fallen")
-    data: doc(Open, "the record's content (a fixation's: landmark, target, seen, search; an action's: "
-                    "action, landmark, target, duration, state, p_success)")
+    data: doc(Open, "the record's content, by `kind` (LOG_DATA: log_start, log_action, log_outcome, "
+                    "log_decision, log_fixation, log_spawned, log_world, log_end)")
 
 
 # -- the event and what repeats it ------------------------------------------------------------------
@@ -276,7 +289,7 @@ class Control(Message, tag="control", kw_only=True):
 class RobotDescription(Part, kw_only=True):
     """The trial's robot description by content (robots/description.py)."""
     name: str
-    description: doc(Open, "the parsed TOML")
+    description: typed("RobotContent", "the parsed TOML (robot_content)")
     sha256: doc(str, "the sha256 of its canonical form")
 
 
@@ -284,7 +297,7 @@ class Assign(Message, tag="assign", kw_only=True):
     """Orchestrator -> a worker: take a role in a trial."""
     trial: doc(str, "the trial id (letters, digits, _ . -)")
     role: doc(str, "sim, perception, memory, arm-left, arm-right, gaze")
-    config: doc(Open, "the trial configuration (protocol/config.py TrialConfig fields)")
+    config: typed("TrialConfig", "the trial configuration (protocol/config.py TrialConfig: trial_config)")
     robot: optional(RobotDescription, "the robot description by content, so that no worker needs its file") = UNSET
 
 
@@ -376,3 +389,245 @@ MESSAGES: dict[str, type[Message]] = {
     for c in (Control, Assign, Release, Ready, Event, Log, Summary, Observations, Beliefs, ArmCommand, GazeCommand,
               Error, Results)
 }
+
+
+# -- the robot description's content (robots/description.py parses it; assign.robot carries it) ------
+# Unknown keys are allowed, as the parser ignores them; extends is resolved before it travels.
+
+
+class Section(Struct, kw_only=True, gc=False):
+    """A table of the robot description TOML."""
+
+
+Pair = vector(2)
+Triple = vector(3)
+
+
+class RobotTable(Section, kw_only=True):
+    """[table]: the table top's extent, m."""
+    x: doc(Pair, "[near, far] m")
+    y: doc(Pair, "[right, left] m")
+    thickness: positive("m")
+
+
+class RobotObjects(Section, kw_only=True):
+    """[objects]: the objects and where they appear (Sec. 1.2, 3.2)."""
+    diameter: positive("m")
+    length: positive("m")
+    mass: positive("kg")
+    spawn_x: doc(Pair, "m")
+    spawn_y: doc(Pair, "|y| range, m")
+    min_separation: positive("m")
+
+
+class RobotContainers(Section, kw_only=True):
+    """[containers]: the two containers (Sec. 3.2)."""
+    size: Annotated[list[positive()], Meta(min_length=3, max_length=3, description="[w, l, h] m, each > 0")]
+    wall: positive("m")
+    left: doc(Pair, "centre [x, y], m")
+    right: doc(Pair, "centre [x, y], m")
+
+
+class RobotHead(Section, kw_only=True):
+    """[head]: the pan-tilt head and the camera's optical centre."""
+    position: doc(Triple, "m")
+    pan_limits: doc(Pair, "degrees")
+    tilt_limits: doc(Pair, "degrees")
+    home_fixation: doc(Pair, "the first fixation [x, y], m")
+
+
+FovAngle = Annotated[Annotated[int, Meta(gt=0, lt=180)] | Annotated[float, Meta(gt=0.0, lt=180.0)],
+                     Meta(description="degrees, in (0, 180)")]
+
+
+class RobotCamera(Section, kw_only=True):
+    """[camera]: the pinhole camera (robots/camera.py)."""
+    width: positive("pixels")
+    height: positive("pixels")
+    fov: Annotated[list[FovAngle], Meta(min_length=2, max_length=2, description="[h, v] the widest, degrees")]
+    max_zoom: optional(positive("the narrowest fov is fov / max_zoom (default 10)")) = UNSET
+
+
+class RobotPerception(Section, kw_only=True):
+    """[perception]: the triangulation's noise (Sec. 3.4.1)."""
+    odometry_sd_deg: number(0.0, "degrees")
+    acuity_sd_deg: number(0.0, "degrees")
+    acuity_knee_deg: positive("degrees")
+
+
+class RobotArm(Section, kw_only=True):
+    """[arms.left], [arms.right]."""
+    home: doc(Triple, "the hand's rest [x, y, z], m")
+    reach_y: doc(Pair, "the y range of landmarks it reaches, m")
+    container: optional(str, "its container's id (default container-<side>)") = UNSET
+
+
+class RobotArms(Section, kw_only=True):
+    left: RobotArm
+    right: RobotArm
+
+
+class RobotHand(Section, kw_only=True):
+    """[hand]."""
+    radius: positive("m")
+    hover_height: positive("m")
+    grasp_clearance: doc(number(), "m")
+    controller_sd: doc(number(), "m")
+    threshold_floor: positive("m (Sec. 3.1)")
+
+
+MeanSd = Annotated[list[number(0.0)], Meta(min_length=2, max_length=2,
+                                           description="[mean > 0, sd >= 0] seconds (Sec. 3.1)")]
+RobotActions = defstruct("RobotActions", [*[(a, MeanSd) for a in get_args(Action)[:6]],
+                                          ("min_duration", positive("s, the shortest drawn duration"))],
+                         bases=(Section,), kw_only=True, module=__name__)
+RobotActions.__doc__ = "[actions]: each action's duration (mean, sd), s (Sec. 3.1)."
+
+
+class RobotGaze(Section, kw_only=True):
+    """[gaze]: a fixation's cost (Sec. 5.3)."""
+    saccade: positive("s")
+    decision: positive("s")
+
+
+class RobotPhysics(Section, kw_only=True):
+    """[physics]."""
+    rate_hz: positive("steps per simulated second")
+    fall_z: doc(number(), "m: an object below this has fallen")
+
+
+class RobotContent(Section, kw_only=True):
+    """A robot description's content (robots/gazebot.toml; `extends` already resolved)."""
+    name: optional(str, "default robot") = UNSET
+    version: optional(integer(0)) = UNSET
+    table: RobotTable
+    objects: RobotObjects
+    containers: RobotContainers
+    head: RobotHead
+    camera: RobotCamera
+    perception: RobotPerception
+    arms: RobotArms
+    hand: RobotHand
+    actions: RobotActions
+    gaze: RobotGaze
+    physics: RobotPhysics
+
+
+# -- a log record's data, by kind (the score is computed from these: orchestrator/measures) -----------
+
+Nullable = lambda typ, d=None: Annotated[typ | None, Meta(description=d)]   # noqa: E731 - required, may be nil
+
+
+class LogStart(Part, kw_only=True):
+    """kind start (source trial): the trial's configuration and robot."""
+    config: typed("TrialConfig", "the TrialConfig (trial_config)")
+    robot_sha256: doc(str, "the hash of the robot description the trial ran with")
+
+
+class LogAction(Part, kw_only=True):
+    """kind action (source left | right): an action started as commanded."""
+    action: Action
+    landmark: Nullable(str)
+    target: Nullable(vector(2), "[x, y] m")
+    duration: number(0.0, "s, drawn from the description's Gaussian")
+    state: ArmState
+    p_success: Nullable(number(0.0))
+
+
+class LogOutcome(Part, kw_only=True):
+    """kind outcome (source left | right): an action's end."""
+    action: Action
+    outcome: Literal["success", "failure"]
+    arm_position: ArmPosition
+    hand_status: HandStatus
+    landmark: optional(str) = UNSET
+    offset_m: optional(number(0.0), "m") = UNSET
+    target_status: optional(TargetStatus, "Johansson's task") = UNSET
+    event: optional(str, "Johansson's task: grasped, lifted, touched, replaced, released, dropped") = UNSET
+
+
+class LogDecision(Part, kw_only=True):
+    """kind decision (source gaze): a gaze model's decision (gaze_command.decision) and its landmark."""
+    arms: DecisionArms
+    allocated: optional(Arm) = UNSET
+    search: optional(bool) = UNSET
+    landmark: Nullable(str)
+
+
+class LogFixation(Part, kw_only=True):
+    """kind fixation (source gaze): a fixation ended (one per camera frame)."""
+    landmark: Nullable(str, "the commanded landmark; nil: home or a search")
+    target: vector(3, "[x, y, z] m")
+    seen: listof(str, description="the landmarks the frame showed")
+    search: optional(bool) = UNSET
+
+
+class LogSpawned(Part, kw_only=True):
+    """kind spawned (source world): an object appeared."""
+    landmark: str
+    xy: vector(2, "[x, y] m")
+
+
+class LogWorld(Part, kw_only=True):
+    """kind placed | fallen | lifted | set_down | replaced (source world): a change of the world."""
+    t: SimTime
+    kind: WorldKind
+    landmark: str
+    container: optional(str) = UNSET
+
+
+class PerArm(Part, kw_only=True):
+    left: integer(0)
+    right: integer(0)
+
+
+class LogEnd(Part, kw_only=True):
+    """kind end (source trial): the driver's summary but wall_s; the orchestrator adds the score
+    (objects_placed ... failures, orchestrator/measures/scoring.py) to the stored record."""
+    trial_id: str
+    task: str
+    strategy: str
+    seed: integer(0)
+    threshold_cm: number(0.0)
+    noise: number(0.0)
+    fov: doc(str, "HxV")
+    visual_search: Literal["on", "off"]
+    sim_time_s: SimTime
+    events: integer(0)
+    status: doc(str, "completed, failed, stopped")
+    error: Nullable(str)
+    task_done: optional(bool, "a task with an end of its own (Johansson's)") = UNSET
+    objects_placed: optional(integer(0)) = UNSET
+    objects_fallen: optional(integer(0)) = UNSET
+    objects_spawned: optional(integer(0)) = UNSET
+    fixations: optional(integer(0)) = UNSET
+    actions: optional(PerArm) = UNSET
+    failures: optional(PerArm) = UNSET
+
+
+LOG_DATA: dict[str, type[Part]] = {
+    "start": LogStart, "end": LogEnd, "action": LogAction, "outcome": LogOutcome, "decision": LogDecision,
+    "fixation": LogFixation, "spawned": LogSpawned,
+    **{k: LogWorld for k in WORLD_KINDS if k != "spawned"},
+}
+
+# -- rules across fields that the types cannot say (PROTOCOL.md's notes), as JSON Schema ---------------
+# protocol/document.py adds them to the exported definitions; the services check them in code
+
+_PRESENT = {"required": ["camera"]}
+RULES: dict[str, list[dict]] = {
+    "Event": [{"if": {"properties": {"frame": {"const": True}}, "required": ["frame"]},
+               "then": {"required": ["camera"], "properties": {"camera": {"type": "object"}}},
+               "else": {"not": {"required": ["camera"]}, "$comment": "camera is present exactly when frame"}}],
+    "Camera": [{"oneOf": [
+        {"required": ["detections"], "properties": {"detections": {"type": "array"}},
+         "not": {"anyOf": [{"required": ["image"]}, {"required": ["legend"]}]}},
+        {"required": ["image", "legend"], "properties": {"image": {"type": "object"}, "legend": {"type": "array"}},
+         "not": {"required": ["detections"]}}],
+        "$comment": "a detection frame has detections and no image; an image frame image and legend, no detections"}],
+    "LogRecord": [{"if": {"properties": {"kind": {"const": kind}}, "required": ["kind"]},
+                   "then": {"properties": {"data": {"$ref": f"#/$defs/{cls.__name__}"}}}}
+                  for kind, cls in LOG_DATA.items()],
+}
+RULE_ENUMS = {"LogRecord": {"kind": list(LOG_DATA)}}      # what a field may hold, in the export only
+EXPORTED_PARTS = (RobotContent, *dict.fromkeys(LOG_DATA.values()))

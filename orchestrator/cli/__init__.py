@@ -16,11 +16,11 @@ import warnings
 
 warnings.filterwarnings("ignore", message=".*libvulkan.*")
 
-from orchestrator.cli import conformance, learn, protocol, report, results, serve, sweep, trial, up  # noqa: E402
+from orchestrator.cli import conformance, learn, protocol, report, results, serve, sweep, tap, trial, up  # noqa: E402
 from orchestrator.cli.args import Parser, fmt  # noqa: E402
 from protocol.errors import GazelabError, UsageError  # noqa: E402
 
-VERBS = (trial, sweep, up, serve, conformance, learn, results, report, protocol)   # in the order --help lists them
+VERBS = (trial, sweep, up, serve, conformance, learn, results, report, protocol, tap)   # in the order --help lists them
 SIGNALLED = ("trial", "sweep", "up")     # verbs whose trial processes are ended on SIGTERM/SIGHUP
 
 

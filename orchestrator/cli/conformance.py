@@ -31,6 +31,9 @@ def register(sub) -> None:
                     help="any other trial setting (as `gazelab trial --set`), e.g. --set threshold_cm=2")
     cf.add_argument("--timeout", type=ranged(float, 1.0, 3600.0), default=60.0,
                     help="wall seconds to wait for an external driver to join, and for any message")
+    cf.add_argument("--tap", default=None, metavar="FILE",
+                    help="over Zenoh (--process or a command): record every message on the router to FILE, as "
+                         "`gazelab tap` does (the bad ones the suite sends included; `gazelab tap --check FILE`)")
     cf.set_defaults(run=cmd_conformance)
 
 
@@ -51,6 +54,8 @@ def cmd_conformance(args) -> int:
     if not registered and " " not in name and not os.path.exists(name) and not shutil.which(name):
         raise ConfigError(f"--driver {name!r} is neither a registered driver ({', '.join(DRIVERS)}) nor a command "
                           f"found on PATH")
+    if args.tap is not None and registered and not args.process:
+        raise ConfigError("--tap records a router's traffic: give --process (or an external command)")
     if args.process and not registered:
         raise ConfigError("--process runs a registered driver as its own process; a command always is one")
     settings = parse_settings(args.set)
@@ -67,11 +72,17 @@ def cmd_conformance(args) -> int:
     where = ("in this process" if registered and not args.process else
              "as `gazelab serve sim` over Zenoh" if registered else "over Zenoh")
     print(f"conformance of driver {name!r} ({where}, {config.clock} clock): 3 trials of {config.duration_s:g} s (seed {config.seed}): arm_decisions after_fixation, on_action_end, and one left unanswered", flush=True)
+    if not registered:
+        # an external driver is assigned a config like any sim worker; its `driver` field is what
+        # gazelab's own `serve sim` would build, and the command may read or ignore it
+        print(f"the assignments name driver={config.driver} in config.driver "
+              f"({'given by --set driver' if 'driver' in settings else 'the default'}; change it with "
+              f"--set driver=NAME): the command {name!r} is the driver under test whatever that field says", flush=True)
     try:
         if registered and not args.process:
             checks = conformance.run_local(config)
         else:
-            checks = conformance.run_zenoh(config, None if registered else name, timeout_s=args.timeout)
+            checks = conformance.run_zenoh(config, None if registered else name, timeout_s=args.timeout, tap=args.tap)
     except RuntimeError as e:
         checks = [Check("the driver joins the router", False, str(e))]
     for c in checks:

@@ -6,7 +6,7 @@ import sys
 
 from orchestrator.cli.args import SEED, fmt, parse_settings
 from protocol.config import DEFAULT_TASK
-from protocol.errors import ConfigError
+from protocol.errors import ConfigError, UsageError
 
 
 def register(sub) -> None:
@@ -42,6 +42,9 @@ def register(sub) -> None:
                    help="sim: discrete-event simulated time, deterministic (sweeps); wall: real time, services "
                         "answer as they can and fixations and actions take the time they really take "
                         "(a --duration of 300 takes 5 minutes)")
+    t.add_argument("--tap", default=None, metavar="FILE",
+                   help="with --transport zenoh: record every message on the trial's router to FILE (JSON lines, "
+                        "as `gazelab tap`; check it with `gazelab tap --check FILE`)")
     t.add_argument("--db", default="results.db", help="SQLite results store")
     t.add_argument("--json", action="store_true", help="print the summary as JSON")
     t.set_defaults(run=cmd_trial)
@@ -77,7 +80,9 @@ def cmd_trial(args) -> int:
         if (problem := vulkan_problem()) is not None:
             raise ConfigError(f"--frames images: {problem}")     # exit 2, nothing run or stored
     check_writable(args.db)                    # StoreError -> exit 2 before any work
-    res = run_trial(config, args.transport)
+    if args.tap is not None and args.transport != "zenoh":
+        raise UsageError("--tap records the trial's router: give --transport zenoh")
+    res = run_trial(config, args.transport, tap=args.tap)
     s = res.summary
     try:
         con = open_store(args.db)

@@ -20,6 +20,7 @@ from orchestrator.conformance.checks import TIMEOUT_SLACK_S, Check, judge, timeo
 from orchestrator.conformance.player import Player
 from orchestrator.run.cluster import free_port
 from orchestrator.run.security import client_auth, make_secrets
+from orchestrator.run.tap import Tap, tap_session_config
 from orchestrator.run.services import build
 from protocol import keys
 from protocol.codec import DecodeError, decode, encode, validate
@@ -105,11 +106,13 @@ class _Routed:
         self.buses[self._user(key, True)].publish(key, payload)
 
 
-def run_zenoh(config: TrialConfig, command: str | None = None, timeout_s: float = 60.0) -> list[Check]:
+def run_zenoh(config: TrialConfig, command: str | None = None, timeout_s: float = 60.0,
+              tap: str | None = None) -> list[Check]:
     """Start a router and a driver process, then play over Zenoh. `command` is a driver that
     joins the router ({router} and {secrets} in it are filled in, and the environment holds
     GAZELAB_ROUTER and GAZELAB_SECRETS); by default `gazelab serve sim`, which builds the driver
-    that config.driver names."""
+    that config.driver names. With `tap` a FILE, every message on the router is recorded there
+    as `gazelab tap` does (orchestrator/run/tap.py), the deliberately bad ones included."""
     import zenoh
 
     secrets = str(make_secrets(tempfile.mkdtemp(prefix="gazelab-conformance-")))
@@ -120,9 +123,12 @@ def run_zenoh(config: TrialConfig, command: str | None = None, timeout_s: float 
                               env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)]
     cmd = (shlex.split(command.format(router=endpoint, secrets=secrets)) if command else
            [*me, "serve", "sim", "--connect", endpoint, "--secrets", secrets, "--parent", str(os.getpid())])
-    sessions = []
+    sessions, tapped = [], None
     try:
         procs.append(subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE))
+        if tap is not None:
+            tap_session = zenoh.open(tap_session_config(endpoint, secrets))
+            tapped = Tap(tap_session, tap).__enter__()
         buses = {}
         for user in ("orchestrator", "perception", "arm", "gaze"):
             s = zenoh.open(zenoh_config(connect=endpoint, mode="client", auth=client_auth(secrets, user)))
@@ -161,6 +167,10 @@ def run_zenoh(config: TrialConfig, command: str | None = None, timeout_s: float 
             token.undeclare()
         return out
     finally:
+        if tapped is not None:
+            time.sleep(0.3)                 # the release and the tokens' going reach the tap
+            tapped.__exit__()
+            tap_session.close()
         for s in sessions:
             s.close()
         for p in reversed(procs):

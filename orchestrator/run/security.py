@@ -23,7 +23,8 @@ from pathlib import Path
 from protocol import graph, keys
 from protocol.errors import GazelabError
 
-USERS = tuple(graph.GRAPH)      # orchestrator, sim, perception, memory, arm, gaze
+SERVICES = tuple(graph.GRAPH)   # orchestrator, sim, perception, memory, arm, gaze
+USERS = SERVICES + tuple(graph.OBSERVERS)      # and the tap, who reads everything and publishes nothing
 DICTIONARY = "users.txt"
 T = "gazelab/*"                    # any trial
 ASSIGN = "gazelab/@workers/{kind}/*/assign"
@@ -102,7 +103,7 @@ def router_auth(folder: str | Path) -> dict:
 # -- the rules -------------------------------------------------------------------------------
 # per user: what it publishes (put, ingress), what it reads (declares subscribers, gets the puts),
 # from the service graph declared once in protocol/graph.py
-PUBLISHES = {u: graph.publishes(u) for u in USERS}
+PUBLISHES = {u: graph.publishes(u) for u in SERVICES}
 READS = {u: graph.reads(u) for u in USERS}
 WORKERS = ("sim", "perception", "memory", "arm", "gaze")
 
@@ -119,7 +120,7 @@ def acl() -> dict:
     everyone = [rule("declarations-out", ["declare_subscriber", "declare_queryable", "declare_liveliness_subscriber"],
                      ["egress"], ["gazelab/**", f"{T}/@control", f"{T}/@errors", f"{T}/@ready/*",
                                   f"{T}/@orchestrator", "gazelab/@workers/**"])]
-    for u in USERS:
+    for u in SERVICES:
         mine = [rule(f"{u}-publishes", ["put"], ["ingress"], PUBLISHES[u]),
                 rule(f"{u}-reads", ["declare_subscriber"], ["ingress"], READS[u]),
                 rule(f"{u}-receives", ["put"], ["egress"], READS[u])]
@@ -147,5 +148,13 @@ def acl() -> dict:
             mine += [rule("memory-answers", ["declare_queryable", "reply"], ["ingress"], [f"{T}/memory/query"]),
                      rule("memory-asked", ["query"], ["egress"], [f"{T}/memory/query"])]
         policies.append({"id": f"{u}-policy", "rules": mine + everyone, "subjects": [u]})
+    # the tap (`gazelab tap`): subscribes to everything and watches every token; no rule lets it
+    # put, declare a token or a queryable, or ask (docs/security.md, 'The tap')
+    tap = [rule("tap-reads", ["declare_subscriber"], ["ingress"], READS["tap"]),
+           rule("tap-receives", ["put"], ["egress"], READS["tap"]),
+           rule("tap-watches", ["declare_liveliness_subscriber", "liveliness_query"], ["ingress"],
+                ["gazelab/@workers/**", f"{T}/@orchestrator"]),
+           rule("tap-sees", ["liveliness_token", "reply"], ["egress"], ["gazelab/@workers/**", f"{T}/@orchestrator"])]
+    policies.append({"id": "tap-policy", "rules": tap + everyone, "subjects": ["tap"]})
     return {"enabled": True, "default_permission": "deny", "rules": rules,
             "subjects": [{"id": u, "usernames": [u]} for u in USERS], "policies": policies}

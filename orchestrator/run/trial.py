@@ -3,11 +3,14 @@ through a Zenoh router (`zenoh`). Same services, same messages, same result for 
 """
 from __future__ import annotations
 
+import contextlib
+
 import time
 import uuid
 from dataclasses import dataclass
 
 from orchestrator.run.cluster import LocalCluster
+from orchestrator.run.tap import Tap, tap_session_config
 from protocol import keys
 from protocol.codec import DecodeError, encode, receive
 from protocol.config import TrialConfig
@@ -198,20 +201,31 @@ def wait_for_workers(bus, workers: dict[str, tuple[str, str]], timeout_s: float,
         time.sleep(0.1)
 
 
-def run_zenoh(config: TrialConfig, trial_id: str | None = None, lease_ms: int = 3000, cpu="auto") -> TrialResult:
-    """A trial on its own local cluster (router + one process per role) on one core (`cpu`)."""
+def run_zenoh(config: TrialConfig, trial_id: str | None = None, lease_ms: int = 3000, cpu="auto",
+              tap: str | None = None) -> TrialResult:
+    """A trial on its own local cluster (router + one process per role) on one core (`cpu`);
+    with `tap` a FILE, every message on its router is recorded there (orchestrator/run/tap.py)."""
     import zenoh
 
     with LocalCluster(lease_ms=lease_ms, cpu=cpu) as cluster:
-        with zenoh.open(cluster.session_config(lease_ms)) as session:
-            bus = ZenohBus(session)
-            wait_for_workers(bus, cluster.workers, 60.0, cluster)
-            return run_on_workers(bus, cluster.workers, config, trial_id)
+        with contextlib.ExitStack() as stack:
+            if tap is not None:
+                tap_session = stack.enter_context(zenoh.open(tap_session_config(cluster.endpoint, cluster.secrets)))
+                stack.enter_context(Tap(tap_session, tap))
+            with zenoh.open(cluster.session_config(lease_ms)) as session:
+                bus = ZenohBus(session)
+                wait_for_workers(bus, cluster.workers, 60.0, cluster)
+                res = run_on_workers(bus, cluster.workers, config, trial_id)
+                time.sleep(0.3 if tap is not None else 0.0)     # the tap hears the release and the tokens go
+                return res
 
 
-def run_trial(config: TrialConfig, transport: str = "local", trial_id: str | None = None) -> TrialResult:
+def run_trial(config: TrialConfig, transport: str = "local", trial_id: str | None = None,
+              tap: str | None = None) -> TrialResult:
+    if tap is not None and transport != "zenoh":
+        raise ValueError("a tap records a router's traffic: --tap needs --transport zenoh")
     if transport == "local":
         return run_local(config, trial_id)
     if transport == "zenoh":
-        return run_zenoh(config, trial_id)
+        return run_zenoh(config, trial_id, tap=tap)
     raise ValueError(f"unknown transport {transport!r}; choose local or zenoh")

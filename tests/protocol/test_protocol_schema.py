@@ -68,8 +68,26 @@ def test_each_message_schema_names_its_type(validator):
 JSON_BAD = [None, True, -1, 1.5, "", "x", [], [1.0, 2.0], {}, {"a": 1}]
 
 
+def _typed_map(path) -> bool:
+    """Inside a map the decoder keeps open and the export types (assign.config, a log record's data,
+    the robot description: issue 20): there the schema is stricter, the receiver's own code checks."""
+    return path[:1] == ("config",) or (len(path) >= 3 and path[0] == "records" and path[2] == "data") \
+        or path[:2] == ("robot", "description")
+
+
+def _ruled(path) -> bool:
+    """A field a rule across fields holds (schema.RULES): an event's camera and frame, a camera's kind of frame."""
+    return path[:1] in (("camera",), ("frame",)) or path[-1:] in (("detections",), ("image",), ("legend",))
+
+
+def _agree(validator, msg, path, accepted) -> bool:
+    ok = validator.is_valid(document.jsonable(msg))
+    return ok == accepted or ((_typed_map(tuple(path)) or _ruled(tuple(path))) and not ok)
+
+
 def test_the_schema_refuses_what_the_decoder_refuses(validator):
-    """Each field of each message replaced by each JSON value: the schema and codec.receive agree."""
+    """Each field of each message replaced by each JSON value: the schema and codec.receive agree
+    (inside the maps the export types, the schema refuses at least what the decoder refuses)."""
     n = refused = 0
     for typ, valid in VALID.items():
         base = receive(encode(valid), typ)             # arrays as numpy arrays, to encode; JSON-able to validate
@@ -86,7 +104,7 @@ def test_the_schema_refuses_what_the_decoder_refuses(validator):
                     accepted = True
                 except (DecodeError, InvalidMessage):
                     accepted = False
-                assert validator.is_valid(document.jsonable(msg)) == accepted, (typ, path, bad)
+                assert _agree(validator, msg, path, accepted), (typ, path, bad)
                 n += 1
                 refused += not accepted
             m = copy.deepcopy(base)                      # and the field missing
@@ -100,7 +118,7 @@ def test_the_schema_refuses_what_the_decoder_refuses(validator):
                     accepted = True
                 except (DecodeError, InvalidMessage):
                     accepted = False
-                assert validator.is_valid(document.jsonable(m)) == accepted, (typ, path, "missing")
+                assert _agree(validator, m, path, accepted), (typ, path, "missing")
     assert n > 1000 and refused > 0.5 * n
 
 

@@ -130,9 +130,11 @@ def test_forged_summary_commands_and_stop_change_nothing(tmp_path):
 
     undisturbed = run_local(CFG)
     assert undisturbed.summary["status"] == "completed"
-    summary, events, said = attacked_trial(tmp_path, True, [["-"], ["arm", "wrong-password"], ["perception"], ["arm"]])
+    summary, events, said = attacked_trial(tmp_path, True, [["-"], ["arm", "wrong-password"], ["perception"], ["arm"],
+                                                           ["tap"]])
     assert said[0].startswith("refused") and said[1].startswith("refused"), said   # no login, no way in
     assert said[2] == said[3] == "joined\nsent", said       # logged in as a worker: it may read, not forge
+    assert said[4] == "joined\nsent", said                  # the tap (gazelab tap) reads every event, forges nothing
     assert summary["status"] == "completed" and summary["objects_placed"] != 999
     assert comparable(summary, events) == comparable(undisturbed.summary, undisturbed.events)
 
