@@ -141,7 +141,7 @@ class TrialConfig:
     discount_unit: str = "second"           # Eq. (1)'s gamma^{k_a}: k_a the action's duration in s | 1 per decision (its own Q-table)
     imagined_observations: int = 10         # O, imagined observations per perceptual action (Sec. 3.5.1)
     response_timeout_s: float = 20.0   # wall seconds the sim waits for any answer before failing the trial
-    robot: str = ""                    # a shipped robot description's name; "" = gazebot (robots/gazebot.toml)
+    robot: str = ""                    # a robot description's name (shipped, or registered in gazelab.robots) or its file's path; "" = gazebot
     driver: str = "sapien"             # the robot's driver, by its name in the gazelab.drivers registry (robots/registry.py)
     clock: str = "sim"                 # sim: discrete-event sim time | wall: real time (robots/runtime.py)
     frames: str = "detections"         # the camera's frames: detections (pixel centroids) | images (RGB, rendered)
@@ -179,7 +179,7 @@ class TrialConfig:
         if self.clock not in CLOCKS:
             raise ConfigError(f"--clock must be one of {', '.join(CLOCKS)}, got {self.clock!r}")
         if not isinstance(self.robot, str):
-            raise ConfigError(f"robot must be the name of a shipped robot description, got {self.robot!r}")
+            raise ConfigError(f"robot must be the name or path of a robot description, got {self.robot!r}")
         if not (isinstance(self.fov, (tuple, list)) and len(self.fov) == 2):
             raise ConfigError(f"--fov must be two angles HxV, got {self.fov!r}")
         _in("--fov horizontal angle", self.fov[0], 0, 180, lo_open=True, hi_open=True, unit=" degrees")

@@ -10,8 +10,10 @@ import dataclasses
 import functools
 import hashlib
 import json
+import os
 import tomllib
 from dataclasses import dataclass, field
+from importlib.metadata import entry_points
 from pathlib import Path
 
 from robots.errors import DescriptionError, ModelMismatch  # noqa: F401 - spelled robots.description.* by their users
@@ -175,36 +177,82 @@ def _sd(d: dict, key: str, where: str) -> float:
 
 
 def shipped_robots() -> tuple[str, ...]:
-    """The names of the robot descriptions shipped in robots/ (a trial names one, never a path)."""
+    """The names of the robot descriptions shipped in robots/."""
     return tuple(sorted(p.stem for p in ROBOTS_DIR.glob("*.toml")))
 
 
-def shipped_robot(name: str = "") -> Path:
-    """The file of a shipped robot description by name ("" = the default, gazebot)."""
+ROBOTS_GROUP = "gazelab.robots"
+"""The entry point group through which a package makes its robot description known by name:
+`myrobot = "myrobot:DESCRIPTION"`, the object a path (str or Path) to its TOML file, or a
+function that returns one (docs/robot-driver.md)."""
+
+
+@functools.lru_cache(maxsize=1)
+def _registered() -> dict:
+    return {ep.name: ep for ep in entry_points(group=ROBOTS_GROUP)}
+
+
+def registered_robots() -> tuple[str, ...]:
+    """The names of the robot descriptions installed packages register (entry point group gazelab.robots)."""
+    return tuple(sorted(set(_registered()) - set(shipped_robots())))
+
+
+def is_path(name: str) -> bool:
+    """Whether a trial's `robot` is a path to a description file rather than a name."""
+    return name.endswith(".toml") or "/" in name or os.sep in name
+
+
+def robot_file(name: str = "") -> Path:
+    """The file of a robot description: a shipped one by name ("" = gazebot), one a package
+    registers by name, or a path to a TOML file."""
     name = name or DEFAULT_ROBOT.stem
-    if name not in shipped_robots():
-        raise DescriptionError(f"unknown robot {name!r}; shipped robot descriptions: {', '.join(shipped_robots())}")
-    return ROBOTS_DIR / f"{name}.toml"
+    if name in shipped_robots():
+        return ROBOTS_DIR / f"{name}.toml"
+    ep = _registered().get(name)
+    if ep is not None:
+        try:
+            got = ep.load()
+            got = got() if callable(got) else got
+        except Exception as e:  # noqa: BLE001 - a broken package: say which and why
+            raise DescriptionError(f"robot {name!r} (entry point {ep.value} in {ROBOTS_GROUP}) does not load: {e}") from None
+        if not isinstance(got, (str, Path)):
+            raise DescriptionError(f"robot {name!r}: entry point {ep.value} must give the path of its TOML file, "
+                                   f"got {type(got).__name__}")
+        return Path(got)
+    if is_path(name):
+        path = Path(name).expanduser()
+        if not path.is_file():
+            raise DescriptionError(f"robot description {path} does not exist")
+        return path
+    have = ", ".join(shipped_robots() + registered_robots())
+    raise DescriptionError(f"unknown robot {name!r}; robot descriptions: {have} (shipped or registered by a package "
+                           f"in {ROBOTS_GROUP}), or give the path of a .toml file")
+
+
+def shipped_robot(name: str = "") -> Path:
+    """The file of a robot description by name or path ("" = the default, gazebot): `robot_file`."""
+    return robot_file(name)
 
 
 _RECEIVED: dict[str, Robot] = {}      # descriptions this process was sent by content, by name
 
 
 def known_robots() -> tuple[str, ...]:
-    """The robot names a trial may use here: the shipped ones and those received by content."""
-    return tuple(sorted(set(shipped_robots()) | set(_RECEIVED)))
+    """The robot names a trial may use here: the shipped ones, those packages register and those
+    received by content (a path to a description file is accepted besides)."""
+    return tuple(sorted(set(shipped_robots()) | set(registered_robots()) | set(_RECEIVED)))
 
 
 def robot_named(name: str = "") -> Robot:
-    """A robot description by name: one received by content (`receive_description`), else the
-    shipped file, loaded once per process."""
+    """A robot description by name or path: one received by content (`receive_description`), else
+    its file (shipped, registered, or the path), loaded once per process."""
     got = _RECEIVED.get(name or DEFAULT_ROBOT.stem)
-    return got if got is not None else _shipped_named(name or DEFAULT_ROBOT.stem)
+    return got if got is not None else _file_named(name or DEFAULT_ROBOT.stem)
 
 
-@functools.lru_cache(maxsize=8)
-def _shipped_named(name: str) -> Robot:
-    return load_robot(shipped_robot(name))
+@functools.lru_cache(maxsize=16)
+def _file_named(name: str) -> Robot:
+    return load_robot(robot_file(name))
 
 
 def canonical(raw: dict) -> bytes:
@@ -244,12 +292,13 @@ def receive_description(msg: dict) -> Robot:
     return robot
 
 
-def check_made_for(meta: dict, robot: Robot, path, relearn: str) -> None:
-    """Raise ModelMismatch unless a learnt model's meta records this robot description's hash."""
+def check_made_for(meta: dict, robot: Robot, path, relearn: str, label: str = "") -> None:
+    """Raise ModelMismatch unless a learnt model's meta records this robot description's hash;
+    `label` is the robot as the trial names it (its name or path; default the description's name)."""
     made = meta.get("robot_sha256")
     if made != robot.sha256:
         was = f"robot description {made[:12]}..." if isinstance(made, str) else "an unrecorded robot description"
-        raise ModelMismatch(f"{path} was made for {was}, not for this trial's robot {robot.name!r} "
+        raise ModelMismatch(f"{path} was made for {was}, not for this trial's robot {(label or robot.name)!r} "
                             f"({robot.sha256[:12]}...): relearn it with `{relearn}`")
 
 
@@ -271,7 +320,8 @@ def _read_raw(path: Path, chain: tuple[str, ...] = ()) -> dict:
     if base is None:
         return raw
     if not isinstance(base, str) or base in chain + (path.stem,):
-        raise DescriptionError(f"{path}: extends must name another shipped robot description, got {base!r}")
+        raise DescriptionError(f"{path}: extends must name another robot description (shipped or registered), "
+                               f"got {base!r}")
     return _overlay(_read_raw(shipped_robot(base), chain + (path.stem,)), raw)
 
 

@@ -7,26 +7,42 @@ orchestrator runs the same check before a trial starts (`check_models`), so a mi
 once, with the same message, on either transport.
 
 The shipped models are made for the shipped gazebot. A model made for another description (a
-variant such as robots/gazebot-sharp.toml) lives in the model cache, `.models/<sha256[:16]>/`
-under the repository, by the description's hash and the shipped file's name; a service uses the
-cached file when there is one for its robot's hash, else the shipped one (`located`), and the
-hash check says which to relearn. `gazelab sweep robustness` fills the cache for the variants it
-runs (orchestrator/run/robustness.py); the local pool's workers see it, workers on other hosts do not.
+variant such as robots/gazebot-sharp.toml, a package's own robot, a description given by path)
+lives in the model cache by the description's hash and the shipped file's name:
+`<models home>/<sha256[:16]>/<file>`, the models home being $GAZELAB_HOME/models, else
+$XDG_CACHE_HOME/gazelab/models, else ~/.cache/gazelab/models (a user's own folder, never the
+installed package). `gazelab learn ... --robot NAME|PATH` writes there; a service uses the cached
+file when there is one for its robot's hash, else the shipped one (`located`), and the hash check
+names the robot and the command that makes its model. `gazelab sweep robustness` fills the cache
+for the variants it runs (orchestrator/run/robustness.py); the local pool's workers see it,
+workers on other hosts do not.
 """
 from __future__ import annotations
 
 import functools
+import os
+import shlex
 from dataclasses import dataclass
 from pathlib import Path
 
-from robots.description import Robot, check_made_for
+from robots.description import DEFAULT_ROBOT, Robot, check_made_for
 from robots.tasks.registry import task_named
 from services.arm.qlearning import RULE, QTable, qtable_path
 from services.gaze.search_model import DEFAULT_PATH, SearchModel
 from services.perception.observation_model import ObservationModel, shipped_path
 
 ROOT = Path(__file__).resolve().parents[1]       # the repository (services/models.py)
-CACHE = ROOT / ".models"                          # learnt models of other robot descriptions, by hash
+
+
+def models_home() -> Path:
+    """Where the models of robot descriptions other than gazebot are kept, by hash (module docstring)."""
+    if os.environ.get("GAZELAB_HOME"):
+        return Path(os.environ["GAZELAB_HOME"]).expanduser() / "models"
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base).expanduser() / "gazelab" / "models"
+
+
+CACHE = models_home()                             # learnt models of other robot descriptions, by hash
 
 MODEL_STRATEGIES = ("unc", "ru", "rug")       # the gaze models of Sec. 3.5: they read the OM and the Q-table
 
@@ -52,12 +68,23 @@ def shown(path: Path) -> str:
 
 
 def _robot_flag(config) -> str:
-    return f" --robot {config.robot}" if config.robot else ""
+    return f" --robot {shlex.quote(config.robot)}" if config.robot else ""
 
 
 def _out(config, shipped: Path, robot: Robot | None) -> str:
-    """Where the relearn command writes: the shipped file for gazebot, the model cache for another robot."""
-    return shown(cached_path(shipped, robot) if robot is not None and config.robot else shipped)
+    """Where the relearn command writes: for gazebot its shipped file (--out), for another robot
+    nothing to add, since `gazelab learn --robot` writes into the model cache by the robot's hash."""
+    return "" if robot is not None and not is_gazebot(config.robot) else f" --out {shown(shipped)}"
+
+
+def is_gazebot(name: str) -> bool:
+    """Whether a trial's robot is the shipped gazebot, whose models are the shipped files."""
+    return (name or DEFAULT_ROBOT.stem) == DEFAULT_ROBOT.stem
+
+
+def robot_label(config) -> str:
+    """The trial's robot as the trial names it (a name or a path), for messages."""
+    return config.robot or "gazebot"
 
 
 def cached_path(shipped: Path, robot: Robot) -> Path:
@@ -86,8 +113,8 @@ def qtable_model(config, robot: Robot | None = None) -> Model:
     path = shown(where)
     flag = "" if rule == RULE or not task_named(task).learning_variants else " --rule " + rule
     flag += "" if unit == "second" else " --discount-unit " + unit
-    return Model("qtable", path, f"gazelab learn qtable --task {task}{flag}{_robot_flag(config)} "
-                                 f"--out {_out(config, shipped, robot)}",
+    return Model("qtable", path, f"gazelab learn qtable --task {task}{flag}{_robot_flag(config)}"
+                                 f"{_out(config, shipped, robot)}",
                  lambda: _load(QTable.load, where))
 
 
@@ -96,14 +123,14 @@ def om_model(config, robot: Robot | None = None) -> Model:
     where = located(shipped_path(mode), robot)
     path = shown(where)
     return Model("om", path, f"gazelab learn om{'' if mode == 'support_plane' else ' --range-mode ' + mode}"
-                             f"{_robot_flag(config)} --out {_out(config, shipped_path(mode), robot)}",
+                             f"{_robot_flag(config)}{_out(config, shipped_path(mode), robot)}",
                  lambda: _om(where, mode))
 
 
 def search_model(config, robot: Robot | None = None) -> Model:
     where = located(DEFAULT_PATH, robot)
     path = shown(where)
-    return Model("search", path, f"gazelab learn search{_robot_flag(config)} --out {_out(config, DEFAULT_PATH, robot)}",
+    return Model("search", path, f"gazelab learn search{_robot_flag(config)}{_out(config, DEFAULT_PATH, robot)}",
                  lambda: _load(SearchModel.load, where))
 
 
@@ -163,4 +190,4 @@ def check_models(config, robot: Robot, kinds=("arm", "gaze", "memory")) -> None:
         for m in models_of(kind, config, robot):
             if m.path not in seen:
                 seen.add(m.path)
-                check_made_for(m.meta(), robot, m.path, m.relearn)
+                check_made_for(m.meta(), robot, m.path, m.relearn, robot_label(config))

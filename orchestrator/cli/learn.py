@@ -18,10 +18,14 @@ def register(sub) -> None:
                                     "(Sec. 4.3, Eq. 9). Writes a versioned file.")
     le.add_argument("what", choices=("qtable", "om", "search"), help="what to learn")
     le.add_argument("--task", default=DEFAULT_TASK, help="task (qtable): pickplace or johansson")
-    le.add_argument("--out", default=None, help="output file (default: the shipped artefact's name in the cwd)")
+    le.add_argument("--out", default=None, help="output file (default: for --robot another than gazebot, the model "
+                                                "cache, $GAZELAB_HOME/models/<sha16>/ (else ~/.cache/gazelab/models), "
+                                                "where trials of that robot look; for gazebot the shipped artefact's "
+                                                "name in the cwd)")
     le.add_argument("--seed", type=SEED, default=0, help="seed, in [0, 2^63)")
-    le.add_argument("--robot", default="", help="the shipped robot description to learn for (default gazebot); "
-                                                "the model records its sha256")
+    le.add_argument("--robot", default="", metavar="NAME|PATH",
+                    help="the robot description to learn for: a shipped or registered (gazelab.robots) name, or the "
+                         "path of a .toml file (default gazebot); the model records its sha256")
     le.add_argument("--episodes", type=int, default=None, help="Q-learning episodes (qtable), in [1, 10^7]")
     le.add_argument("--trials", type=ranged(int, 1, 1000), default=None, help="simulated trials per FoV (search; default 4)")
     le.add_argument("--rule", choices=("sequential-clear", "uniform-start"), default="sequential-clear",
@@ -38,6 +42,7 @@ def cmd_learn(args) -> int:
 
     from robots.description import DescriptionError, robot_named
     from robots.tasks.registry import TASKS as QTABLE_TASKS    # the tasks `learn qtable` knows
+    from services.models import cached_path, is_gazebot
 
     if args.episodes is not None and not 1 <= args.episodes <= 10 ** 7:
         raise ConfigError(f"--episodes must be in [1, 10^7], got {args.episodes}")
@@ -58,6 +63,14 @@ def cmd_learn(args) -> int:
         robot = robot_named(args.robot)
     except DescriptionError as e:
         raise ConfigError(str(e)) from None
+
+    def default_out(shipped: Path) -> Path:
+        """The model cache for a robot other than gazebot (where its trials look), else the cwd."""
+        if is_gazebot(args.robot):
+            return Path(shipped.name)
+        path = cached_path(shipped, robot)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return path
     bar = None
 
     def progress(done, total):
@@ -74,7 +87,7 @@ def cmd_learn(args) -> int:
         from services.perception.observation_model import shipped_path
         from services.perception.triangulation import PerceptionParams
         om = learn_om(robot, PerceptionParams.of(robot, range_mode=args.range_mode), seed=args.seed, progress=progress)
-        out = Path(args.out or shipped_path(args.range_mode).name)
+        out = Path(args.out) if args.out else default_out(shipped_path(args.range_mode))
         om.save(out)
         what = f"observation model: {om.n_bins} densities"
     elif args.what == "search":
@@ -84,7 +97,7 @@ def cmd_learn(args) -> int:
         if args.trials is not None and args.trials < 1:
             raise ConfigError("--trials must be >= 1")
         model = learn_search_in_sim(robot, seed=args.seed, trials=args.trials or TRIALS_PER_FOV, progress=progress)
-        out = Path(args.out or DEFAULT_PATH.name)
+        out = Path(args.out) if args.out else default_out(DEFAULT_PATH)
         model.save(out)
         what = f"visual search model: P(obj_new | vm) and P(obj_seeing | p_vs) for {len(model.fovs)} FoVs"
     else:
@@ -98,7 +111,7 @@ def cmd_learn(args) -> int:
         if unit != "second" and not QTABLE_TASKS[args.task].learning_variants:
             raise ConfigError("--discount-unit is for --task pickplace")
         q = learn_qtable(robot, seed=args.seed, progress=progress, task=args.task, rule=rule, discount_unit=unit, **kw)
-        out = Path(args.out or qtable_path(args.task, rule, unit).name)
+        out = Path(args.out) if args.out else default_out(qtable_path(args.task, rule, unit))
         q.save(out)
         what = f"Q-table: {q.q.shape[0]} states x {q.q.shape[1]} actions"
     if bar is not None:

@@ -71,7 +71,7 @@ JSON_BAD = [None, True, -1, 1.5, "", "x", [], [1.0, 2.0], {}, {"a": 1}]
 def _typed_map(path) -> bool:
     """Inside a map the decoder keeps open and the export types (assign.config, a log record's data,
     the robot description: issue 20): there the schema is stricter, the receiver's own code checks."""
-    return path[:1] == ("config",) or (len(path) >= 3 and path[0] == "records" and path[2] == "data") \
+    return path[:1] == ("config",) or (len(path) >= 3 and path[0] == "records" and path[2] in ("data", "kind")) \
         or path[:2] == ("robot", "description")
 
 
