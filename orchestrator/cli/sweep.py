@@ -20,7 +20,7 @@ def register(sub) -> None:
                                    "15 trials of 300 s. johansson: Johansson's task (Sec. 5.2), the five strategies of "
                                    "the paper, 20 trials of at most 300 s each at 1.0 cm, noise 1.0, FoV 60x40. robustness: sensitivity "
                                    "and noise once per setting of the unknowns (camera gazebot / gazebot-coarse, forgetting_clock, "
-                                   "discount_unit; a variant camera's models are learnt first into .models/). Or a sweep "
+                                   "discount_unit; a variant camera's models are learnt first into the model cache, $GAZELAB_HOME/models or ~/.cache/gazelab/models). Or a sweep "
                                    "file NAME.toml (README: sweep files).")
     s.add_argument("name", nargs="?", default="quick", help="sensitivity | noise | fov | paper | quick | ablation | johansson | robustness | FILE.toml")
     s.add_argument("--trials", type=ranged(int, 1, 10_000), default=argparse.SUPPRESS,

@@ -23,7 +23,7 @@ def within(key: str, exprs) -> bool:
 def test_the_routers_rules_are_the_graphs():
     a = acl()
     rules = {r["id"]: r["key_exprs"] for r in a["rules"]}
-    assert [p["subjects"] for p in a["policies"]] == [[u] for u in graph.GRAPH]
+    assert [p["subjects"] for p in a["policies"]] == [[u] for u in [*graph.GRAPH, *graph.OBSERVERS]]
     for user in graph.GRAPH:
         assert rules[f"{user}-publishes"] == graph.publishes(user)
         assert rules[f"{user}-reads"] == rules[f"{user}-receives"] == graph.reads(user)

@@ -83,8 +83,9 @@ def test_a_variant_reads_its_models_from_the_cache_by_hash(monkeypatch, tmp_path
     monkeypatch.setattr(m, "CACHE", tmp_path)
     cfg = TrialConfig(robot="gazebot-sharp", strategy="rug", duration_s=20)
     sharp = d.robot_named("gazebot-sharp")
-    with pytest.raises(d.ModelMismatch, match=r"--out .*" + sharp.sha256[:16]):
-        m.check_models(cfg, sharp)
+    with pytest.raises(d.ModelMismatch, match=r"robot 'gazebot-sharp' .*relearn it with "
+                                               r"`gazelab learn qtable --task pickplace --robot gazebot-sharp`$"):
+        m.check_models(cfg, sharp)            # learn --robot writes into the model cache: no --out to give
     written = learn_missing_models([cfg, TrialConfig(strategy="rug")], say=lambda _: None)
     assert sorted(p.split("/")[-1] for p in written) == ["om-v1.npz", "qtable-pickplace-v1.json"]
     assert all(sharp.sha256[:16] in p for p in written)
