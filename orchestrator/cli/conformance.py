@@ -10,6 +10,9 @@ from protocol.config import DEFAULT_TASK
 from protocol.errors import ConfigError
 
 
+EXTERNAL_ASSIGNS = "kinematic"      # what an external command's assignments name in config.driver, unless --set driver=
+
+
 def register(sub) -> None:
     cf = sub.add_parser("conformance", formatter_class=fmt, help="check a robot driver against the protocol",
                         description="Start a driver and play the services' side of the protocol against it "
@@ -21,7 +24,8 @@ def register(sub) -> None:
     cf.add_argument("--driver", default="kinematic",
                     help="a registered driver's name (sapien, kinematic), run in this process (or with --process as "
                          "`gazelab serve sim`), or a COMMAND that starts an external driver joining a router: "
-                         "{router} and {secrets} in it are filled in (also in $GAZELAB_ROUTER, $GAZELAB_SECRETS)")
+                         "{router} and {secrets} in it are filled in (also in $GAZELAB_ROUTER, $GAZELAB_SECRETS); "
+                         "its assignments name driver=kinematic in config.driver unless --set driver=NAME")
     cf.add_argument("--process", action="store_true", help="run a registered driver as its own process over Zenoh")
     cf.add_argument("--clock", choices=("sim", "wall"), default="sim",
                     help="sim: the discrete-event clock; wall: real time (each trial then takes --duration seconds)")
@@ -68,7 +72,8 @@ def cmd_conformance(args) -> int:
         raise ConfigError("the conformance suite reads detection frames; image frames are checked against them by "
                           "the test suite (tests/drivers/test_frames.py)")
     config = check_installed(TrialConfig(**{"seed": args.seed, "duration_s": args.duration, "clock": args.clock,
-                                            **settings, **({"driver": name} if registered else {})}))
+                                            "driver": EXTERNAL_ASSIGNS, **settings,
+                                            **({"driver": name} if registered else {})}))
     where = ("in this process" if registered and not args.process else
              "as `gazelab serve sim` over Zenoh" if registered else "over Zenoh")
     print(f"conformance of driver {name!r} ({where}, {config.clock} clock): 3 trials of {config.duration_s:g} s (seed {config.seed}): arm_decisions after_fixation, on_action_end, and one left unanswered", flush=True)

@@ -82,3 +82,13 @@ def test_learn_robot_path_writes_into_the_model_cache(tmp_path, monkeypatch, cap
     out = tmp_path / "cache" / robot.sha256[:16] / "om-v1.npz"
     assert out.is_file() and str(out) in capsys.readouterr().out
     m.check_made_for(m.load_om(cfg, robot).meta, robot, out, "-")      # made for it, found by hash
+
+
+@pytest.mark.slow
+def test_external_conformance_says_which_driver_it_assigns(capsys):
+    """An external command's assignments name driver=kinematic unless --set driver=; the suite says so."""
+    assert cli.main(["conformance", "--driver", "false --router {router}", "--timeout", "5"]) == 1
+    out = capsys.readouterr().out
+    assert "the assignments name driver=kinematic in config.driver (the default; change it with --set driver=NAME)" in out
+    assert cli.main(["conformance", "--driver", "false --router {router}", "--timeout", "5", "--set", "driver=sapien"]) == 1
+    assert "name driver=sapien in config.driver (given by --set driver" in capsys.readouterr().out
