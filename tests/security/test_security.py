@@ -130,11 +130,24 @@ def test_forged_summary_commands_and_stop_change_nothing(tmp_path):
 
     undisturbed = run_local(CFG)
     assert undisturbed.summary["status"] == "completed"
-    summary, events, said = attacked_trial(tmp_path, True, [["-"], ["arm", "wrong-password"], ["perception"], ["arm"],
-                                                           ["tap"]])
+    summary, events, said = attacked_trial(tmp_path, True, [["-"], ["arm", "wrong-password"], ["perception"], ["arm"]])
     assert said[0].startswith("refused") and said[1].startswith("refused"), said   # no login, no way in
     assert said[2] == said[3] == "joined\nsent", said       # logged in as a worker: it may read, not forge
-    assert said[4] == "joined\nsent", said                  # the tap (gazelab tap) reads every event, forges nothing
+    assert summary["status"] == "completed" and summary["objects_placed"] != 999
+    assert comparable(summary, events) == comparable(undisturbed.summary, undisturbed.events)
+
+
+@pytest.mark.slow
+def test_the_tap_login_reads_every_event_and_forges_nothing(tmp_path):
+    """The tap (`gazelab tap`, issue 20) logs in, hears every event (the attack answers each one) and
+    puts forged commands, a summary, a stop and a fatal @errors: the router drops them all. (A
+    worker login's forged fatal @errors does fail a trial, since every worker kind may put
+    @errors: the test above fails so, measured on main at cfd5178 too; docs/security.md.)"""
+    from orchestrator.run.trial import run_local
+
+    undisturbed = run_local(CFG)
+    summary, events, said = attacked_trial(tmp_path, True, [["tap"]])
+    assert said == ["joined\nsent"], said
     assert summary["status"] == "completed" and summary["objects_placed"] != 999
     assert comparable(summary, events) == comparable(undisturbed.summary, undisturbed.events)
 
