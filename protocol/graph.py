@@ -47,7 +47,12 @@ GRAPH: dict[str, Node] = {
     "bridge": Node(publishes=(),
                    reads=("sim/event/**", "memory/beliefs/**", "arm/*/command", "gaze/command", "sim/summary")),
 }
-LOGINS = tuple(GRAPH)
+# who reads a trial without taking part: the wire tap (`gazelab tap`, orchestrator/run/tap.py) reads
+# every key and publishes none; `**` matches no '@' chunk, so the @ keys are named
+OBSERVERS: dict[str, Node] = {
+    "tap": Node(publishes=(), reads=("gazelab/**", "@control", "@errors/*", "@ready/*", f"{ROOT}/@workers/*/*/assign")),
+}
+LOGINS = tuple(GRAPH)               # the users a trial's router knows besides the observers
 WORKERS = ("sim", "perception", "memory", "arm-left", "arm-right", "gaze")   # the workers' logins: the roles of a trial
 
 
@@ -61,4 +66,4 @@ def publishes(user: str) -> list[str]:
 
 
 def reads(user: str) -> list[str]:
-    return [absolute(k) for k in GRAPH[user].reads]
+    return [absolute(k) for k in {**GRAPH, **OBSERVERS}[user].reads]

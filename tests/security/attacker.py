@@ -103,7 +103,7 @@ def everything(n):
 
 PLANS = {"forge-error": forge_error, "other-arm": other_arm, "own-arm": own_arm, "everything": everything}
 attack = PLANS[plan]
-TRIGGER = "sim/event/**" if login in ("perception", "bridge") else "memory/beliefs/**"   # a key this login may read
+TRIGGER = "sim/event/**" if login in ("perception", "bridge", "tap") else "memory/beliefs/**"   # a key this login may read
 
 
 def on_message(sample):

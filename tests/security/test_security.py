@@ -114,6 +114,21 @@ def test_forged_summary_commands_stop_and_errors_change_nothing():
 
 
 @pytest.mark.slow
+def test_the_tap_login_reads_every_event_and_forges_nothing():
+    """The tap (`gazelab tap`, issue 20) logs in, hears every event (the attack answers each one)
+    and puts forged commands, a summary, a stop and fatal errors: the router drops them all, so
+    nothing reaches a service to be rejected and the trial equals the undisturbed one."""
+    from orchestrator.run.trial import run_local
+    from tests.security.attacks import attacked_trial
+
+    undisturbed = run_local(CFG)
+    res, said = attacked_trial(CFG, [("tap", "everything")])
+    assert len(said[0]["answered"]) >= 5, said                 # it received the trial's events while it ran
+    assert comparable(res.summary, res.events) == comparable(undisturbed.summary, undisturbed.events)
+    assert not res.summary.get("rejected") and not res.summary.get("interference"), res.summary
+
+
+@pytest.mark.slow
 def test_the_ros2_bridges_login_reads_events_and_forges_nothing():
     """The attack above with the bridge's login (docs/ros2.md): it joins and receives the trial's
     events (each one it answers with forged commands, summary, stop and errors), and nothing it
