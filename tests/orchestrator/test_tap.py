@@ -66,7 +66,7 @@ def test_a_tapped_trial_records_every_message_type_and_checks_clean(recordings, 
     assert {r["liveliness"] for r in recs if "liveliness" in r} == {"put", "delete"}      # tokens come and go
     assert any("/@orchestrator" in r["key"] for r in recs if "liveliness" in r)
     conf_counts, conf_problems = tap.check(conf)
-    assert "error" in conf_counts and any(r["key"].endswith("/@errors") for r in _records(conf))
+    assert "error" in conf_counts and any("/@errors/" in r["key"] for r in _records(conf))
     assert PUT_TYPES <= set(counts) | set(conf_counts), PUT_TYPES - set(counts) - set(conf_counts)
     # the suite's deliberately bad messages are in its recording, and the check names each
     fields = {p.field for p in conf_problems}
