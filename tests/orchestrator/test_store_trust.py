@@ -80,7 +80,7 @@ def test_the_store_refuses_a_second_copy_of_a_trial_itself(tmp_path):
     with pytest.raises(sqlite3.IntegrityError, match="UNIQUE"):
         con.execute("INSERT INTO trials SELECT 'tcopy' || trial_id, sweep, task, strategy, threshold_cm, noise, fov_h, "
                     "fov_v, seed, duration_s, status, objects_placed, fixations, sim_time_s, wall_s, error, config, "
-                    "summary, transport, created, experiment, config_hash, rejected FROM trials")
+                    "summary, transport, created, experiment, config_hash, rejected, interference FROM trials")
     con.close()
 
 
