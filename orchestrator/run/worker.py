@@ -19,6 +19,7 @@ import gc
 import os
 import signal
 import socket
+import threading
 import time
 
 from protocol import keys
@@ -90,6 +91,8 @@ def serve(login: str, connect: str, worker_id: str | None = None, lease_ms: int 
     gc.set_threshold(50_000, 20, 20)
     runtime_default()
     stop = _stop_on_signals()
+    if parent is not None:
+        _exit_after_parent(parent)
     conf = zenoh_config(connect=connect, lease_ms=lease_ms, auth=auth, mode="client" if auth else "peer")
     with zenoh.open(conf) as session:
         bus = ZenohBus(session, direct=True)     # services' messages handled on Zenoh's threads
@@ -218,6 +221,24 @@ def _token_seen(session, token: str, within_s: float = 2.0) -> bool:
         time.sleep(0.1)
 
 
+PARENT_GRACE_S = 3.0
+
+
+def _exit_after_parent(parent: int, grace_s: float = PARENT_GRACE_S):
+    """A watch apart from the main loop: once process `parent` is no longer this one's parent, the
+    main loop gets `grace_s` to leave its trial and close the session, then the process exits
+    anyway. Seen on a loaded machine: with the orchestrator SIGKILLed (its router goes too), four
+    workers still ran 10 s later (tests/security/test_trust.py); the likely cause, not proven, is a
+    Zenoh thread blocked on a put (congestion control BLOCK) to the lost router while it holds the
+    bus's lock, so the main loop does not come round to see its parent gone."""
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(0.2)
+        time.sleep(grace_s)
+        os._exit(0)
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+
+
 def _stop_on_signals() -> dict:
     """A flag that SIGTERM, SIGINT and SIGHUP set (the main loop then closes the session)."""
     stop = {"flag": False}
@@ -237,6 +258,8 @@ def run_router(listen: str, seconds: float | None = None, parent: int | None = N
 
     stop = _stop_on_signals()
     runtime_default()
+    if parent is not None:
+        _exit_after_parent(parent)
     conf = zenoh_config(listen=listen, mode="router", auth=auth)
     if connect:
         conf.insert_json5("connect/endpoints", json.dumps(list(connect)))

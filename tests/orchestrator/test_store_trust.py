@@ -316,7 +316,7 @@ def test_an_external_router_that_dies_is_waited_for_and_the_sweep_goes_on(tmp_pa
         return subprocess.Popen([*GAZELAB, "router", "--listen", endpoint, "--insecure"], **quiet)
     procs = [router()]
     procs += [subprocess.Popen([*GAZELAB, "serve", kind, "--connect", endpoint, "--insecure"], **quiet)
-              for kind in ("sim", "perception", "memory", "arm", "arm", "gaze")]
+              for kind in ("sim", "perception", "memory", "arm-left", "arm-right", "gaze")]
     try:
         f = sweep_file(tmp_path, trials=3, duration=300.0, strategies=("rug", "random"))
         p = _start_and_wait_for_a_trial(["sweep", f, "--db", db, "--quiet", "--transport", "zenoh", "--router",
