@@ -70,14 +70,20 @@ def _call_name(method: str, args) -> str:
     return f"{method}({', '.join(shown)})"
 
 
+FIRST_CALL_S = 180.0         # a method's first call may do once-per-process work: SAPIEN's renderer
+                             # compiles its shaders on the first picture (over 20 s on lavapipe)
+
+
 class CallWatch:
-    """Names a robot call that does not return within `limit` seconds: a thread of its own looks
-    at the call under way (at most every second) and fails the trial, naming the call, from
-    outside it; the service's own thread is still inside the robot."""
+    """Names a robot call that does not return within `limit` seconds (its method's first call:
+    FIRST_CALL_S): a thread of its own looks at the call under way (at most every second) and
+    fails the trial, naming the call, from outside it; the service's own thread is still inside
+    the robot."""
 
     def __init__(self, runtime: "DriverRuntime", limit: float):
         self.runtime, self.limit = runtime, limit
-        self.current: tuple[str, float] | None = None       # (call, since when: time.perf_counter())
+        self.current: tuple[str, float, float] | None = None   # (call, since when: time.perf_counter(), its limit)
+        self.seen: set[str] = set()                              # the methods called before
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True, name="robot-call-watch")
         self._thread.start()
@@ -86,11 +92,12 @@ class CallWatch:
         poll = min(1.0, self.limit / 4)
         while not self._stop.wait(poll):
             cur = self.current
-            if cur is not None and time.perf_counter() - cur[1] > self.limit and self.current is cur:
+            if cur is not None and time.perf_counter() - cur[1] > cur[2] and self.current is cur:
                 rt = self.runtime
                 if not (rt.done or rt.failed):
-                    rt.fail(f"RobotFault: the robot's {cur[0]} did not return within {self.limit:g} s "
-                            f"(the response timeout): the driver is stuck in that call")
+                    rt.fail(f"RobotFault: the robot's {cur[0]} did not return within {cur[2]:g} s "
+                            f"(the response timeout{'' if cur[2] == self.limit else ', its first call'}): "
+                            f"the driver is stuck in that call")
                 return
 
     def stop(self):
@@ -134,7 +141,10 @@ class DriverRuntime(Service):
         """robot_io.method(*args), watched: a call that outlasts the response timeout is named."""
         name = _call_name(method, args)
         if self.calls is not None:
-            self.calls.current = (name, time.perf_counter())
+            first = method not in self.calls.seen
+            self.calls.seen.add(method)
+            self.calls.current = (name, time.perf_counter(),
+                                  max(self.calls.limit, FIRST_CALL_S) if first else self.calls.limit)
         try:
             return getattr(self.robot_io, method)(*args)
         finally:
