@@ -24,14 +24,17 @@ run: setup
 	$(BIN)/gazelab report --sweep quick --out report/
 	@echo "report: $(CURDIR)/report/report.html (and report/report.md)"
 
-# The suite runs on every core (pytest-xdist); TEST_WORKERS=0 runs it in one process.
+# The suite runs on every core (pytest-xdist); TEST_WORKERS=0 runs it in one process. The slow
+# tests run in one process by default: several kill and restart a router on a port they chose
+# free, which a test running beside them could take in the gap (TEST_SLOW_WORKERS=auto to try).
 TEST_WORKERS ?= auto
+TEST_SLOW_WORKERS ?= 0
 
 test: setup
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS)
 
 test-slow: setup
-	$(BIN)/python -m pytest -q -m slow -n $(TEST_WORKERS)
+	$(BIN)/python -m pytest -q -m slow -n $(TEST_SLOW_WORKERS)
 
 bench: setup
 	$(BIN)/python benchmarks/trial.py
