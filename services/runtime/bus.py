@@ -33,7 +33,7 @@ WORKER_RUNTIME = "(rx: (worker_threads: 1))"
 class Bus(Protocol):
     """What every service, the collector and the orchestrator may use of a bus."""
 
-    def subscribe(self, key: str, callback: Callback): ...          # -> a handle for unsubscribe
+    def subscribe(self, key: str, callback: Callback, direct: bool | None = None): ...   # -> a handle for unsubscribe
 
     def unsubscribe(self, handle) -> None: ...
 
@@ -83,7 +83,8 @@ class LocalBus:
         self._tokens: dict[str, int] = {}           # live token key -> how many declared it
         self._watchers: list[tuple[object, Callable[[str, bool], None]]] = []
 
-    def subscribe(self, key: str, callback: Callback):
+    def subscribe(self, key: str, callback: Callback, direct: bool | None = None):
+        """(`direct` is the Zenoh bus's; here every message is queued and delivered in order.)"""
         expr = self._exprs.get(key) or self._key_expr(key)   # an invalid expression fails here, as in Zenoh
         self._subs[key].append(callback)
         self._exprs[key] = expr

@@ -22,6 +22,10 @@ Handler = Callable[[dict], None]
 
 class Service:
     name = "service"
+    # A service whose handlers wait on other I/O (a driver whose robot answers over a network of its
+    # own, robots/ros2/driver.py) has its messages queued for the owner's thread, never run on the
+    # transport's receiving threads (ZenohBus direct=True), which the answer it waits for needs.
+    blocking_io = False
 
     def __init__(self, trial_id: str, config: TrialConfig, bus, robot: Robot | None = None):
         self.trial = trial_id
@@ -44,7 +48,8 @@ class Service:
 
     def attach(self):
         for key, (typ, handler) in self.inputs().items():
-            self._handles.append(self.bus.subscribe(key, self._dispatcher(typ, handler)))
+            self._handles.append(self.bus.subscribe(key, self._dispatcher(typ, handler),
+                                                    **({"direct": False} if self.blocking_io else {})))
         for key, handler in self.queries().items():
             self._handles.append(self.bus.declare_queryable(key, lambda p, h=handler: encode(h(p))))
         self.on_attach()
