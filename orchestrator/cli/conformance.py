@@ -22,7 +22,7 @@ def register(sub) -> None:
                                     "which the driver must fail within its response timeout. Prints each check as PASS or "
                                     "FAIL with the reason; exits 1 if any fails. docs/robot-driver.md explains the checks.")
     cf.add_argument("--driver", default="kinematic",
-                    help="a registered driver's name (sapien, kinematic), run in this process (or with --process as "
+                    help="a registered driver's name (gazelab's own: sapien, kinematic, ros2), run in this process (or with --process as "
                          "`gazelab serve sim`), or a COMMAND that starts an external driver joining a router: "
                          "{router} and {secrets} in it are filled in (also in $GAZELAB_ROUTER, $GAZELAB_SECRETS); "
                          "its assignments name driver=kinematic in config.driver unless --set driver=NAME")

@@ -37,7 +37,7 @@ def register(sub) -> None:
                    help="local: all services in this process; zenoh: each its own process via a router")
     t.add_argument("--driver", default="sapien",
                    help="the robot's driver, by its registered name (entry point group gazelab.drivers; "
-                        "gazelab's own: sapien)")
+                        "gazelab's own: sapien, kinematic, ros2 (docs/ros2.md))")
     t.add_argument("--clock", choices=("sim", "wall"), default="sim",
                    help="sim: discrete-event simulated time, deterministic (sweeps); wall: real time, services "
                         "answer as they can and fixations and actions take the time they really take "

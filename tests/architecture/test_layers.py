@@ -1,6 +1,7 @@
 """The floors of the house (docs/architecture.md, 'The layers'), enforced by import-linter: the
 contracts in pyproject.toml ([tool.importlinter]) hold, and breaking one, with an import hidden in
 a function as the old circles were, makes `lint-imports` fail naming the contract."""
+import re
 import shutil
 import subprocess
 import sys
@@ -56,5 +57,6 @@ def test_a_forbidden_import_breaks_the_contract_it_names(scratch, module, code, 
     _add(scratch / module, code)
     p = lint(scratch)
     assert p.returncode == 1, p.stdout + p.stderr
-    broken = [line for line in p.stdout.splitlines() if line.endswith("BROKEN")]
+    # "... BROKEN", or "... BROKEN (1 ignored import)" for the contract with the ROS 2 driver's seam
+    broken = [line for line in p.stdout.splitlines() if re.search(r" BROKEN( \(\d+ ignored imports?\))?$", line)]
     assert len(broken) >= 1 and any(line.startswith(contract) for line in broken), p.stdout
