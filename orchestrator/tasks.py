@@ -40,12 +40,34 @@ def _johansson_arm():
     return JohanssonArmService
 
 
+def _rewards_arm():
+    from services.arm.rewards_service import RewardsArmService
+    return RewardsArmService
+
+
 def _print_pickplace(s: dict, clock: str, open_db) -> None:
     print(f"  objects placed {s['objects_placed']} in {s['sim_time_s']:.0f} s "
           f"{'of real time' if clock == 'wall' else 'simulated'} "
           f"({s['wall_s']:.2f} s wall), fixations {s['fixations']}")
     for arm in ("left", "right"):
         print(f"  {arm} arm: {s['actions'][arm]} actions, {s['failures'][arm]} failed")
+
+
+def _print_rewards(s: dict, clock: str, open_db) -> None:
+    """A rewards trial (Sec. 6): pick & place's lines, then its fixations and placements per kind
+    and the reward collected (orchestrator/measures/rewards.py, from the stored event log)."""
+    _print_pickplace(s, clock, open_db)
+    from orchestrator.measures.rewards import measures
+    from orchestrator.results.store import trial_events
+    con = open_db()
+    try:
+        m = measures(trial_events(con, s["trial_id"]))
+    finally:
+        con.close()
+    for k in ("HRLU", "LRHU"):
+        print(f"  {k}: {m['fixations'][k]} fixations ({m['share'][k]:.0%} of all fixations), "
+              f"{m['placed'][k]} placed")
+    print(f"  reward collected {m['reward']:g}")
 
 
 def _print_johansson(s: dict, clock: str, open_db) -> None:
@@ -92,6 +114,8 @@ HOOKS: dict[str, TaskHooks] = {
                            print_result=_print_pickplace, experiment_lines=None, conformance=True),
     "johansson": TaskHooks(task_named("johansson"), _johansson_arm, own_measures=True, own_section=True,
                            print_result=_print_johansson, experiment_lines=johansson_table, conformance=False),
+    "rewards": TaskHooks(task_named("rewards"), _rewards_arm, own_measures=False, own_section=True,
+                         print_result=_print_rewards, experiment_lines=None, conformance=False),
 }
 
 

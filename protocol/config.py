@@ -13,7 +13,8 @@ import numpy as np
 
 from protocol.errors import ConfigError  # noqa: F401 - spelled protocol.config.ConfigError by its users
 
-TASKS = ("pickplace", "johansson")     # Sec. 1.2 / 4 (two arms, objects appear) and Sec. 5 (one arm, the bar)
+TASKS = ("pickplace", "johansson", "rewards")   # Sec. 1.2 / 4 (two arms, objects appear), Sec. 5 (one arm, the bar),
+                                                # Sec. 6 (pick & place with HRLU and LRHU objects)
 DEFAULT_TASK = TASKS[0]
 # what a task's trial may set of the fields below: task -> field -> (the one value it takes, why);
 # the tasks themselves are robots/tasks/registry.py's objects
@@ -27,6 +28,13 @@ TASK_FIELDS = {
                           "learning_rule is for pickplace: Johansson's task has one Q-table (single-bar episodes)"),
         "discount_unit": ("second",
                           "discount_unit is for pickplace: Johansson's Q-table is learnt with the discount per second"),
+    },
+    "rewards": {
+        "frames": ("detections", "--frames images: the rewards task's objects have no hues of their own yet; "
+                                 "task rewards takes --frames detections"),
+        "learning_rule": ("sequential-clear", "learning_rule is for pickplace: the rewards task has one Q-table"),
+        "discount_unit": ("second", "discount_unit is for pickplace: the rewards task's Q-table is learnt with "
+                                    "the discount per second"),
     },
 }
 STRATEGIES = ("unc", "ru", "rug", "random", "roundrobin", "oracle")

@@ -136,3 +136,47 @@ class TabletopWorld:
         pts = np.array([p for _, _, p in lms], dtype=float)
         uv, vis = project(np.asarray(self.robot.head.position), pan, tilt, pts, cam.width, cam.height, self.fov)
         return [(lid, kind, float(uv[i, 0]), float(uv[i, 1])) for i, (lid, kind, _) in enumerate(lms) if vis[i]]
+
+
+class RewardsSpawn:
+    """The rewards task's spawner (the paper's Sec. 6; robots/tasks/rewards.toml), mixed into a
+    table-top world before it. A new object is of the kind that has fewer objects in the world now
+    (held ones included), so the table offers both kinds in numbers within one of each other
+    whatever a strategy picks; on a tie the kinds take turns in the description's order (the first
+    object is the first kind's). Each kind appears uniformly in its own region, on either arm's side
+    with probability 1/2, at least min_separation from every landmark: HRLU objects near the head
+    and the midline, where the camera's noise is least; LRHU objects far and out to the side, where
+    it is most (docs/choices.md, "The rewards task"). Its object ids are `<prefix>-<n>`, from which
+    every service reads the kind. Everything else is the world's own."""
+
+    _ties = 0
+
+    def _next_kind(self):
+        from robots.tasks.rewards import rewards_layout
+        lay = rewards_layout()
+        count = {k: 0 for k in lay.order}
+        for oid in self._objects:
+            k = lay.kind_of(oid)
+            if k is not None and k.name in count:
+                count[k.name] += 1
+        fewest = min(count.values())
+        tied = [k for k in lay.order if count[k] == fewest]
+        if len(tied) == 1:
+            return lay.kinds[tied[0]]
+        kind = tied[self._ties % len(tied)]
+        self._ties += 1
+        return lay.kinds[kind]
+
+    def _spawn_spot(self, others) -> tuple[float, float, str]:
+        kind = self._next_kind()
+        sep = self.robot.objects.min_separation
+        for _ in range(1000):
+            x = self.rng.uniform(*kind.spawn_x)
+            y = self.rng.uniform(*kind.spawn_y) * (1.0 if self.rng.random() < 0.5 else -1.0)
+            if all(math.hypot(x - p[0], y - p[1]) >= sep for p in others):
+                break
+        else:
+            raise RuntimeError(f"spawn_object: no free spot for a {kind.label} object at least {sep} m from the "
+                               f"{len(others)} landmarks after 1000 tries; spawn fewer objects")
+        self._n_spawned += 1
+        return x, y, f"{kind.prefix}-{self._n_spawned}"

@@ -17,7 +17,7 @@ def register(sub) -> None:
                                     "observation model (Sec. 3.4.1) or the visual search's probabilities "
                                     "(Sec. 4.3, Eq. 9). Writes a versioned file.")
     le.add_argument("what", choices=("qtable", "om", "search"), help="what to learn")
-    le.add_argument("--task", default=DEFAULT_TASK, help="task (qtable): pickplace or johansson")
+    le.add_argument("--task", default=DEFAULT_TASK, help="task (qtable): pickplace, johansson or rewards")
     le.add_argument("--out", default=None, help="output file (default: for --robot another than gazebot, the model "
                                                 "cache, $GAZELAB_HOME/models/<sha16>/ (else ~/.cache/gazelab/models), "
                                                 "where trials of that robot look; for gazebot the shipped artefact's "

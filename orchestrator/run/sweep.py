@@ -16,6 +16,8 @@ The named sweeps follow Sec. 4, every strategy plus the oracle bound, 15 trials 
                alone, at threshold 1.0 / 0.5 cm x noise 1.0 / 2.0, 10 trials, the paper's five strategies
   johansson    Johansson's task (Sec. 5.2): the paper's five strategies, 20 trials each, threshold
                1.0 cm, noise 1.0, FoV 60x40, trials of at most JOHANSSON_DURATION_S (300 s)
+  rewards      the rewards task (Sec. 6: HRLU and LRHU objects, to tell RU from RUG): the paper's five
+               strategies, 15 trials of 300 s, threshold 1.0 cm, noise 1.0, FoV 60x40
   robustness   sensitivity and noise once per setting of the unknowns (orchestrator/run/robustness.py),
                the paper's five strategies, ROBUSTNESS_TRIALS trials
 A sweep file (TOML) names its own; `load_toml` reports a wrong key or value with its line.
@@ -139,6 +141,10 @@ JOHANSSON_TRIALS = 20
 JOHANSSON_DURATION_S = 300.0
 EXPERIMENTS["johansson"] = Experiment("johansson", {}, {"task": "johansson", **DEFAULT_CONDITION}, PAPER_STRATEGIES)
 NAMED["johansson"] = ("johansson",)
+# The experiment the paper proposes to tell RU from RUG (Sec. 6; issue 22): the rewards task at the
+# default condition, the paper's five strategies, 15 trials of 300 s as Sec. 4's (DEFAULT_TRIALS).
+EXPERIMENTS["rewards"] = Experiment("rewards", {}, {"task": "rewards", **DEFAULT_CONDITION}, PAPER_STRATEGIES)
+NAMED["rewards"] = ("rewards",)
 # The unknowns (orchestrator/run/robustness.py): Sec. 4.1 and 4.2 once per setting of the camera's noise,
 # the forgetting clock and the discount unit, the paper's five strategies.
 from orchestrator.run import robustness as _robustness  # noqa: E402  (needs Experiment and the grids above)

@@ -11,7 +11,16 @@ from robots.kinematic.world import KinematicWorld
 from robots.tabletop import TabletopDriver
 
 
-WORLDS = ("pickplace",)       # the tasks whose world this driver has (robots/tasks/registry.py)
+from robots.tabletop_world import RewardsSpawn
+
+
+
+class KinematicRewardsWorld(RewardsSpawn, KinematicWorld):
+    """The rewards task (Sec. 6) without physics: the kinematic table with HRLU and LRHU objects."""
+
+
+# the tasks whose world this driver has, by the task's name (robots/tasks/registry.py)
+WORLDS = {"pickplace": KinematicWorld, "rewards": KinematicRewardsWorld}
 
 
 class KinematicDriver(TabletopDriver):
@@ -19,11 +28,11 @@ class KinematicDriver(TabletopDriver):
 
     def make_robot(self) -> KinematicWorld:
         if self.config.task not in WORLDS:
-            raise ValueError(f"the kinematic driver has the pick & place task only, not {self.config.task!r}: "
-                             "use --driver sapien")
+            raise ValueError(f"the kinematic driver has the pick & place and rewards tasks only, not "
+                             f"{self.config.task!r}: use --driver sapien")
         if self.config.frames != "detections":
             raise ValueError("the kinematic driver sends detection frames only (it renders no pictures): "
                              "use --driver sapien for --frames images")
-        self.world = KinematicWorld(self.robot, self.config.threshold_m, self.config.rng("sim.world"),
-                                    self.config.container_reach, fov=tuple(self.config.fov))
+        self.world = WORLDS[self.config.task](self.robot, self.config.threshold_m, self.config.rng("sim.world"),
+                                              self.config.container_reach, fov=tuple(self.config.fov))
         return self.world

@@ -29,8 +29,18 @@ def _johansson(config, robot):
     return JohanssonTaskWorld(robot, config.threshold_m, config.rng("sim.world"), fov=tuple(config.fov))
 
 
+def _rewards(config, robot) -> World:
+    """The rewards task (Sec. 6): the pick & place table with its HRLU and LRHU objects."""
+    from robots.tabletop_world import RewardsSpawn
+
+    class RewardsWorld(RewardsSpawn, World):
+        pass
+    return RewardsWorld(robot, config.threshold_m, config.rng("sim.world"), config.container_reach,
+                        fov=tuple(config.fov), frames=config.frames)
+
+
 # this driver's world of each task, by the task's name (robots/tasks/registry.py)
-WORLDS = {"pickplace": _tabletop, "johansson": _johansson}
+WORLDS = {"pickplace": _tabletop, "johansson": _johansson, "rewards": _rewards}
 
 
 class SapienDriver(TabletopDriver):

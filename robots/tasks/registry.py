@@ -1,6 +1,6 @@
 """The tasks by name: one `Task` object each, holding what every floor may know of a task.
 
-Pick & place (Sec. 1.2, 3.1, 4) and Johansson's task (Sec. 5) are each one `Task`, found by
+Pick & place (Sec. 1.2, 3.1, 4), Johansson's task (Sec. 5) and the rewards task (Sec. 6) are each one `Task`, found by
 name with `task_named`. Code that behaves differently per task asks the task object (its SMDP,
 its start state, which arms act, its landmarks, whether its learning has episode rules) instead
 of comparing the task's name; the parts of a task that live on higher floors (the arm service,
@@ -18,7 +18,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from robots.tasks import LANDMARK_IDS, johansson_layout
-from robots.tasks.smdp import JOHANSSON, JOHANSSON_START, PICKPLACE, PICKPLACE_START, TaskSMDP
+from robots.tasks.smdp import (JOHANSSON, JOHANSSON_START, PICKPLACE, PICKPLACE_START, REWARDS, REWARDS_START,
+                               TaskSMDP)
 
 
 @dataclass(frozen=True)
@@ -46,7 +47,13 @@ JOHANSSONS = Task(name=JOHANSSON.name, title="Johansson's task", section="Sec. 5
                   start=JOHANSSON_START, one_arm=True, landmarks=LANDMARK_IDS, learning_variants=False,
                   named_in_labels=True)
 
-TASKS: dict[str, Task] = {t.name: t for t in (PICK_PLACE, JOHANSSONS)}
+# the experiment the paper proposes to tell RU from RUG (Sec. 6): pick & place with HRLU and LRHU
+# objects (robots/tasks/rewards.toml); one Q-table, learnt by the default episode rule
+REWARDS_TASK = Task(name=REWARDS.name, title="the rewards task", section="Sec. 6", smdp=REWARDS,
+                    start=REWARDS_START, one_arm=False, landmarks=(), learning_variants=False,
+                    named_in_labels=True)
+
+TASKS: dict[str, Task] = {t.name: t for t in (PICK_PLACE, JOHANSSONS, REWARDS_TASK)}
 DEFAULT = PICK_PLACE                # a trial's task unless it says otherwise (protocol.config.TrialConfig.task)
 
 

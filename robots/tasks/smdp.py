@@ -144,6 +144,18 @@ PICKPLACE_START = ("outsideTable", "empty", "objectsOnTable")
 
 TASKS: dict[str, TaskSMDP] = {"pickplace": PICKPLACE}
 
+# The rewards task (the paper's Sec. 6; robots/tasks/rewards.py): pick & place whose objects carry
+# a reward of their kind. Its state adds the kind of the object the arm works on (the one it holds,
+# else the one an action is directed at: Eq. 2 evaluates each object in its own state,
+# services/arm/rewards_qmdp.py); the actions, durations and effects are pick & place's.
+REWARDS = TaskSMDP(
+    name="rewards",
+    variables=PICKPLACE.variables + (("objectReward", ("high", "low")),),    # robots/tasks/rewards.KINDS
+    actions=ACTIONS,
+)
+REWARDS_START = PICKPLACE_START + ("high",)
+TASKS["rewards"] = REWARDS
+
 
 def duration_sampler(task: TaskSMDP, robot: Robot) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per-action (mean, sd, floor) arrays, for vectorised duration draws."""

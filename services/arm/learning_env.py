@@ -40,14 +40,15 @@ release on the support with the target touched, which ends the episode (Sec. 3.3
 """
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
 
 from robots.description import Robot
 
-from robots.tasks.smdp import (JOHANSSON, JOHANSSON_START, PICKPLACE, PICKPLACE_START, JohanssonWorld, PickPlaceWorld, TaskSMDP,
-                   duration_sampler, johansson_effect, johansson_stays_put, pickplace_effect)
+from robots.tasks.smdp import (JOHANSSON, JOHANSSON_START, PICKPLACE, PICKPLACE_START, REWARDS, JohanssonWorld, PickPlaceWorld,
+                   TaskSMDP, duration_sampler, johansson_effect, johansson_stays_put, pickplace_effect)
 
 MAX_OBJECTS = 10          # Sec. 3.3: "the number of objects appearing on the table is limited to 10"
 RULES = ("uniform-start", "sequential", "per-arm-split", "sequential-clear", "split-clear")
@@ -124,7 +125,7 @@ class PickPlaceLearningEnv:
         return self.task.index(world.discrete()), reward, k, done, event
 
 
-def fill_unvisited(q: np.ndarray, visits: np.ndarray) -> tuple[np.ndarray, dict[tuple, tuple]]:
+def fill_unvisited(q: np.ndarray, visits: np.ndarray, task: TaskSMDP = PICKPLACE) -> tuple[np.ndarray, dict[tuple, tuple]]:
     """Give never-visited 'holding one, more on the table' states their single-object values.
 
     With one object on the table at a time, learning never holds an object while another
@@ -133,16 +134,19 @@ def fill_unvisited(q: np.ndarray, visits: np.ndarray) -> tuple[np.ndarray, dict[
     So such a state, if unvisited, takes the Q-values of the same state with tableStatus
     empty. Other unvisited states (an empty table with an empty hand) keep Q = 0, where
     Q-MDP's tie rule makes noAction win. Returns the new q and {filled: source}.
+    `task`: pick & place, or the rewards task, whose further variable (the held object's kind)
+    each such state keeps.
     """
-    task = PICKPLACE
     q = q.copy()
     filled = {}
+    rest = list(itertools.product(*(v for _, v in task.variables[3:])))
     for arm in task.variables[0][1]:
-        dst, src = (arm, "grasping", "objectsOnTable"), (arm, "grasping", "empty")
-        i, j = task.index(dst), task.index(src)
-        if visits[i].sum() == 0 and visits[j].sum() > 0:
-            q[i] = q[j]
-            filled[dst] = src
+        for more in rest:
+            dst, src = (arm, "grasping", "objectsOnTable", *more), (arm, "grasping", "empty", *more)
+            i, j = task.index(dst), task.index(src)
+            if visits[i].sum() == 0 and visits[j].sum() > 0:
+                q[i] = q[j]
+                filled[dst] = src
     return q, filled
 
 
@@ -191,5 +195,54 @@ class JohanssonLearningEnv:
         return self.task.index(world.discrete()), (0.0 if done else -1.0), k, done, event
 
 
+class RewardsLearningEnv:
+    """The rewards task's episodes (the paper's Sec. 6; robots/tasks/rewards.toml): pick & place's
+    default rule, "sequential-clear" (one object at a time, the next appears when one is placed, up to
+    n ~ U{1..10}), each object of a kind drawn uniformly from the task's kinds when the episode
+    starts. The state adds the kind of the object on the table or in the hand (objectReward, the
+    last variable: index = pick & place's index x kinds + kind). The reward is pick & place's, -1 per
+    action, except that the placement that leaves the table clear earns the placed object's reward
+    in place of pick & place's 0 (Sec. 3.3): a low-reward object (reward 0) is learnt exactly as
+    pick & place's. The pick & place episode itself is `PickPlaceLearningEnv`'s, held inside."""
+
+    task: TaskSMDP = REWARDS
+    fills_unvisited = True
+
+    def __init__(self, robot: Robot, rule: str = "sequential-clear", max_objects: int = MAX_OBJECTS):
+        if rule != "sequential-clear":
+            raise ValueError(f"the rewards task has one learning-episode rule, 'sequential-clear'; got {rule!r}")
+        from robots.tasks.rewards import KINDS, rewards_layout
+        self.base = PickPlaceLearningEnv(robot, rule, max_objects)
+        self.robot, self.rule, self.max_objects = robot, rule, max_objects
+        self.n_kinds = len(KINDS)
+        self.rewards = [rewards_layout().kinds[k].reward for k in KINDS]
+        self._kinds: list[int] = []
+        self.kind = 0
+
+    @property
+    def world(self) -> PickPlaceWorld:
+        return self.base.world
+
+    def reset(self, rng: np.random.Generator) -> int:
+        s = self.base.reset(rng)
+        self._kinds = rng.integers(self.n_kinds, size=1 + self.base.to_appear).tolist()   # each object's kind
+        self.kind = self._kinds.pop(0)
+        return s * self.n_kinds + self.kind
+
+    def step(self, action: int, rng: np.random.Generator) -> Step:
+        s, r, k, done, event = self.fast_step(action, float(rng.standard_normal()))
+        return Step(s, r, k, done, event)
+
+    def fast_step(self, action: int, z: float) -> tuple[int, float, float, bool, str | None]:
+        placed_kind = self.kind
+        s, reward, k, done, event = self.base.fast_step(action, z)
+        if event == "placed":
+            if reward == 0.0:                       # the clearing placement: the object's own reward
+                reward = self.rewards[placed_kind]
+            if self._kinds:                         # the next object appeared: its kind
+                self.kind = self._kinds.pop(0)
+        return s * self.n_kinds + self.kind, reward, k, done, event
+
+
 # the learning simulator of each task, by the task's name (robots/tasks/registry.py)
-LEARNING_ENVS = {"pickplace": PickPlaceLearningEnv, "johansson": JohanssonLearningEnv}
+LEARNING_ENVS = {"pickplace": PickPlaceLearningEnv, "johansson": JohanssonLearningEnv, "rewards": RewardsLearningEnv}

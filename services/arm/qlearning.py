@@ -244,7 +244,7 @@ def learn_qtable(robot: Robot, episodes: int = EPISODES, seed: int = 0,
         progress(learner.episodes, learner.episodes)      # done: the total becomes the episodes run
     q, visits = learner.arrays()
     task = env.task
-    q, filled = fill_unvisited(q, visits) if env.fills_unvisited else (q, {})
+    q, filled = fill_unvisited(q, visits, task) if env.fills_unvisited else (q, {})
     meta = {"alpha": alpha, "gamma": gamma, "discount_unit": discount_unit, "epsilon": epsilon, "episodes": episodes, "seed": seed,
             "max_steps": max_steps, "robot": robot.name, "robot_version": robot.version,
             "robot_sha256": robot.sha256,

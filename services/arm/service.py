@@ -65,6 +65,14 @@ class ArmService(ArmRole):
         duration on it; it waits (noAction) and decides again at the next frame."""
         return stays_put(self.arm_position, self.hand_status, self.objects_known, action)
 
+    def select(self, state, objects: dict, container):
+        """Eq. (2)'s selection in the arm's state, over the objects in its reach and its container."""
+        return select_action(self.qtable, state, objects, container, self.hand_xy,
+                             self.at_object if self.at_object in objects else None, self.config.threshold_m,
+                             container_id=self.arm.container,
+                             container_radius=self.robot.reach_radius("container", self.config.threshold_m,
+                                                                      self.config.container_reach))
+
     def decide(self, seq: int, bel: dict):
         objects, container = {}, None
         for b in bel["landmarks"]:
@@ -74,11 +82,7 @@ class ArmService(ArmRole):
                 objects[b["id"]] = b["particles"]
         self.objects_known = bool(objects)
         state = discrete_state(self.arm_position, self.hand_status, self.objects_known)
-        sel = select_action(self.qtable, state, objects, container, self.hand_xy,
-                            self.at_object if self.at_object in objects else None, self.config.threshold_m,
-                            container_id=self.arm.container,
-                            container_radius=self.robot.reach_radius("container", self.config.threshold_m,
-                                                                     self.config.container_reach))
+        sel = self.select(state, objects, container)
         action = sel.action
         if self.stays_put(action):
             action = "noAction"          # the hand is already there: wait for the next frame instead

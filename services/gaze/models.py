@@ -209,7 +209,8 @@ def cached_value(cmd: dict | None) -> float | None:
 # the gaze's part of each task (robots/tasks/registry.py), by the task's name: the LookAhead
 # methods that give the views of its arms and Eq. (2)'s value of one
 TASK_VIEWS = {"pickplace": ("_tabletop_views", "_tabletop_value"),
-              "johansson": ("_johansson_views", "_johansson_value")}
+              "johansson": ("_johansson_views", "_johansson_value"),
+              "rewards": ("_rewards_views", "_rewards_value")}
 
 
 class LookAhead(Strategy):
@@ -301,6 +302,17 @@ class LookAhead(Strategy):
 
     def _tabletop_value(self, view, clouds: dict[str, np.ndarray], p_now: dict[str, float]):
         return ArmValue(self.qtable, view, self.threshold, self.container_radius, clouds, p_now)
+
+    def _rewards_views(self, inp: GazeInput) -> list:
+        """Pick & place's views with the held object (the rewards task, Sec. 6): services/gaze/rewards_view.py."""
+        from services.gaze.rewards_view import rewards_view
+        means = {i: pf.mean(p) for i, p in inp.landmarks.items()}
+        return [rewards_view(self.robot, side, inp.arms.get(side), means, inp.kinds, self.project)
+                for side in task_named(self.task).arms]
+
+    def _rewards_value(self, view, clouds: dict[str, np.ndarray], p_now: dict[str, float]):
+        from services.gaze.rewards_view import RewardsArmValue
+        return RewardsArmValue(self.qtable, view, self.threshold, self.container_radius, clouds, p_now)
 
     def _johansson_views(self, inp: GazeInput) -> list:
         """One arm (Sec. 5.1): services/gaze/johansson_view.py."""
