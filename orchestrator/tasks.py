@@ -130,6 +130,12 @@ def plays_conformance(name) -> bool:
     return hooks is not None and hooks.conformance
 
 
+def rewards_section(name) -> bool:
+    """Whether a stored trial of the task of this name is reported in the rewards task's section
+    (orchestrator/report/rewards.py), not Johansson's."""
+    return name == "rewards"
+
+
 def own_section(name) -> bool:
     """Whether a stored trial of the task of this name is reported in its task's own section."""
     hooks = HOOKS.get(name)

@@ -142,8 +142,8 @@ class RewardsSpawn:
     """The rewards task's spawner (the paper's Sec. 6; robots/tasks/rewards.toml), mixed into a
     table-top world before it. A new object is of the kind that has fewer objects in the world now
     (held ones included), so the table offers both kinds in numbers within one of each other
-    whatever a strategy picks; on a tie the kinds take turns in the description's order (the first
-    object is the first kind's). Each kind appears uniformly in its own region, on either arm's side
+    whatever a strategy picks; ties go to the kinds in turn, in the description's order (the first
+    object is the first kind's, the second the other's, the third breaks the next tie: hr-1, lr-2, lr-3). Each kind appears uniformly in its own region, on either arm's side
     with probability 1/2, at least min_separation from every landmark: HRLU objects near the head
     and the midline, where the camera's noise is least; LRHU objects far and out to the side, where
     it is most (docs/choices.md, "The rewards task"). Its object ids are `<prefix>-<n>`, from which

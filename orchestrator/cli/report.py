@@ -18,7 +18,10 @@ def register(sub) -> None:
                                     "Johansson's task (gazelab sweep johansson) its own section: the fixation "
                                     "probabilities over the action phases (Fig. 8b-f), the Levenshtein distances "
                                     "(Fig. 8g), the one-way ANOVA, medians beside the paper's and the claims of "
-                                    "Sec. 5.2-5.3.")
+                                    "Sec. 5.2-5.3; for trials of the rewards task (gazelab sweep rewards, Sec. 6) its own "
+                                    "section: the shares of fixations on HRLU and LRHU objects per strategy with 95% "
+                                    "CIs, Welch's t-test of RU against RUG, the reward collected and the verdict on "
+                                    "the paper's prediction.")
     selection_args(rp)
     rp.add_argument("--out", required=True, help="folder for report.html, report.md and the figures")
     an = sub.add_parser("analyze", formatter_class=fmt, help="mechanism figures of stored trials, per strategy",
@@ -70,7 +73,7 @@ def cmd_analyze(args) -> int:
 
 def cmd_report(args) -> int:
     from orchestrator.report import document as report
-    from orchestrator.tasks import own_section
+    from orchestrator.tasks import own_section, rewards_section
     from orchestrator.report.selection import (SelectionError, calibrations, connect_ro, load_events, load_johansson,
                                                mechanisms, select_trials)
 
@@ -80,9 +83,15 @@ def cmd_report(args) -> int:
     con = connect_ro(args.db)
     try:
         trials = select_trials(con, args.sweep)
-        joh = trials.task.map(own_section).astype(bool)      # orchestrator/tasks.py: Johansson's task
+        rew = trials.task.map(rewards_section).astype(bool)      # orchestrator/tasks.py: the rewards task
+        joh = trials.task.map(own_section).astype(bool) & ~rew   # Johansson's task
         johansson = load_johansson(con, trials) if joh.any() else None
-        exps = report.experiments(trials[~joh]) if (~joh).any() else []
+        rewards = None
+        if rew.any():
+            from orchestrator.report import rewards as rewards_report
+            rt = trials[rew]
+            rewards = rewards_report.frame(rt, load_events(con, rt[rt.status == "completed"].trial_id))
+        exps = report.experiments(trials[~joh & ~rew]) if (~joh & ~rew).any() else []
         for e in exps:
             events = load_events(con, e.trials[e.trials.status == "completed"].trial_id)
             e.mechanisms = mechanisms(con, e.trials, events)
@@ -100,10 +109,11 @@ def cmd_report(args) -> int:
               "stored_from": created[0] if created else "-",
               "stored_to": created[-1] if created else "-"}
     try:
-        written = report.write(report.build(exps, header, johansson), out)
+        written = report.write(report.build(exps, header, johansson, rewards), out)
     except OSError as e:
         raise SelectionError(f"--out {args.out}: cannot write the report ({e.strerror})") from None
     print(f"report of {len(trials)} trials ({done} completed) in {len(exps)} experiment(s)"
-          + (f" and Johansson's task ({len(johansson.trials)} trials)" if johansson is not None else "") + ": "
+          + (f" and Johansson's task ({len(johansson.trials)} trials)" if johansson is not None else "")
+          + (f" and the rewards task ({len(rewards.trials)} trials)" if rewards is not None else "") + ": "
           f"{written[0]} (self-contained), {written[1]} with {len(written) - 2} PNG figure(s)", file=sys.stdout)
     return 0

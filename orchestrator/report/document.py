@@ -264,10 +264,18 @@ def mechanism_block(exp: Experiment) -> list:
             ("table", analyze.format_table({NAMES.get(s, s): f for s, f in exp.mechanisms.items()}))]
 
 
-def build(exps: list[Experiment], header: dict, johansson=None) -> list:
+def build(exps: list[Experiment], header: dict, johansson=None, rewards=None) -> list:
     """The document: a header, then per experiment its figure, tables, tests and claims, then
     the paper's claims whose experiment is not in the selection, then Johansson's task (Sec. 5,
-    orchestrator.report.johansson) if the selection holds its trials."""
+    orchestrator.report.johansson) and the rewards task (Sec. 6, orchestrator.report.rewards) if the
+    selection holds their trials."""
+    if rewards is not None and johansson is None and not exps:     # the rewards task alone
+        from orchestrator.report import rewards as rewards_report
+        return [("h", 1, "gazelab report: Nunez-Varela & Wyatt (2013), Sec. 6's proposed experiment"),
+                ("p", f"Store {header['db']}; sweep {header['sweep']}; generated {header['date']}. "
+                      f"{header['trials']} trials selected: {header['completed']} completed, {header['failed']} failed "
+                      f"(failed trials are listed and not used); stored {header['stored_from']} to "
+                      f"{header['stored_to']}.")] + rewards_report.section(rewards)
     doc: list = [("h", 1, "gazelab report: Nunez-Varela & Wyatt (2013), Sec. 4"
                   + (" and 5" if johansson is not None and exps else "") if exps or johansson is None
                   else "gazelab report: Nunez-Varela & Wyatt (2013), Sec. 5")]
@@ -358,6 +366,9 @@ def build(exps: list[Experiment], header: dict, johansson=None) -> list:
                         "trials in every cell)." if exps or johansson is None else "")))
     if johansson is not None:
         doc += johansson_report.section(johansson)
+    if rewards is not None:
+        from orchestrator.report import rewards as rewards_report
+        doc += rewards_report.section(rewards)
     return doc
 
 
