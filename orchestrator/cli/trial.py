@@ -12,7 +12,7 @@ from protocol.errors import ConfigError, UsageError
 def register(sub) -> None:
     t = sub.add_parser("trial", formatter_class=fmt, help="run one trial and store it",
                        description="Run one pick & place trial (Sec. 1.2, 3) and store it in the results store.")
-    t.add_argument("--task", default=DEFAULT_TASK, help="task: pickplace (Sec. 4, two arms, 5 min) or johansson (Sec. 5, one arm: reach, lift the bar round the obstacle, touch the target, put it back; ends when done or at --duration)")
+    t.add_argument("--task", default=DEFAULT_TASK, help="task: pickplace (Sec. 4, two arms, 5 min) or johansson (Sec. 5, one arm: reach, lift the bar round the obstacle, touch the target, put it back; ends when done or at --duration) or rewards (Sec. 6: pick & place with high-reward, low-uncertainty and low-reward, high-uncertainty objects, robots/tasks/rewards.toml)")
     t.add_argument("--strategy", default="roundrobin", help="gaze strategy: unc, ru, rug (Sec. 3.5), random, roundrobin (Sec. 4); oracle: the "
                         "upper bound (not in the paper), memory holds the true positions")
     t.add_argument("--threshold", type=float, default=1.0, help="reach/grasp threshold, cm, in (0, 100] (Sec. 4.1)")
