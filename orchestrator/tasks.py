@@ -58,12 +58,13 @@ def _print_rewards(s: dict, clock: str, open_db) -> None:
     and the reward collected (orchestrator/measures/rewards.py, from the stored event log)."""
     _print_pickplace(s, clock, open_db)
     from orchestrator.measures.rewards import measures
-    from orchestrator.results.store import trial_events
     con = open_db()
     try:
-        m = measures(trial_events(con, s["trial_id"]))
+        rows = con.execute("SELECT source, kind, data FROM events WHERE trial_id=? ORDER BY seq",
+                           (s["trial_id"],)).fetchall()
     finally:
         con.close()
+    m = measures([{"source": src, "kind": kind, "data": json.loads(data)} for src, kind, data in rows])
     for k in ("HRLU", "LRHU"):
         print(f"  {k}: {m['fixations'][k]} fixations ({m['share'][k]:.0%} of all fixations), "
               f"{m['placed'][k]} placed")
