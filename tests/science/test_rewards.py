@@ -156,3 +156,23 @@ def test_the_shipped_description_parses_and_names_kinds_by_id():
 def test_the_task_fixes_the_fields_it_has_one_reading_of():
     with pytest.raises(ConfigError, match="task rewards takes --frames detections"):
         TrialConfig(task="rewards", frames="images")
+
+
+def test_within_one_arm_a_certain_hrlu_object_makes_every_look_tie():
+    """Both objects in the left arm's reach, the LRHU one first in memory. With the HRLU object
+    certain, the arm's best value after any look is that object's (Eq. 2): RU's Eq. 5 score is the
+    same for both looks and RUG's Eq. 7 gain is 0 for both, so both take the first in memory (the
+    LRHU object); with some uncertainty left on the HRLU object, a look at it raises the arm's value
+    and both take it. Within one arm the equations do not tell RU from RUG: only the allocation
+    between the arms does (test_ru_follows_eq5_and_rug_eq7)."""
+    q = table()
+    rng = np.random.default_rng(3)
+    for hr_sd, expected in ((0.0005, LR), (0.004, HR)):
+        lms = {LR: np.asarray((0.60, 0.28)) + rng.normal(0, 0.02, (400, 2)),
+               HR: np.asarray((0.40, 0.10)) + rng.normal(0, hr_sd, (400, 2))}
+        ru, rug = choose(RU, q, lms), choose(RUG, q, lms)
+        assert ru.arm == rug.arm == "left" and ru.landmark == rug.landmark == expected
+        if expected == LR:
+            assert ru.score == pytest.approx(q_of(q, "high"), abs=1e-9) and rug.score == pytest.approx(0.0, abs=1e-9)
+        else:
+            assert rug.score > 0.01
