@@ -25,7 +25,7 @@ import shlex
 from dataclasses import dataclass
 from pathlib import Path
 
-from robots.description import DEFAULT_ROBOT, Robot, check_made_for
+from robots.description import DEFAULT_ROBOT, ModelMismatch, Robot, check_made_for
 from robots.tasks.registry import task_named
 from services.arm.qlearning import RULE, QTable, qtable_path
 from services.gaze.search_model import DEFAULT_PATH, SearchModel
@@ -191,3 +191,17 @@ def check_models(config, robot: Robot, kinds=("arm", "gaze", "memory")) -> None:
             if m.path not in seen:
                 seen.add(m.path)
                 check_made_for(m.meta(), robot, m.path, m.relearn, robot_label(config))
+                check_task_rewards(m.meta(), m.path, m.relearn)
+
+
+def check_task_rewards(meta: dict, path, relearn: str) -> None:
+    """Raise ModelMismatch if a Q-table learnt for the rewards task (meta `task_rewards`) was learnt
+    with other rewards than robots/tasks/rewards.toml declares now."""
+    made = meta.get("task_rewards")
+    if made is None:
+        return
+    from robots.tasks.rewards import rewards_layout
+    now = {k.name: k.reward for k in rewards_layout().kinds.values()}
+    if {k: float(v) for k, v in made.items()} != now:
+        raise ModelMismatch(f"{path} was learnt with the rewards {made}, not the {now} robots/tasks/rewards.toml "
+                            f"declares: relearn it with `{relearn}`")

@@ -223,6 +223,12 @@ class RewardsLearningEnv:
     def world(self) -> PickPlaceWorld:
         return self.base.world
 
+    def meta(self) -> dict:
+        """What the learnt table records of the task description: each kind's reward, which
+        `services.models.check_models` compares with the description a trial reads."""
+        from robots.tasks.rewards import KINDS
+        return {"task_rewards": dict(zip(KINDS, self.rewards))}
+
     def reset(self, rng: np.random.Generator) -> int:
         s = self.base.reset(rng)
         self._kinds = rng.integers(self.n_kinds, size=1 + self.base.to_appear).tolist()   # each object's kind

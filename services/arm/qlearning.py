@@ -256,7 +256,8 @@ def learn_qtable(robot: Robot, episodes: int = EPISODES, seed: int = 0,
             "episodes_run": episodes + decay_run, "policy_stable": stable,
             "policy_stable_since_episode": stable_since,
             "filled_from": {"|".join(k): "|".join(v) for k, v in filled.items()},
-            "learn_seconds": round(time.perf_counter() - t0, 2)}
+            "learn_seconds": round(time.perf_counter() - t0, 2),
+            **(env.meta() if hasattr(env, "meta") else {})}
     return QTable(task.name, task.variables, task.actions, q, visits, meta)
 
 

@@ -105,7 +105,7 @@ def test_the_driver_is_chosen_by_name_and_an_unknown_name_is_refused():
         check_installed(TrialConfig(driver="nosuch"))   # where a trial is built: the CLI, a sweep, run_local
 
 
-@pytest.mark.parametrize("setting, why", [({"task": "johansson"}, "pick & place task only"),
+@pytest.mark.parametrize("setting, why", [({"task": "johansson"}, "pick & place and rewards tasks only"),
                                            ({"frames": "images"}, "detection frames only")])
 def test_what_the_kinematic_driver_cannot_do_fails_the_trial_with_the_reason(setting, why):
     res = run_local(TrialConfig(driver="kinematic", duration_s=10, **setting))

@@ -176,3 +176,14 @@ def test_within_one_arm_a_certain_hrlu_object_makes_every_look_tie():
             assert ru.score == pytest.approx(q_of(q, "high"), abs=1e-9) and rug.score == pytest.approx(0.0, abs=1e-9)
         else:
             assert rug.score > 0.01
+
+
+def test_a_table_learnt_with_other_rewards_is_refused_naming_the_command(tmp_path):
+    from robots.errors import ModelMismatch
+    from services.models import check_task_rewards
+    meta = dict(default_qtable("rewards").meta)
+    assert meta["task_rewards"] == {k.name: k.reward for k in rewards_layout().kinds.values()}
+    check_task_rewards(meta, "qtable-rewards-v1.json", "gazelab learn qtable --task rewards")
+    meta["task_rewards"] = {"high": 5.0, "low": 0.0}
+    with pytest.raises(ModelMismatch, match=r"learnt with the rewards .* relearn it with `gazelab learn qtable --task rewards`"):
+        check_task_rewards(meta, "qtable-rewards-v1.json", "gazelab learn qtable --task rewards")
