@@ -19,11 +19,14 @@ def register(sub) -> None:
                                    "(60x40 to 25x20 with visual search, Sec. 4.3), paper (all three), quick (3 trials "
                                    "per strategy at the default condition); every strategy plus the oracle bound, "
                                    "15 trials of 300 s. johansson: Johansson's task (Sec. 5.2), the five strategies of "
-                                   "the paper, 20 trials of at most 300 s each at 1.0 cm, noise 1.0, FoV 60x40. robustness: sensitivity "
+                                   "the paper, 20 trials of at most 300 s each at 1.0 cm, noise 1.0, FoV 60x40. rewards: the "
+                                   "experiment Sec. 6 proposes to tell RU from RUG (the rewards task: HRLU and LRHU "
+                                   "objects), the five strategies of the paper, 15 trials of 300 s at 1.0 cm, noise 1.0, "
+                                   "FoV 60x40; gazelab report --sweep rewards gives its verdict. robustness: sensitivity "
                                    "and noise once per setting of the unknowns (camera gazebot / gazebot-coarse, forgetting_clock, "
                                    "discount_unit; a variant camera's models are learnt first into the model cache, $GAZELAB_HOME/models or ~/.cache/gazelab/models). Or a sweep "
                                    "file NAME.toml (README: sweep files).")
-    s.add_argument("name", nargs="?", default="quick", help="sensitivity | noise | fov | paper | quick | ablation | johansson | robustness | FILE.toml")
+    s.add_argument("name", nargs="?", default="quick", help="sensitivity | noise | fov | paper | quick | ablation | johansson | rewards | robustness | FILE.toml")
     s.add_argument("--trials", type=ranged(int, 1, 10_000), default=argparse.SUPPRESS,
                    help="trials per strategy and value (default 15; quick 3, ablation 10, johansson 20, robustness 8)")
     s.add_argument("--duration", type=float, default=argparse.SUPPRESS,
