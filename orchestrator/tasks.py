@@ -40,12 +40,35 @@ def _johansson_arm():
     return JohanssonArmService
 
 
+def _rewards_arm():
+    from services.arm.rewards_service import RewardsArmService
+    return RewardsArmService
+
+
 def _print_pickplace(s: dict, clock: str, open_db) -> None:
     print(f"  objects placed {s['objects_placed']} in {s['sim_time_s']:.0f} s "
           f"{'of real time' if clock == 'wall' else 'simulated'} "
           f"({s['wall_s']:.2f} s wall), fixations {s['fixations']}")
     for arm in ("left", "right"):
         print(f"  {arm} arm: {s['actions'][arm]} actions, {s['failures'][arm]} failed")
+
+
+def _print_rewards(s: dict, clock: str, open_db) -> None:
+    """A rewards trial (Sec. 6): pick & place's lines, then its fixations and placements per kind
+    and the reward collected (orchestrator/measures/rewards.py, from the stored event log)."""
+    _print_pickplace(s, clock, open_db)
+    from orchestrator.measures.rewards import measures
+    con = open_db()
+    try:
+        rows = con.execute("SELECT source, kind, data FROM events WHERE trial_id=? ORDER BY seq",
+                           (s["trial_id"],)).fetchall()
+    finally:
+        con.close()
+    m = measures([{"source": src, "kind": kind, "data": json.loads(data)} for src, kind, data in rows])
+    for k in ("HRLU", "LRHU"):
+        print(f"  {k}: {m['fixations'][k]} fixations ({m['share'][k]:.0%} of all fixations), "
+              f"{m['placed'][k]} placed")
+    print(f"  reward collected {m['reward']:g}")
 
 
 def _print_johansson(s: dict, clock: str, open_db) -> None:
@@ -92,6 +115,8 @@ HOOKS: dict[str, TaskHooks] = {
                            print_result=_print_pickplace, experiment_lines=None, conformance=True),
     "johansson": TaskHooks(task_named("johansson"), _johansson_arm, own_measures=True, own_section=True,
                            print_result=_print_johansson, experiment_lines=johansson_table, conformance=False),
+    "rewards": TaskHooks(task_named("rewards"), _rewards_arm, own_measures=False, own_section=True,
+                         print_result=_print_rewards, experiment_lines=None, conformance=False),
 }
 
 
@@ -104,6 +129,12 @@ def plays_conformance(name) -> bool:
     """Whether the conformance suite can play the task of this name (False for a name no task has)."""
     hooks = HOOKS.get(name)
     return hooks is not None and hooks.conformance
+
+
+def rewards_section(name) -> bool:
+    """Whether a stored trial of the task of this name is reported in the rewards task's section
+    (orchestrator/report/rewards.py), not Johansson's."""
+    return name == "rewards"
 
 
 def own_section(name) -> bool:
