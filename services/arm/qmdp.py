@@ -153,10 +153,30 @@ def select_action(qtable: QTable, state, objects: Mapping[str, np.ndarray], cont
     container_id names the container landmark in the Selection; container_radius: how far
     from the container's centre a moveToContainer succeeds (default: the threshold).
     """
+    q = dict(zip(qtable.actions, qtable.values(state).tolist()))
+    inp = selection_inputs(objects, container, hand_xy, grasp_target, threshold, container_radius)
+    v, best = action_values(q, inp.p_obj if inp.ids else None, inp.p_cont, inp.p_grasp)
+    return selection(qtable.actions, v, best, inp, set(q), container_id, grasp_target)
+
+
+@dataclass(frozen=True)
+class SelectionInputs:
+    """What Eq. (2) needs of the clouds for one arm's selection: each object's success probability
+    at its mean, the container's and the grasp target's at the hand (None where there is none)."""
+    ids: list
+    means: list
+    p_obj: np.ndarray
+    p_cont: float | None
+    c_mean: np.ndarray | None
+    p_grasp: float | None
+    hxy: np.ndarray | None
+
+
+def selection_inputs(objects: Mapping[str, np.ndarray], container: np.ndarray | None, hand_xy,
+                     grasp_target: str | None, threshold: float, container_radius: float | None) -> SelectionInputs:
+    """The success probabilities of `select_action`'s arguments (see there)."""
     if threshold <= 0:
         raise ValueError(f"threshold must be > 0 metres, got {threshold}")
-    actions = qtable.actions
-    q = dict(zip(actions, qtable.values(state).tolist()))
     ids = list(objects)
     clouds = [np.asarray(objects[i], dtype=float) for i in ids]
     means = [_mean_xy(c) for c in clouds]
@@ -170,21 +190,26 @@ def select_action(qtable: QTable, state, objects: Mapping[str, np.ndarray], cont
     if grasp_target is not None and grasp_target in objects and hand_xy is not None:
         hxy = np.asarray(hand_xy, dtype=float)[:2]
         p_grasp = float(success_probability(np.asarray(objects[grasp_target], dtype=float), hxy, threshold))
-    v, best = action_values(q, p_obj if ids else None, p_cont, p_grasp)
+    return SelectionInputs(ids, means, p_obj, p_cont, c_mean, p_grasp, hxy)
+
+
+def selection(actions, v: Mapping[str, np.ndarray], best, inp: SelectionInputs, available,
+              container_id: str | None, grasp_target: str | None) -> Selection:
+    """The greedy action of Eq. (2)'s values `v` (best: the best object's index), with each action's
+    success probability, landmark and target; `available`: the actions the Q-table has."""
     values = {a: float(v[a]) for a in actions}
-    success: dict[str, float] = {a: 1.0 for a in ALWAYS_SUCCEED if a in q}
+    success: dict[str, float] = {a: 1.0 for a in ALWAYS_SUCCEED if a in available}
     landmarks: dict[str, str | None] = {a: None for a in actions}
     targets: dict[str, tuple[float, float] | None] = {a: None for a in actions}
     if best is not None:
         b = int(best)
-        success["moveToObject"], landmarks["moveToObject"] = float(p_obj[b]), ids[b]
-        targets["moveToObject"] = tuple(means[b].tolist())
-    if p_cont is not None:
-        success["moveToContainer"], landmarks["moveToContainer"] = p_cont, container_id
-        targets["moveToContainer"] = tuple(c_mean.tolist())
-    if p_grasp is not None:
-        success["graspObject"], landmarks["graspObject"] = p_grasp, grasp_target
-        targets["graspObject"] = tuple(hxy.tolist())
-
+        success["moveToObject"], landmarks["moveToObject"] = float(inp.p_obj[b]), inp.ids[b]
+        targets["moveToObject"] = tuple(inp.means[b].tolist())
+    if inp.p_cont is not None:
+        success["moveToContainer"], landmarks["moveToContainer"] = inp.p_cont, container_id
+        targets["moveToContainer"] = tuple(inp.c_mean.tolist())
+    if inp.p_grasp is not None:
+        success["graspObject"], landmarks["graspObject"] = inp.p_grasp, grasp_target
+        targets["graspObject"] = tuple(inp.hxy.tolist())
     action = greedy(values, actions)
     return Selection(action, landmarks[action], targets[action], values, success, landmarks)

@@ -22,7 +22,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from robots.tasks.rewards import KINDS, rewards_layout
-from services.arm.qmdp import ALWAYS_SUCCEED, Selection, _mean_xy, action_values, greedy, success_probability
+from services.arm.qmdp import Selection, action_values, selection, selection_inputs
 from services.arm.qlearning import QTable
 
 DEFAULT_KIND = KINDS[0]
@@ -66,39 +66,10 @@ def select_rewards_action(qtable: QTable, state, objects: Mapping[str, np.ndarra
                           held: str | None = None) -> Selection:
     """Q-MDP selection of one arm's action in the rewards task (Eq. 2 per object kind); the arguments
     are `qmdp.select_action`'s (state: pick & place's three values), and `held`, the held object's id."""
-    if threshold <= 0:
-        raise ValueError(f"threshold must be > 0 metres, got {threshold}")
-    actions = qtable.actions
     rows = q_rows(qtable, state)
-    ids = list(objects)
-    clouds = [np.asarray(objects[i], dtype=float) for i in ids]
-    means = [_mean_xy(c) for c in clouds]
-    p_obj = np.array([float(success_probability(c, m, threshold)) for c, m in zip(clouds, means)])
-    p_cont = c_mean = None
-    if container is not None:
-        c_mean = _mean_xy(container)
-        p_cont = float(success_probability(np.asarray(container, dtype=float), c_mean,
-                                           threshold if container_radius is None else container_radius))
-    p_grasp = hxy = None
-    if grasp_target is not None and grasp_target in objects and hand_xy is not None:
-        hxy = np.asarray(hand_xy, dtype=float)[:2]
-        p_grasp = float(success_probability(np.asarray(objects[grasp_target], dtype=float), hxy, threshold))
+    inp = selection_inputs(objects, container, hand_xy, grasp_target, threshold, container_radius)
+    ids = inp.ids
     v, best = rewards_action_values(rows, [kind_of(i) for i in ids], None if held is None else kind_of(held),
-                                    p_obj if ids else None, p_cont, p_grasp,
-                                    ids.index(grasp_target) if p_grasp is not None else None)
-    values = {a: float(v[a]) for a in actions}
-    success: dict[str, float] = {a: 1.0 for a in ALWAYS_SUCCEED if a in rows[DEFAULT_KIND]}
-    landmarks: dict[str, str | None] = {a: None for a in actions}
-    targets: dict[str, tuple[float, float] | None] = {a: None for a in actions}
-    if best is not None:
-        b = int(best)
-        success["moveToObject"], landmarks["moveToObject"] = float(p_obj[b]), ids[b]
-        targets["moveToObject"] = tuple(means[b].tolist())
-    if p_cont is not None:
-        success["moveToContainer"], landmarks["moveToContainer"] = p_cont, container_id
-        targets["moveToContainer"] = tuple(c_mean.tolist())
-    if p_grasp is not None:
-        success["graspObject"], landmarks["graspObject"] = p_grasp, grasp_target
-        targets["graspObject"] = tuple(hxy.tolist())
-    action = greedy(values, actions)
-    return Selection(action, landmarks[action], targets[action], values, success, landmarks)
+                                    inp.p_obj if ids else None, inp.p_cont, inp.p_grasp,
+                                    ids.index(grasp_target) if inp.p_grasp is not None else None)
+    return selection(qtable.actions, v, best, inp, set(rows[DEFAULT_KIND]), container_id, grasp_target)

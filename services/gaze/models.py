@@ -97,8 +97,12 @@ class ArmValue:
                  clouds: dict[str, np.ndarray], p_now: dict[str, float] | None = None):
         """p_now: each landmark's success probability at its own mean (objects: the threshold,
         containers: container_radius), if the caller has it for all landmarks at once."""
-        self.view = view
         self.q = dict(zip(qtable.actions, qtable.values(view.state).tolist()))
+        self._probabilities(view, threshold, container_radius, clouds, p_now)
+
+    def _probabilities(self, view: ArmView, threshold: float, container_radius: float,
+                       clouds: dict[str, np.ndarray], p_now: dict[str, float] | None):
+        self.view = view
         self.threshold = threshold
         self.objects = list(view.objects)
         if p_now is None:
@@ -111,13 +115,17 @@ class ArmValue:
         self.p_grasp = (float(success_probability(clouds[view.grasp_target], view.hand_xy, threshold))
                         if self.grasps else None)
 
+    def _values(self, p_obj, p_cont, p_grasp) -> dict[str, np.ndarray]:
+        """Eq. (2)'s value of each action at these success probabilities (any leading shape)."""
+        values, _ = action_values(self.q, p_obj if self.objects else None, p_cont, p_grasp)
+        return values
+
     def relevant(self, landmark: str) -> bool:
         return landmark in self.objects or landmark == self.view.container
 
     def value(self) -> float:
         """max_a (1/J) Σ_j value(g^j, a) with the clouds as they are: Eq. (2)'s best value."""
-        values, _ = action_values(self.q, self.p_obj if self.objects else None, self.p_cont, self.p_grasp)
-        return float(best_value(values))
+        return float(best_value(self._values(self.p_obj, self.p_cont, self.p_grasp)))
 
     def predicted(self, landmarks: list[str], p_new: np.ndarray, p_grasp_new: np.ndarray | None) -> np.ndarray:
         """V_ms^{p_i} of Eq. (4) for each candidate landmark i (C,): the inner max_a of Eq. (2) with
@@ -136,8 +144,7 @@ class ArmValue:
                     p_grasp[c] = p_grasp_new
             elif i == self.view.container:
                 p_cont[c] = p_new[c]
-        values, _ = action_values(self.q, p_obj if self.objects else None, p_cont, p_grasp)
-        return best_value(values).mean(axis=1)
+        return best_value(self._values(p_obj, p_cont, p_grasp)).mean(axis=1)
 
 
 # -- the rewards task (the paper's Sec. 6): pick & place's view with the held object, and Eq. (2)
@@ -160,56 +167,24 @@ def rewards_view(robot, side: str, cmd: dict | None, means, kinds, project: bool
     return RewardsArmView(**vars(v), held=held)
 
 
-class RewardsArmValue:
-    """`models.ArmValue` for the rewards task: Q-MDP's best value for one arm (Eq. 2 maximised over
+class RewardsArmValue(ArmValue):
+    """`ArmValue` for the rewards task: Q-MDP's best value for one arm (Eq. 2 maximised over
     actions and objects, each object in the state of its kind), with each candidate's success
-    probability replaceable by imagined ones (Eq. 4)."""
+    probability replaceable by imagined ones (Eq. 4): the same but for `_values`."""
 
     def __init__(self, qtable, view: RewardsArmView, threshold: float, container_radius: float,
                  clouds: dict[str, np.ndarray], p_now: dict[str, float] | None = None):
-        self.view = view
         self.rows = rewards_qmdp.q_rows(qtable, view.state)
-        self.threshold = threshold
-        self.objects = list(view.objects)
+        self._probabilities(view, threshold, container_radius, clouds, p_now)
         self.kinds = [rewards_qmdp.kind_of(i) for i in self.objects]
         self.held_kind = None if view.held is None else rewards_qmdp.kind_of(view.held)
-        if p_now is None:
-            ids = [*self.objects, *([view.container] if view.container else [])]
-            p_now = success_now(ids, np.stack([clouds[i] for i in ids]) if ids else np.zeros((0, 1, 2)),
-                                np.array([container_radius if i == view.container else threshold for i in ids]))
-        self.p_obj = np.array([p_now[i] for i in self.objects])                              # (n,)
-        self.p_cont = None if view.container is None else p_now[view.container]
-        self.grasps = view.grasp_target is not None and view.hand_xy is not None
-        self.p_grasp = (float(success_probability(clouds[view.grasp_target], view.hand_xy, threshold))
-                        if self.grasps else None)
         self.grasp_index = self.objects.index(view.grasp_target) if self.grasps else None
 
-    def relevant(self, landmark: str) -> bool:
-        return landmark in self.objects or landmark == self.view.container
-
     def _values(self, p_obj, p_cont, p_grasp):
-        values, _ = rewards_qmdp.rewards_action_values(self.rows, self.kinds, self.held_kind, p_obj if self.objects else None,
-                                          p_cont, p_grasp, self.grasp_index)
+        values, _ = rewards_qmdp.rewards_action_values(self.rows, self.kinds, self.held_kind,
+                                                       p_obj if self.objects else None, p_cont, p_grasp,
+                                                       self.grasp_index)
         return values
-
-    def value(self) -> float:
-        """max_a (1/J) Σ_j value(g^j, a) with the clouds as they are: Eq. (2)'s best value."""
-        return float(best_value(self._values(self.p_obj, self.p_cont, self.p_grasp)))
-
-    def predicted(self, landmarks: list[str], p_new: np.ndarray, p_grasp_new: np.ndarray | None) -> np.ndarray:
-        """V_ms^{p_i} of Eq. (4) for each candidate landmark i (C,), as `models.ArmValue.predicted`."""
-        C, O = p_new.shape
-        p_obj = np.broadcast_to(self.p_obj, (C, O, len(self.objects))).copy()               # (C, O, n)
-        p_cont = None if self.p_cont is None else np.full((C, O), self.p_cont)
-        p_grasp = None if self.p_grasp is None else np.full((C, O), self.p_grasp)
-        for c, i in enumerate(landmarks):
-            if i in self.objects:
-                p_obj[c, :, self.objects.index(i)] = p_new[c]
-                if i == self.view.grasp_target and p_grasp is not None and p_grasp_new is not None:
-                    p_grasp[c] = p_grasp_new
-            elif i == self.view.container:
-                p_cont[c] = p_new[c]
-        return best_value(self._values(p_obj, p_cont, p_grasp)).mean(axis=1)
 
 
 class Imagined:
