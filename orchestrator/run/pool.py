@@ -237,6 +237,10 @@ class PoolSweep:
         self.todo: list[tuple[dict, str]] = []
         self.retried = 0
         self.waiting_said = False
+        self.launched = False                    # the first trial started: changes to the pool are said from then on
+        self.changes: dict[str, list] = {"gone": [], "back": [], "joined": []}
+        self.last_change = 0.0
+        self.gone_at: dict[tuple[str, str], float] = {}    # (kind, id) -> when its token went
 
     # -- the steps ------------------------------------------------------------------------------
     def run(self):
@@ -280,6 +284,8 @@ class PoolSweep:
             finally:
                 out.wall_s = time.perf_counter() - self.t0
                 out.retried = self.retried
+                self.last_change = 0.0
+                self._say_changes()
                 self.bar.close()
                 self.watch.stop()
                 for h in (qbl, live):
@@ -303,16 +309,48 @@ class PoolSweep:
             kind, wid = keys.parse_worker_token(sample.key_expr)
         except IndexError:
             return
-        (self.pool.left if sample.kind == zenoh.SampleKind.DELETE else self.pool.joined)(kind, wid)
+        gone = sample.kind == zenoh.SampleKind.DELETE
+        (self.pool.left if gone else self.pool.joined)(kind, wid)
+        self.events.put(("token", kind, wid, gone, time.perf_counter()))
+
+    def _note(self, kind, wid, gone, t):
+        """A worker's token went or came (on the main thread): said, grouped, once the changes pause."""
+        if gone:
+            self.gone_at[(kind, wid)] = t
+            if self.launched:
+                self.changes["gone"].append(f"{wid}")
+        elif (kind, wid) in self.gone_at:
+            away = t - self.gone_at.pop((kind, wid))
+            self.changes["back"].append(f"{wid} ({away:.1f} s away)")
+        elif self.launched:
+            self.changes["joined"].append(wid)
+        self.last_change = time.perf_counter()
+
+    def _say_changes(self):
+        """The pool's changes since they were last said (docs/deploy.md: a host cut off, or lost)."""
+        if not any(self.changes.values()) or time.perf_counter() - self.last_change < 0.3:
+            return
+        name, ch = self.sweep.name, self.changes
+        if ch["gone"]:
+            _say(f"gazelab sweep {name}: {len(ch['gone'])} worker(s) gone: {', '.join(ch['gone'])} (killed, frozen or "
+                 f"cut off); their trials under way are run again on others; {self.pool.sets_idle()} full set(s) idle",
+                 self.bar)
+        if ch["back"]:
+            _say(f"gazelab sweep {name}: {len(ch['back'])} worker(s) back in the pool: {', '.join(ch['back'])}", self.bar)
+        if ch["joined"]:
+            _say(f"gazelab sweep {name}: {len(ch['joined'])} worker(s) joined the pool: {', '.join(ch['joined'])}", self.bar)
+        self.changes = {k: [] for k in ch}
 
     def _loop_once(self):
         if self.check is not None:
             for line in self.check():
                 _say(line, self.bar)
+        self._say_changes()
         while (self.todo and len(self.inflight) < self.concurrency and self.watch.connected
                and self._launch(*self.todo[0])):
             self.todo.pop(0)
             self.waiting_said = False
+            self.launched = True
         if self.todo and not self.inflight and not self.waiting_said:
             why = "the router" if not self.watch.connected else "a full set of idle workers"
             _say(f"gazelab sweep {self.sweep.name}: waiting for {why} ({self.pool.describe()}; a trial needs "
@@ -324,6 +362,8 @@ class PoolSweep:
             return
         if ev[0] == "query":
             self._answer(ev[1])
+        elif ev[0] == "token":
+            self._note(*ev[1:])
         else:
             self._settle(self.inflight.pop(ev[1]))
 

@@ -27,7 +27,12 @@ from protocol import graph, keys
 from protocol.errors import GazelabError
 
 SERVICES = graph.LOGINS         # orchestrator, sim, perception, memory, arm-left, arm-right, gaze, bridge
-USERS = SERVICES + tuple(graph.OBSERVERS)      # and the tap, who reads everything and publishes nothing
+PARTIES = SERVICES + tuple(graph.OBSERVERS)    # and the tap, who reads everything and publishes nothing
+# a router's login to the router it links to (`gazelab router --connect`). The login alone allows
+# nothing: a router link is let through only with a certificate of the deployment's authority
+# (ROUTER_CN, over TLS: `acl(router_links=True)`, docs/security.md, 'Routers linked to each other')
+ROUTER = "router"
+USERS = PARTIES + (ROUTER,)
 DICTIONARY = "users.txt"
 T = "gazelab/*"                    # any trial
 ASSIGN = "gazelab/@workers/{login}/*/assign"      # a worker is found, and assigned, under its login
@@ -96,22 +101,44 @@ def client_auth(folder: str | Path, user: str) -> dict:
     return {"transport/auth/usrpwd/user": user, "transport/auth/usrpwd/password": password}
 
 
-def router_auth(folder: str | Path) -> dict:
-    """Zenoh config entries for a router: the users' dictionary and the access-control rules."""
+def router_auth(folder: str | Path, router_links: bool = False, connect: bool = False) -> dict:
+    """Zenoh config entries for a router: the users' dictionary and the access-control rules.
+    `router_links`: the rules also let through links to other routers that show a certificate of
+    the deployment's authority (certs.ROUTER_CN over TLS); `connect`: this router logs in to the
+    routers it links to with the `router` login."""
     folder = Path(folder)
     check_secrets(folder)
-    return {"transport/auth/usrpwd/dictionary_file": str(folder / DICTIONARY), "access_control": acl()}
+    conf = {"transport/auth/usrpwd/dictionary_file": str(folder / DICTIONARY),
+            "access_control": acl(router_links=router_links)}
+    if connect:
+        try:
+            mine = client_auth(folder, ROUTER)
+        except SecurityError as e:
+            raise SecurityError(f"{e}; secrets made before routers could link have no router login: "
+                                f"make them again (a new folder), or add a router:<password> line to "
+                                f"{folder / DICTIONARY} and {folder / (ROUTER + '.cred')}") from None
+        conf.update(mine)
+    return conf
 
 
 # -- the rules -------------------------------------------------------------------------------
 # per user: what it publishes (put, ingress), what it reads (declares subscribers, gets the puts),
 # from the service graph declared once in protocol/graph.py
 PUBLISHES = {u: graph.publishes(u) for u in SERVICES}
-READS = {u: graph.reads(u) for u in USERS}
+READS = {u: graph.reads(u) for u in PARTIES}
 WORKERS = graph.WORKERS
+# every key of the protocol; `**` matches no chunk that starts with '@', so those keys are named
+ALL_KEYS = ["gazelab/**", f"{T}/@control", f"{T}/@errors/*", f"{T}/@ready/*", f"{T}/@orchestrator",
+            "gazelab/@workers/**", RESULTS]
+MESSAGES = ["put", "declare_subscriber", "declare_queryable", "query", "reply", "liveliness_token",
+            "declare_liveliness_subscriber", "liveliness_query"]
 
 
-def acl() -> dict:
+def acl(router_links: bool = False) -> dict:
+    """The router's access rules (docs/security.md, 'Who may publish and read what'). With
+    `router_links`, a link to another router of the deployment (a TLS link whose certificate, of
+    the deployment's authority, names certs.ROUTER_CN) carries every key of the protocol both ways:
+    each router checks its own clients, the routers trust each other's checks."""
     rules, policies = [], []
 
     def rule(rid, messages, flows, key_exprs):
@@ -164,5 +191,13 @@ def acl() -> dict:
                 ["gazelab/@workers/**", f"{T}/@orchestrator"]),
            rule("tap-sees", ["liveliness_token", "reply"], ["egress"], ["gazelab/@workers/**", f"{T}/@orchestrator"])]
     policies.append({"id": "tap-policy", "rules": tap + everyone, "subjects": ["tap"]})
-    return {"enabled": True, "default_permission": "deny", "rules": rules,
-            "subjects": [{"id": u, "usernames": [u]} for u in USERS], "policies": policies}
+    subjects = [{"id": u, "usernames": [u]} for u in PARTIES]
+    if router_links:
+        from orchestrator.run.certs import ROUTER_CN
+        # the subject is the certificate, not the `router` login: on the side that connected, the
+        # link carries no login at all (the login goes one way), and a login alone is no proof of
+        # being a router. A Zenoh id is no subject either: each side states its own.
+        subjects.append({"id": "routers", "cert_common_names": [ROUTER_CN], "link_protocols": ["tls"]})
+        policies.append({"id": "router-links", "subjects": ["routers"],
+                         "rules": [rule("router-link", MESSAGES, ["ingress", "egress"], ALL_KEYS)]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}

@@ -247,11 +247,11 @@ def _stop_on_signals() -> dict:
     return stop
 
 
-def run_router(listen: str, seconds: float | None = None, parent: int | None = None, auth=None,
-               connect: list[str] | tuple = ()):
-    """A Zenoh router on `listen`, until SIGTERM/SIGINT/SIGHUP (or `seconds`, or until process
-    `parent` is no longer this one's parent), linked to the routers at `connect` (Zenoh retries
-    a link that is down; docs/deploy.md)."""
+def run_router(listen: str | list[str], seconds: float | None = None, parent: int | None = None, auth=None,
+               connect: list[str] | tuple = (), lease_ms: int | None = None):
+    """A Zenoh router on `listen` (one endpoint or several), until SIGTERM/SIGINT/SIGHUP (or
+    `seconds`, or until process `parent` is no longer this one's parent), linked to the routers at
+    `connect` (Zenoh retries a link that is down; docs/deploy.md); `lease_ms`: its links' lease."""
     import json
 
     import zenoh
@@ -260,7 +260,10 @@ def run_router(listen: str, seconds: float | None = None, parent: int | None = N
     runtime_default()
     if parent is not None:
         _exit_after_parent(parent)
-    conf = zenoh_config(listen=listen, mode="router", auth=auth)
+    endpoints = [listen] if isinstance(listen, str) else list(listen)
+    conf = zenoh_config(listen=endpoints[0], mode="router", auth=auth, lease_ms=lease_ms)
+    if len(endpoints) > 1:
+        conf.insert_json5("listen/endpoints", json.dumps(endpoints))
     if connect:
         conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
     with zenoh.open(conf):

@@ -1,7 +1,8 @@
 """Routers linked to each other (docs/deploy.md, "Several hosts", way 2): `gazelab router
 --connect` links a second router to the first; workers that join only the second serve a sweep
-whose orchestrator joins only the first. Allowed only with --insecure (Zenoh 1.10's access rules
-find no subject for the connecting side of a router link), which is refused otherwise."""
+whose orchestrator joins only the first. Here without logins (--insecure), on one host; with logins,
+the link must be TLS (the rules know a linked router by its certificate), which
+tests/deploy/test_hosts.py runs across network namespaces."""
 import json
 import sqlite3
 import subprocess
@@ -14,11 +15,16 @@ from tests.helpers import GAZELAB
 
 
 
-def test_router_connect_needs_insecure_and_says_why():
-    p = subprocess.run([*GAZELAB, "router", "--connect", "tcp/127.0.0.1:1"], capture_output=True, text=True,
-                       timeout=60)
-    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
-    assert "--insecure" in p.stderr and "docs/deploy.md" in p.stderr
+def test_router_connect_with_logins_needs_tls_and_says_how():
+    """With logins, routers link over TLS only (the rules know a linked router by its certificate:
+    tests/deploy/test_hosts.py); a plain link, or one without certificates, is refused in one line."""
+    for args in (["--connect", "tcp/127.0.0.1:1"], ["--connect", "tls/127.0.0.1:1"],
+                 ["--listen", "tls/127.0.0.1:7999"]):
+        p = subprocess.run([*GAZELAB, "router", *args], capture_output=True, text=True, timeout=60)
+        assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
+        assert "--tls" in p.stderr, p.stderr
+    p = subprocess.run([*GAZELAB, "router", "--connect", "tcp/127.0.0.1:1"], capture_output=True, text=True, timeout=60)
+    assert "tls/HOST:PORT" in p.stderr and "--insecure" in p.stderr and "docs/deploy.md" in p.stderr, p.stderr
 
 
 @pytest.mark.slow
