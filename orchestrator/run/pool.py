@@ -311,18 +311,18 @@ class PoolSweep:
             return
         gone = sample.kind == zenoh.SampleKind.DELETE
         (self.pool.left if gone else self.pool.joined)(kind, wid)
-        self.events.put(("token", kind, wid, gone, time.perf_counter()))
+        self.events.put(("token", kind, wid, gone, time.perf_counter(), self.launched))
 
-    def _note(self, kind, wid, gone, t):
+    def _note(self, kind, wid, gone, t, launched):
         """A worker's token went or came (on the main thread): said, grouped, once the changes pause."""
         if gone:
             self.gone_at[(kind, wid)] = t
-            if self.launched:
+            if launched:
                 self.changes["gone"].append(f"{wid}")
         elif (kind, wid) in self.gone_at:
             away = t - self.gone_at.pop((kind, wid))
             self.changes["back"].append(f"{wid} ({away:.1f} s away)")
-        elif self.launched:
+        elif launched:
             self.changes["joined"].append(wid)
         self.last_change = time.perf_counter()
 

@@ -75,12 +75,13 @@ class Proc:
         self.host, self.popen, self.name = host, popen, name
         self.lines: list[tuple[float, str]] = []
         self._t = None
-        if popen.stderr is not None:
+        self._out = popen.stderr if popen.stderr is not None else popen.stdout
+        if self._out is not None:
             self._t = threading.Thread(target=self._read, daemon=True)
             self._t.start()
 
     def _read(self):
-        for line in self.popen.stderr:
+        for line in self._out:
             self.lines.append((time.monotonic(), line.rstrip("\n")))
 
     def text(self) -> str:
@@ -131,10 +132,14 @@ class Hosts:
         ip("-n", self.ns[host], "link", "set", "eth0", "up")
 
     # -- processes ------------------------------------------------------------------------------
-    def run(self, host: str, cmd: list[str], name: str = "", stdout=subprocess.DEVNULL, env=None) -> Proc:
-        """`cmd` in `host`'s namespace (`ip netns exec` execs it: the pid is the command's)."""
-        popen = subprocess.Popen(["ip", "netns", "exec", self.ns[host], *map(str, cmd)], stdout=stdout,
-                                 stderr=subprocess.PIPE, text=True, env=env, start_new_session=True)
+    def run(self, host: str, cmd: list[str], name: str = "", stdout=subprocess.DEVNULL, env=None,
+            merged: bool = False) -> Proc:
+        """`cmd` in `host`'s namespace (`ip netns exec` execs it: the pid is the command's); its
+        stderr read into Proc.lines (`merged`: its stdout and stderr, both)."""
+        popen = subprocess.Popen(["ip", "netns", "exec", self.ns[host], *map(str, cmd)],
+                                 stdout=subprocess.PIPE if merged else stdout,
+                                 stderr=subprocess.STDOUT if merged else subprocess.PIPE, text=True, env=env,
+                                 start_new_session=True)
         p = Proc(host, popen, name or str(cmd[-1]))
         self.procs.append(p)
         return p

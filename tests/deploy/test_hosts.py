@@ -31,6 +31,9 @@ LINK_PORT = 7448                             # and for the other hosts' routers:
 LEASE_MS = 2000                              # the routers' links: a host silent this long is dropped
 PROBE = [sys.executable, str(REPO / "tests" / "deploy" / "hosts_probe.py")]
 ROLES = ("sim", "perception", "memory", "arm-left", "arm-right", "gaze")
+# each disturbed sweep: 8 trials of 120 simulated s (4 seeds x rug and round robin), 3 at once, a
+# few wall seconds each on a loaded machine; the cut comes once the first is stored
+TRIALS, DURATION_S = 8, 120
 
 
 def tls(addr):
@@ -46,15 +49,12 @@ class Mesh:
 
     def router_cmd(self, name):
         """The router of host `name`, as docs/deploy.md's way 2 gives it: loopback for its own
-        processes, TLS on its address for the other routers, linked to those before it."""
-        i = HOSTS.index(name)
+        processes; a's also TLS on its address for the other hosts' routers, which link to it."""
         cmd = [*GAZELAB, "router", "--listen", LOCAL, "--tls", self.certs / name, "--secrets", self.secrets,
                "--lease-ms", LEASE_MS]
-        if name != HOSTS[-1]:
-            cmd += ["--listen", tls(self.h.addr[name])]
-        for other in HOSTS[:i]:
-            cmd += ["--connect", tls(self.h.addr[other])]
-        return cmd
+        if name == HOSTS[0]:
+            return cmd + ["--listen", tls(self.h.addr[name])]
+        return cmd + ["--connect", tls(self.h.addr[HOSTS[0]])]
 
     def start(self):
         p = subprocess.run([*GAZELAB, "certs", "--out", self.certs,
@@ -69,9 +69,14 @@ class Mesh:
             for role in ROLES:
                 self.workers[f"{n}-{role}"] = self.h.run(
                     n, [*GAZELAB, "serve", role, "--connect", LOCAL, "--secrets", self.secrets, "--id", f"{n}-{role}"],
-                    name=f"{n}-{role}")
+                    name=f"{n}-{role}", merged=True)
         self.wait_workers(set(self.workers), timeout=150)
         return self
+
+    def dump(self, path, since: float = 0.0):
+        """Every process's output since `since` (time.monotonic), merged by time, for a failure's reader."""
+        lines = sorted((t, p.name, line) for p in self.h.procs for t, line in p.lines if t >= since)
+        path.write_text("".join(f"{t:.2f} {name}: {line}\n" for t, name, line in lines))
 
     def probe(self, host, *args, timeout=60):
         p = self.h.exec(host, [*PROBE, *map(str, args)], timeout=timeout)
@@ -242,8 +247,9 @@ def test_linked_routers_check_logins_and_rules_across_hosts_over_tls_only(mesh):
 
 def test_a_host_cut_off_mid_sweep_longer_than_the_lease_then_restored(mesh, tmp_path):
     db = tmp_path / "cut.db"
-    n = 10
-    sweep = mesh.sweep(db, "cut", trials=n // 2, duration=300)
+    n = TRIALS
+    t0 = time.monotonic()
+    sweep = mesh.sweep(db, "cut", trials=n // 2, duration=DURATION_S)
     try:
         wait_stored(db, 1, sweep)
         t_cut = time.monotonic()
@@ -257,6 +263,7 @@ def test_a_host_cut_off_mid_sweep_longer_than_the_lease_then_restored(mesh, tmp_
             sweep.popen.kill()
     out = sweep.popen.stdout.read()
     err = sweep.text()
+    mesh.dump(tmp_path / "processes.log", t0)
     check_against_undisturbed(db, "cut", n)
     att = attempts(db, "cut")
     lost = [a for a in att if a[4] == "retried"]
@@ -279,9 +286,10 @@ def test_a_host_cut_off_mid_sweep_longer_than_the_lease_then_restored(mesh, tmp_
 
 def test_a_host_lost_for_good_mid_sweep(mesh, tmp_path):
     db = tmp_path / "lost.db"
-    n = 10
+    n = TRIALS
+    t0 = time.monotonic()
     mesh.wait_workers(set(mesh.workers), timeout=60)
-    sweep = mesh.sweep(db, "lost", trials=n // 2, duration=300)
+    sweep = mesh.sweep(db, "lost", trials=n // 2, duration=DURATION_S)
     try:
         wait_stored(db, 1, sweep)
         t_loss = time.monotonic()
@@ -291,6 +299,7 @@ def test_a_host_lost_for_good_mid_sweep(mesh, tmp_path):
         if sweep.popen.poll() is None:
             sweep.popen.kill()
     err = sweep.text()
+    mesh.dump(tmp_path / "processes.log", t0)
     check_against_undisturbed(db, "lost", n)
     att = attempts(db, "lost")
     lost = [a for a in att if a[4] == "retried"]
