@@ -322,7 +322,9 @@ class PoolSweep:
         elif (kind, wid) in self.gone_at:
             away = t - self.gone_at.pop((kind, wid))
             self.changes["back"].append(f"{wid} ({away:.1f} s away)")
-        elif launched:
+        elif launched and self.check is None:
+            # a new worker on a router's pool (another host's, say); a local pool's late sets and
+            # restarted workers are its own (`check` says what it restarted)
             self.changes["joined"].append(wid)
         self.last_change = time.perf_counter()
 
