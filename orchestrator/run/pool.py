@@ -20,7 +20,9 @@ failed attempt. Both are plain bookkeeping, tested with fakes.
     as failed, as it would fail again. Attempts lost while the router was away do not use up a
     retry: the sweep waits for the router and the workers to come back;
   * each trial of the grid is stored once (its config_hash), when its last attempt ends, so a
-    killed sweep loses nothing stored and `--resume` runs only the rest (`runner.plan`).
+    killed sweep loses nothing stored and `--resume` runs only the rest (`runner.plan`);
+  * the progress names the workers whose tokens went (a host cut off or lost: docs/deploy.md,
+    'Several hosts'), came back (and how long they were away) or, on a router's pool, joined.
 """
 from __future__ import annotations
 
