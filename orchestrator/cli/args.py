@@ -50,8 +50,27 @@ class Parser(argparse.ArgumentParser):
         raise UsageError(f"{self.prog}: {message} (see {self.prog} --help)")
 
 
+class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
+    """argparse's, but a description's lines that begin with two spaces (example commands) stay
+    lines of their own; the rest is reflowed as usual."""
+
+    def _fill_text(self, text, width, indent):
+        out, para = [], []
+        for line in text.splitlines():
+            if line.startswith("  "):
+                if para:
+                    out.append(super()._fill_text(" ".join(para), width, indent))
+                    para = []
+                out.append(indent + line)
+            else:
+                para.append(line)
+        if para:
+            out.append(super()._fill_text(" ".join(para), width, indent))
+        return "\n".join(out)
+
+
 def fmt(prog):
-    return argparse.ArgumentDefaultsHelpFormatter(prog, max_help_position=32)
+    return _Formatter(prog, max_help_position=32)
 
 
 def selection_args(p):
