@@ -36,6 +36,7 @@ def test_results_list_show_query(tmp_path):
     assert p.returncode == 2 and "does not exist" in p.stderr
 
 
+@pytest.mark.slow     # among the longest of the suite: in `make test-slow` (docs/architecture.md, 'Tests')
 def test_learn_qtable_and_om_write_versioned_files(tmp_path):
     q = tmp_path / "q.json"
     p = gazelab("learn", "qtable", "--episodes", "300", "--out", str(q))

@@ -49,6 +49,7 @@ def _real_sweep(db):
     con.close()
 
 
+@pytest.mark.slow     # among the longest of the suite: in `make test-slow` (docs/architecture.md, 'Tests')
 def test_report_and_analyze_from_a_small_real_sweep(tmp_path):
     db = tmp_path / "r.db"
     _real_sweep(db)

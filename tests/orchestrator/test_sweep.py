@@ -199,6 +199,7 @@ def _state(pid: int) -> str:
         return "gone"
 
 
+@pytest.mark.slow     # among the longest of the suite: in `make test-slow` (docs/architecture.md, 'Tests')
 def test_resume_after_ctrl_c_and_after_a_kill_loses_and_duplicates_no_trial(tmp_path):
     f = tmp_path / "small.toml"
     f.write_text(SMALL)
@@ -260,6 +261,7 @@ def test_a_failing_trial_is_stored_with_its_error_and_the_sweep_goes_on(tmp_path
     assert set(rows) == {"completed", "failed"} and "injected failure of seed 2" in rows["failed"]
 
 
+@pytest.mark.slow     # among the longest of the suite: in `make test-slow` (docs/architecture.md, 'Tests')
 def test_a_worker_that_dies_fails_its_trial_and_the_sweep_goes_on(tmp_path):
     f = tmp_path / "small.toml"
     f.write_text(SMALL.replace("trials = 8", "trials = 3").replace("duration_s = 15", "duration_s = 100"))

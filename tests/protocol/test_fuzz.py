@@ -232,6 +232,7 @@ def mutated(draw):
     return typ, msg
 
 
+@pytest.mark.slow     # among the longest of the suite: in `make test-slow` (docs/architecture.md, 'Tests')
 @settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(mutated())
 def test_structured_mutations_are_counted(case):
@@ -280,6 +281,7 @@ def _bulk(n: int, seed: int):
     return sink
 
 
+@pytest.mark.slow     # among the longest of the suite: in `make test-slow` (docs/architecture.md, 'Tests')
 def test_bulk_fuzz_1e5():
     """10^5 inputs (about 3 s): every one counted, every truncation rejected."""
     sink = _bulk(100_000, seed=11)

@@ -85,6 +85,7 @@ def _agree(validator, msg, path, accepted) -> bool:
     return ok == accepted or ((_typed_map(tuple(path)) or _ruled(tuple(path))) and not ok)
 
 
+@pytest.mark.slow     # among the longest of the suite: in `make test-slow` (docs/architecture.md, 'Tests')
 def test_the_schema_refuses_what_the_decoder_refuses(validator):
     """Each field of each message replaced by each JSON value: the schema and codec.receive agree
     (inside the maps the export types, the schema refuses at least what the decoder refuses)."""

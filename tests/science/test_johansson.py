@@ -308,6 +308,7 @@ def test_phases_not_reached_are_none():
 
 # -- the CLI ----------------------------------------------------------------------------------
 
+@pytest.mark.slow     # among the longest of the suite: in `make test-slow` (docs/architecture.md, 'Tests')
 def test_learn_qtable_for_johansson_and_a_bogus_task(tmp_path):
     q = tmp_path / "qj.json"
     p = gazelab("learn", "qtable", "--task", "johansson", "--episodes", "300", "--out", str(q))

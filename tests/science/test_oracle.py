@@ -1,5 +1,6 @@
 """The oracle bound (not in the paper): memory holds the true positions, and only in its trials."""
 import numpy as np
+import pytest
 
 from protocol.codec import decode
 from protocol.config import TrialConfig
@@ -49,6 +50,7 @@ def test_oracle_memory_holds_the_true_positions_as_dirac_beliefs(monkeypatch):
     assert gaze and all(e["data"]["landmark"] is None for e in gaze)          # the gaze is not needed
 
 
+@pytest.mark.slow     # among the longest of the suite: in `make test-slow` (docs/architecture.md, 'Tests')
 def test_oracle_places_more_than_random_at_the_default_condition():
     placed = {s: [run_local(TrialConfig(strategy=s, seed=seed, duration_s=150)).summary["objects_placed"]
                   for seed in (1, 2)] for s in ("oracle", "random")}

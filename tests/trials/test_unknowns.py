@@ -76,6 +76,7 @@ def test_the_om_is_learnt_through_the_descriptions_noise(monkeypatch):
     assert 1.7 < ratio < 2.3                                  # twice the noise, twice the sd
 
 
+@pytest.mark.slow     # among the longest of the suite: in `make test-slow` (docs/architecture.md, 'Tests')
 def test_a_variant_reads_its_models_from_the_cache_by_hash(monkeypatch, tmp_path):
     from orchestrator.run.robustness import learn_missing_models
     from services import models as m
