@@ -34,8 +34,10 @@ def _worker(login: str, publishes: tuple[str, ...], reads: tuple[str, ...]) -> N
 # One login per instance: each arm has its own, so neither can speak for the other
 # (docs/security.md, 'Logins'). A worker's login is the role it serves.
 GRAPH: dict[str, Node] = {
+    # the orchestrator also reads the frame events' beliefs: the clouds after each fixation, thinned
+    # and stored beside the event log for `gazelab replay` (orchestrator/results/snapshots.py)
     "orchestrator": Node(publishes=("@control", f"{ROOT}/@workers/*/*/assign"),
-                         reads=("sim/log", "sim/summary", "@errors/*", "@ready/*")),
+                         reads=("sim/log", "sim/summary", "memory/beliefs/**", "@errors/*", "@ready/*")),
     "sim": _worker("sim", ("sim/**",), ("@control", "arm/*/command", "gaze/command")),
     "perception": _worker("perception", ("perception/**",), ("sim/event/**", "memory/beliefs/**")),
     "memory": _worker("memory", ("memory/**",), ("sim/event/**", "perception/observations")),

@@ -87,7 +87,7 @@ def cmd_trial(args) -> int:
     try:
         con = open_store(args.db)
         try:
-            store_trial(con, config.to_dict(), res.summary, res.events, res.transport)
+            store_trial(con, config.to_dict(), res.summary, res.events, res.transport, snapshots=res.snapshots)
         finally:
             con.close()
     except StoreError as e:

@@ -33,7 +33,7 @@ from orchestrator.measures.johansson import table_row
 from orchestrator.tasks import task_hooks
 from protocol.errors import GazelabError
 
-SCHEMA_VERSION = 4          # PRAGMA user_version; 0 with a trials table = a store from before versions
+SCHEMA_VERSION = 5          # PRAGMA user_version; 0 with a trials table = a store from before versions
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS trials (
@@ -95,6 +95,16 @@ CREATE TABLE IF NOT EXISTS attempts (
     created TEXT NOT NULL DEFAULT (datetime('now'))
 );
 CREATE INDEX IF NOT EXISTS attempts_hash ON attempts(sweep, config_hash);
+-- v5: the clouds visual memory believed after each fixation, thinned, for `gazelab replay`
+-- (orchestrator/results/snapshots.py: at most THIN particles per landmark, MAX_BYTES per trial);
+-- created by any writable open, so an older store gains it (its trials have no rows here)
+CREATE TABLE IF NOT EXISTS snapshots (
+    trial_id TEXT NOT NULL REFERENCES trials(trial_id),
+    seq INTEGER NOT NULL,               -- the frame event's number (the beliefs' seq)
+    t REAL NOT NULL,                    -- sim time, s
+    data BLOB NOT NULL,                 -- the landmarks: msgpack, zlib (snapshots.decode)
+    PRIMARY KEY (trial_id, seq)
+);
 """
 
 # Columns added to `trials` since the first schema, in order. A new store and an old one both
@@ -562,8 +572,9 @@ def johansson_row(config: dict, summary: dict, events: list[dict]) -> tuple | No
 
 
 def store_trial(con: sqlite3.Connection, config: dict, summary: dict, events: list[dict], transport: str,
-                retries: int | None = None, pause_s: float | None = None):
-    """Write one trial in one transaction; a locked database is retried `retries` (RETRIES) times,
+                retries: int | None = None, pause_s: float | None = None, snapshots=()):
+    """Write one trial in one transaction, with its `snapshots` ((seq, t, blob) rows of
+    orchestrator/results/snapshots.py) if any; a locked database is retried `retries` (RETRIES) times,
     `pause_s` (RETRY_PAUSE_S) apart, after the connection's busy timeout. Raises StoreError naming
     the trial if it still cannot be written (and why: `write_cause`), DuplicateTrial if its sweep
     already holds the same configuration and seed (the UNIQUE index; nothing is written)."""
@@ -583,6 +594,9 @@ def store_trial(con: sqlite3.Connection, config: dict, summary: dict, events: li
                 if jrow is not None:
                     con.execute(f"INSERT INTO johansson ({', '.join(JOHANSSON_COLUMNS)}) VALUES "
                                 f"({', '.join('?' * len(JOHANSSON_COLUMNS))})", jrow)
+                if snapshots:
+                    con.executemany("INSERT INTO snapshots (trial_id, seq, t, data) VALUES (?,?,?,?)",
+                                    [(summary["trial_id"], int(s), float(t), bytes(b)) for s, t, b in snapshots])
             return
         except sqlite3.IntegrityError as e:
             if "trials.sweep, trials.config_hash" in str(e) or "trials_one_per_trial" in str(e):
@@ -618,6 +632,13 @@ def record_attempt(con: sqlite3.Connection, sweep: str, chash: str, trial_id: st
     except sqlite3.Error as e:
         raise StoreError(f"attempt {trial_id} could not be stored ({e})") from None
     return n
+
+
+def trial_snapshots(con: sqlite3.Connection, trial_id: str) -> list[tuple[int, float, bytes]]:
+    """A trial's stored snapshots (seq, t, blob) in order; [] for a trial or a store without them."""
+    if not con.execute("SELECT 1 FROM sqlite_master WHERE type='table' AND name='snapshots'").fetchone():
+        return []                       # a store from before schema 5, opened read-only
+    return con.execute("SELECT seq, t, data FROM snapshots WHERE trial_id=? ORDER BY seq", (trial_id,)).fetchall()
 
 
 def trial_events(con: sqlite3.Connection, trial_id: str) -> list[dict]:

@@ -12,13 +12,17 @@ fixations, ...) is the orchestrator's, computed from the event log when its end 
 from __future__ import annotations
 
 from orchestrator.measures.scoring import score, with_score
+from orchestrator.results.snapshots import Recorder
 from protocol import keys
 from protocol.codec import DecodeError, receive
 from protocol.messages import InvalidMessage
 
 
 class Collector:
-    def __init__(self, bus, trial_id: str):
+    """`snapshots`: also keep the clouds memory believed after each fixation (the beliefs of the frame
+    events, thinned: orchestrator/results/snapshots.py), for `gazelab replay`."""
+
+    def __init__(self, bus, trial_id: str, snapshots: bool = True):
         self.trial = trial_id
         self.events: list[dict] = []
         self.driver_summary: dict | None = None
@@ -31,6 +35,10 @@ class Collector:
         self.handles = [bus.subscribe(keys.sim_log(trial_id), self._on("log", self._log)),
                         bus.subscribe(keys.sim_summary(trial_id), self._on("summary", self._summary)),
                         bus.subscribe(keys.errors_all(trial_id), self._on("error", self._error, with_key=True))]
+        self.snapshots = Recorder()
+        if snapshots:
+            self.handles.append(bus.subscribe(keys.beliefs(trial_id, keys.frame_tags()),
+                                              self._on("beliefs", self.snapshots.add)))
 
     def _on(self, typ, fn, with_key=False):
         def cb(key, payload):

@@ -371,7 +371,7 @@ class PoolSweep:
                  self.bar)
             return
         try:
-            store_trial(self.con, a.cfg, res.summary, res.events, "zenoh")
+            store_trial(self.con, a.cfg, res.summary, res.events, "zenoh", snapshots=res.snapshots)
         except DuplicateTrial as e:        # stored meanwhile by a process that does not hold the lock
             _say(f"gazelab sweep {self.sweep.name}: {e}", self.bar)
             self.bar.update(1)

@@ -93,7 +93,7 @@ def _init_worker(cpus, transport: str, parent: int):
 
 
 def run_one(cfg: dict, transport: str):
-    """One trial in a worker: (config, summary, events); a trial that raises comes back as failed."""
+    """One trial in a worker: (config, summary, events, snapshots); a trial that raises comes back as failed."""
     t0 = time.perf_counter()
     trial_id = new_trial_id()
     config = TrialConfig.from_dict(cfg)
@@ -102,13 +102,13 @@ def run_one(cfg: dict, transport: str):
             res = run_zenoh(config, trial_id, cpu=_CPU if _CPU is not None else "auto")
         else:
             res = run_local(config, trial_id)
-        return cfg, res.summary, res.events
+        return cfg, res.summary, res.events, res.snapshots
     except SystemExit:                    # SIGTERM (the sweep stops or died): the cluster has unwound
         os._exit(143)
     except Exception as e:                                        # noqa: BLE001 - stored, counted, sweep goes on
         where = traceback.extract_tb(e.__traceback__)[-1]
         err = f"{type(e).__name__}: {e} ({os.path.basename(where.filename)}:{where.lineno})"
-        return cfg, _failed_summary(trial_id, config, err, time.perf_counter() - t0), []
+        return cfg, _failed_summary(trial_id, config, err, time.perf_counter() - t0), [], []
 
 
 def default_workers() -> int:
@@ -176,9 +176,9 @@ def run_sweep(sweep: Sweep, db: str, workers: int | None = None, transport: str 
         return ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
                                    initargs=(cpus, transport, os.getpid()))
 
-    def record(cfg, summary, events):
+    def record(cfg, summary, events, snapshots=()):
         try:
-            store_trial(con, cfg, summary, events, transport)
+            store_trial(con, cfg, summary, events, transport, snapshots=snapshots)
         except DuplicateTrial as e:        # stored meanwhile by a process that does not hold the lock
             bar.write(f"gazelab sweep {sweep.name}: {e}", file=sys.stderr)
             return

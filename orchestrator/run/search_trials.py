@@ -28,7 +28,7 @@ def count_frames(config: TrialConfig, robot: Robot) -> np.ndarray:
     one per arm per fixation: (samples, 2) int."""
     tid = new_trial_id()
     bus = LocalBus()
-    col = Collector(bus, tid)
+    col = Collector(bus, tid, snapshots=False)
     services = [build(role, tid, config, bus, robot) for role in ROLES]
     sim = services[0]
     held: dict[str, str | None] = {a: None for a in ARMS}

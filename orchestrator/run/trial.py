@@ -7,7 +7,7 @@ import contextlib
 
 import time
 import uuid
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from orchestrator.run.cluster import LocalCluster
 from orchestrator.run.tap import Tap, tap_session_config
@@ -30,6 +30,7 @@ class TrialResult:
     errors: list[dict]
     transport: str
     fault: str | None = None      # why the attempt was lost to its workers, not to the trial (a pool runs it again)
+    snapshots: list = field(default_factory=list)   # (seq, t, blob): the clouds after each fixation (results/snapshots.py)
 
 
 def new_trial_id() -> str:
@@ -83,7 +84,7 @@ def run_local(config: TrialConfig, trial_id: str | None = None) -> TrialResult:
                                   time.perf_counter() - t0)
     for s in services:
         s.detach()
-    return TrialResult(col.with_rejected(summary), col.events, col.errors, "local")
+    return TrialResult(col.with_rejected(summary), col.events, col.errors, "local", snapshots=col.snapshots.rows)
 
 
 def _run_in_real_time(bus, services, col):
@@ -173,7 +174,7 @@ def run_on_workers(bus, workers: dict[str, tuple[str, str]], config: TrialConfig
                          fault=True)
         if col.fatal:
             return _fail(trial_id, config, col, col.fatal + col.first_rejection(), t0, fault=refused is not None)
-        return TrialResult(col.with_rejected(col.summary), col.events, col.errors, "zenoh")
+        return TrialResult(col.with_rejected(col.summary), col.events, col.errors, "zenoh", snapshots=col.snapshots.rows)
     finally:
         for role, (kind, wid) in workers.items():
             bus.publish(keys.worker_assign(kind, wid), encode(make("release", trial=trial_id)))
