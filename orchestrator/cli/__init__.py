@@ -3,7 +3,7 @@
 
 Each verb is a module of its own here that registers its subparser (`register(sub)`, which sets
 `run` to the verb's function): trial, sweep, up, serve (and router), conformance, learn, results,
-report (and analyze), protocol, bridge; `args` holds what their parsers share. This module builds the
+report (and analyze), replay, protocol, bridge; `args` holds what their parsers share. This module builds the
 parser from them and runs the verb: every GazelabError (protocol/errors.py) and Zenoh's own error
 become one line and the error's exit code; anything else is a bug and shows its traceback.
 """
@@ -16,11 +16,12 @@ import warnings
 
 warnings.filterwarnings("ignore", message=".*libvulkan.*")
 
-from orchestrator.cli import bridge, conformance, learn, protocol, report, results, serve, sweep, tap, trial, up  # noqa: E402
+from orchestrator.cli import (bridge, conformance, learn, protocol, replay, report, results, serve, sweep, tap,  # noqa: E402
+                              trial, up)
 from orchestrator.cli.args import Parser, fmt  # noqa: E402
 from protocol.errors import GazelabError, UsageError  # noqa: E402
 
-VERBS = (trial, sweep, up, serve, conformance, learn, results, report, protocol, bridge, tap)   # in the order --help lists them
+VERBS = (trial, sweep, up, serve, conformance, learn, results, report, replay, protocol, bridge, tap)   # in the order --help lists them
 SIGNALLED = ("trial", "sweep", "up")     # verbs whose trial processes are ended on SIGTERM/SIGHUP
 
 

@@ -90,6 +90,9 @@ def cmd_report(args) -> int:
             keys = [f"{e.axis} {v}" for v in e.values if f"{e.axis} {v}" in cal]
             e.calibration = {k: cal[k] for k in keys}
             e.calibration_causes = {k: causes[k] for k in keys}
+        from orchestrator.report import pictures
+        from orchestrator.report.document import strategy_order
+        pics = pictures.blocks(con, trials[~joh], strategy_order(trials[~joh].strategy.unique())) if (~joh).any() else []
     finally:
         con.close()
     done = int((trials.status == "completed").sum())
@@ -100,7 +103,7 @@ def cmd_report(args) -> int:
               "stored_from": created[0] if created else "-",
               "stored_to": created[-1] if created else "-"}
     try:
-        written = report.write(report.build(exps, header, johansson), out)
+        written = report.write(report.build(exps, header, johansson, pictures=pics), out)
     except OSError as e:
         raise SelectionError(f"--out {args.out}: cannot write the report ({e.strerror})") from None
     print(f"report of {len(trials)} trials ({done} completed) in {len(exps)} experiment(s)"

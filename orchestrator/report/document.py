@@ -264,9 +264,10 @@ def mechanism_block(exp: Experiment) -> list:
             ("table", analyze.format_table({NAMES.get(s, s): f for s, f in exp.mechanisms.items()}))]
 
 
-def build(exps: list[Experiment], header: dict, johansson=None) -> list:
+def build(exps: list[Experiment], header: dict, johansson=None, pictures: list | None = None) -> list:
     """The document: a header, then per experiment its figure, tables, tests and claims, then
-    the paper's claims whose experiment is not in the selection, then Johansson's task (Sec. 5,
+    the paper's claims whose experiment is not in the selection, then the pictures of a trial per
+    strategy (`pictures`: orchestrator.report.pictures.blocks), then Johansson's task (Sec. 5,
     orchestrator.report.johansson) if the selection holds its trials."""
     doc: list = [("h", 1, "gazelab report: Nunez-Varela & Wyatt (2013), Sec. 4"
                   + (" and 5" if johansson is not None and exps else "") if exps or johansson is None
@@ -356,6 +357,7 @@ def build(exps: list[Experiment], header: dict, johansson=None) -> list:
                      + (" Robustness = the mean over values of a strategy's "
                         "mean over its best mean; its differences are tested by a bootstrap (2000 resamples of the "
                         "trials in every cell)." if exps or johansson is None else "")))
+    doc += pictures or []
     if johansson is not None:
         doc += johansson_report.section(johansson)
     return doc
