@@ -76,5 +76,5 @@ def blocks(con, trials: pd.DataFrame, strategies: list[str]) -> list:
         note = "" if r.trial_id in have else "; no clouds stored for it (stored before schema 5)"
         out.append(("fig", f"replay-{s}.png", replay.png(fig),
                     f"{NAMES.get(s, s)}: trial {r.trial_id} (seed {r.seed}, {int(r.objects_placed)} placed, the median "
-                    f"of {len(g)} trials) at t = {at:.2f} s{note}"))
+                    f"of {len(g)} trial{'s' if len(g) != 1 else ''}) at t = {at:.2f} s{note}"))
     return out

@@ -220,8 +220,8 @@ def draw(trial: Trial, scene: Scene, size=(11.0, 8.0), dpi=100):
         bars.bar(range(len(vals)), vals, color=cols, edgecolor="k", linewidth=edges)
         bars.set_xticks(range(len(vals)), names, fontsize=8)
         bars.axhline(0, color="0.5", lw=0.8)
-        bars.set_title(f"each arm's best candidate: {SCORE.get(strategy, 'score')}\n(thick edge: the arm the gaze "
-                       f"went to{', a search' if d.get('search') else ''})", fontsize=8)
+        bars.set_title(f"{SCORE.get(strategy, 'score')} of each arm's\nbest candidate (thick edge: the arm the "
+                       f"gaze went to{', a search' if d.get('search') else ''})", fontsize=8)
     else:
         bars.set_axis_off()
         bars.text(0.5, 0.5, f"{strategy}: weighs no candidates\n(no decision logged)", ha="center", va="center",

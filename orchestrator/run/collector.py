@@ -37,8 +37,7 @@ class Collector:
                         bus.subscribe(keys.errors_all(trial_id), self._on("error", self._error, with_key=True))]
         self.snapshots = Recorder()
         if snapshots:
-            self.handles.append(bus.subscribe(keys.beliefs(trial_id, keys.frame_tags()),
-                                              self._on("beliefs", self.snapshots.add)))
+            self.handles.append(bus.subscribe(keys.beliefs(trial_id, keys.frame_tags()), self._beliefs))
 
     def _on(self, typ, fn, with_key=False):
         def cb(key, payload):
@@ -49,6 +48,15 @@ class Collector:
                 return
             fn(key, msg) if with_key else fn(msg)
         return cb
+
+    def _beliefs(self, key, payload):
+        """A frame event's beliefs, kept as a snapshot. Not the orchestrator's to judge: one that does
+        not decode is left out of the snapshots and not counted (the services that act on it count it)."""
+        try:
+            msg = receive(payload, "beliefs")
+        except (DecodeError, InvalidMessage):
+            return
+        self.snapshots.add(msg)
 
     def reject(self, why: str):
         """A message the orchestrator itself refuses: counted, and the first one's reason kept."""

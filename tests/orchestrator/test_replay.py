@@ -162,3 +162,21 @@ def test_the_report_shows_a_picture_per_strategy(stored, tmp_path):
     assert (tmp_path / "rep" / "replay-rug.png").stat().st_size > 10_000
     html = (tmp_path / "rep" / "report.html").read_text()
     assert html.count("data:image/png;base64,") == md.count("![")       # every figure inline, the picture too
+
+
+@pytest.mark.slow
+def test_the_clouds_reach_the_orchestrator_over_zenoh_as_locally(tmp_path):
+    """Over Zenoh the orchestrator reads the frame beliefs too (its login may: protocol/graph.py), and
+    the snapshots stored are byte for byte those of the same trial run in one process."""
+    db = tmp_path / "z.db"
+    ids = {}
+    for transport in ("local", "zenoh"):
+        p = gazelab("trial", "--strategy", "ru", "--driver", "kinematic", "--seed", "4", "--duration", "30",
+                    "--transport", transport, "--db", db, "--json")
+        assert p.returncode == 0, p.stderr
+        ids[transport] = json.loads(p.stdout.strip().splitlines()[-1])["trial_id"]
+    con = sqlite3.connect(db)
+    got = {t: con.execute("SELECT seq, t, data FROM snapshots WHERE trial_id=? ORDER BY seq", (i,)).fetchall()
+           for t, i in ids.items()}
+    con.close()
+    assert len(got["zenoh"]) > 5 and got["zenoh"] == got["local"]
