@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pandas as pd
 
 from orchestrator.report.claims import NAMES
@@ -21,10 +22,11 @@ DEFAULT = {"threshold_cm": 1.0, "noise": 1.0, "fov_h": 60.0, "fov_v": 40.0}
 
 def at_default(trials: pd.DataFrame) -> pd.DataFrame:
     """The completed pick & place trials at the default condition, visual search off."""
-    t = trials[(trials.status == "completed") & (trials.task == "pickplace")]
+    from robots.tasks.registry import DEFAULT as PICK_PLACE, task_named
+    t = trials[(trials.status == "completed").to_numpy() & np.array([task_named(x) is PICK_PLACE for x in trials.task], dtype=bool)]
     for k, v in DEFAULT.items():
         t = t[(t[k].astype(float) - v).abs() < 1e-9]
-    return t[[json.loads(c).get("visual_search", "off") == "off" for c in t.config]]
+    return t[np.array([json.loads(c).get("visual_search", "off") == "off" for c in t.config], dtype=bool)]
 
 
 def representative(group: pd.DataFrame, with_clouds: set[str]) -> pd.Series:

@@ -73,8 +73,8 @@ class Drawn:
 
 def load(con, trial_id: str) -> Trial:
     """A stored trial with what its replay needs; ReplayError if it is not there or has no log."""
-    from orchestrator.run.services import roles
     from robots.description import robot_named
+    from robots.tasks.registry import task_named
 
     row = con.execute("SELECT config, summary FROM trials WHERE trial_id=?", (trial_id,)).fetchone()
     if row is None:
@@ -87,11 +87,11 @@ def load(con, trial_id: str) -> Trial:
         raise ReplayError(f"trial {trial_id} has no fixation in its event log ({summary.get('status')}: "
                           f"{summary.get('error') or 'nothing logged'}); there is nothing to draw")
     robot = robot_named(config.get("robot", ""))
-    task = config.get("task", "pickplace")
-    arms = [r.removeprefix("arm-") for r in roles(task) if r.startswith("arm-")]
+    task = task_named(config.get("task"))
     shots = [(t, snap.decode(blob)) for _, t, blob in rows]
+    # a task whose objects appear (no fixed landmarks, Sec. 1.2) is played with the description's containers
     return Trial(trial_id, config, summary, events, shots, robot,
-                 Timeline(events, shots, robot, arms, containers=task == "pickplace"))
+                 Timeline(events, shots, robot, task.arms, containers=not task.landmarks))
 
 
 def _colours(trial: Trial) -> dict[str, str]:

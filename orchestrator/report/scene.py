@@ -10,8 +10,9 @@ event log and the stored clouds say at sim time t. Pure: no I/O, no drawing.
 * each arm: its last `action` record (action, landmark, target, drawn duration) and where its hand
   is, replayed from the actions as the table-top worlds move it (robots/sapien_sim/world.py: a
   minimum-jerk path to the commanded target for moveToObject / moveToContainer, to the table
-  point for moveToTable, in place otherwise). The hand's controller error (1.5 mm sd) is not
-  logged, so the hand drawn is the commanded one;
+  point for moveToTable, in place otherwise; Johansson's moves to their logged targets the same
+  way, a straight approximation of that world's paths). The hand's controller error (1.5 mm sd)
+  is not logged, so the hand drawn is the commanded one;
 * the true positions: where each object was spawned (`spawned` records), carried with the hand
   that grasped it until it is let go, gone once placed or fallen; the containers where the robot
   description puts them. A push by a failed grasp is not logged, so an object pushed keeps its
