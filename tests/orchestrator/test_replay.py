@@ -180,3 +180,24 @@ def test_the_clouds_reach_the_orchestrator_over_zenoh_as_locally(tmp_path):
            for t, i in ids.items()}
     con.close()
     assert len(got["zenoh"]) > 5 and got["zenoh"] == got["local"]
+
+
+def test_a_store_from_before_schema_5_gains_the_table_and_its_trials_draw_without_clouds(stored, tmp_path):
+    import shutil
+
+    from orchestrator.results.store import SCHEMA_VERSION, open_store
+    db = tmp_path / "old.db"
+    shutil.copy(stored[0], db)
+    con = sqlite3.connect(db)
+    con.execute("DROP TABLE snapshots")                 # as a store of schema 4 was
+    con.execute("PRAGMA user_version=4")
+    con.commit()
+    con.close()
+    p = gazelab("replay", stored[1], "--db", db, "--out", tmp_path / "old.png")
+    assert p.returncode == 0 and "no clouds stored for this trial" in p.stdout, p.stderr
+    assert (tmp_path / "old.png").stat().st_size > 10_000
+    open_store(db).close()                              # opened for writing: migrated
+    con = sqlite3.connect(db)
+    assert con.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION == 5
+    assert con.execute("SELECT count(*) FROM snapshots").fetchone()[0] == 0
+    con.close()
