@@ -13,7 +13,7 @@ def register(sub) -> None:
                        description="Draw a stored trial as the paper's Fig. 1(c-f): the table from above with each "
                                    "landmark's particle cloud (thinned, as stored after each fixation), its 2-sigma "
                                    "ellipse and its true position (faint), the field of view of the last fixation "
-                                   "and the next one chosen (X), each arm's hand and action, the scores the gaze "
+                                   "and the next one chosen (x), each arm's hand and action, the scores the gaze "
                                    "logged for its choice (each arm's best candidate) and a time line of fixations "
                                    "and actions. A .png draws one moment (--at); a .gif or .mp4 one picture per "
                                    "fixation from --from to --to.")

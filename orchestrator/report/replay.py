@@ -1,6 +1,6 @@
 """Pictures of a stored trial (`gazelab replay`), as the paper's Fig. 1(c-f) draws one: the table from
 above with each landmark's particle cloud, its 2-sigma ellipse and its true position (faint), the
-field of view of the last fixation and the next one chosen (X), each arm's hand and its current
+field of view of the last fixation and the next one chosen (x), each arm's hand and its current
 action; beside it the candidates' scores the gaze logged for its choice (each arm's best, Eq. 3, 5
 or 7 by strategy), and below a time line of the fixations and the arms' actions.
 
