@@ -12,13 +12,17 @@ fixations, ...) is the orchestrator's, computed from the event log when its end 
 from __future__ import annotations
 
 from orchestrator.measures.scoring import score, with_score
+from orchestrator.results.snapshots import Recorder
 from protocol import keys
 from protocol.codec import DecodeError, receive
 from protocol.messages import InvalidMessage
 
 
 class Collector:
-    def __init__(self, bus, trial_id: str):
+    """`snapshots`: also keep the clouds memory believed after each fixation (the beliefs of the frame
+    events, thinned: orchestrator/results/snapshots.py), for `gazelab replay`."""
+
+    def __init__(self, bus, trial_id: str, snapshots: bool = True):
         self.trial = trial_id
         self.events: list[dict] = []
         self.driver_summary: dict | None = None
@@ -31,6 +35,9 @@ class Collector:
         self.handles = [bus.subscribe(keys.sim_log(trial_id), self._on("log", self._log)),
                         bus.subscribe(keys.sim_summary(trial_id), self._on("summary", self._summary)),
                         bus.subscribe(keys.errors_all(trial_id), self._on("error", self._error, with_key=True))]
+        self.snapshots = Recorder()
+        if snapshots:
+            self.handles.append(bus.subscribe(keys.beliefs(trial_id, keys.frame_tags()), self._beliefs))
 
     def _on(self, typ, fn, with_key=False):
         def cb(key, payload):
@@ -41,6 +48,15 @@ class Collector:
                 return
             fn(key, msg) if with_key else fn(msg)
         return cb
+
+    def _beliefs(self, key, payload):
+        """A frame event's beliefs, kept as a snapshot. Not the orchestrator's to judge: one that does
+        not decode is left out of the snapshots and not counted (the services that act on it count it)."""
+        try:
+            msg = receive(payload, "beliefs")
+        except (DecodeError, InvalidMessage):
+            return
+        self.snapshots.add(msg)
 
     def reject(self, why: str):
         """A message the orchestrator itself refuses: counted, and the first one's reason kept."""
