@@ -30,9 +30,9 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from orchestrator.results.store import trial_events  # noqa: E402
-from orchestrator.run.cluster import free_port  # noqa: E402
+from orchestrator.run.cluster import WorkerProcesses  # noqa: E402
+from tests.helpers import stored_trials, without_trial_id  # noqa: E402
 from orchestrator.run.pool import NEEDED  # noqa: E402
-from orchestrator.run.security import make_secrets  # noqa: E402
 from orchestrator.run.trial import run_local  # noqa: E402
 from protocol.config import TrialConfig  # noqa: E402
 
@@ -54,55 +54,12 @@ def rss_mb(pid: int) -> float | None:
     return None
 
 
-def stored(db: Path) -> int:
-    if not db.exists():
-        return 0
-    try:
-        con = sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=5)
-        try:
-            return con.execute("SELECT count(*) FROM trials").fetchone()[0]
-        finally:
-            con.close()
-    except sqlite3.OperationalError:
-        return 0
-
-
-class Pool:
+def Pool(folder: Path, sets: int, lease_ms: int) -> WorkerProcesses:
     """A router with logins and `sets` full sets of workers, each a process we may kill."""
-
-    def __init__(self, folder: Path, sets: int, lease_ms: int):
-        self.secrets = str(make_secrets(folder / "secrets"))
-        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
-        self.lease_ms = lease_ms
-        self.procs: dict[str, subprocess.Popen] = {}
-        self.kinds: dict[str, str] = {}
-        self.router = None
-        self.start_router()
-        for i in range(sets):
-            for kind, k in NEEDED.items():
-                for j in range(k):
-                    self.start(f"{kind}-{i}-{j}", kind)
-
-    def start_router(self):
-        self.router = gz("router", "--listen", self.endpoint, "--secrets", self.secrets,
-                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-
-    def start(self, name: str, kind: str):
-        self.kinds[name] = kind
-        self.procs[name] = gz("serve", kind, "--connect", self.endpoint, "--secrets", self.secrets, "--id", name,
-                              "--lease-ms", str(self.lease_ms), stdout=subprocess.DEVNULL,
-                              stderr=subprocess.DEVNULL)
-
-    def close(self):
-        for p in [*self.procs.values(), self.router]:
-            if p.poll() is None:
-                p.send_signal(signal.SIGCONT)
-                p.terminate()
-        for p in [*self.procs.values(), self.router]:
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
+    env = dict(os.environ, PYTHONWARNINGS="ignore", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+    pool = WorkerProcesses(folder, lease_ms, env=env)
+    pool.start_sets(sets, NEEDED)
+    return pool
 
 
 def sweep_file(folder: Path, trials: int, duration_s: float, driver: str) -> tuple[Path, int]:
@@ -125,7 +82,7 @@ def chaos(pool: Pool, sweep: subprocess.Popen, db: Path, n: int, kill_every: flo
         time.sleep(kill_every)
         if sweep.poll() is not None:
             break
-        done = stored(db)
+        done = stored_trials(db)
         if done >= n:
             break
         if not froze and done >= n / 3:
@@ -182,7 +139,7 @@ def main(argv=None) -> int:
                 while sweep.poll() is None:
                     m = rss_mb(sweep.pid)
                     if m is not None:
-                        log["rss"].append((stored(db), m))
+                        log["rss"].append((stored_trials(db), m))
                     time.sleep(1.0)
             threading.Thread(target=sample, daemon=True).start()
             chaos(pool, sweep, db, n, a.kill_every, rng, log)
@@ -199,8 +156,7 @@ def main(argv=None) -> int:
         differ = []
         for tid, _, cfg, _ in rows:
             ref = run_local(TrialConfig.from_dict(json.loads(cfg)))
-            strip = lambda ev: [{**e, "data": {k: v for k, v in e["data"].items() if k != "trial_id"}} for e in ev]  # noqa: E731
-            if strip(trial_events(con, tid)) == strip(ref.events):
+            if without_trial_id(trial_events(con, tid)) == without_trial_id(ref.events):
                 equal += 1
             else:
                 differ.append(tid)

@@ -31,6 +31,28 @@ def comparable(summary: dict, events: list[dict]):
     return s, ev
 
 
+def stored_trials(db) -> int:
+    """How many trials a store holds now (0 before it exists), read without a write lock."""
+    import os
+    import sqlite3
+    if not os.path.exists(db):
+        return 0
+    try:
+        con = sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=5)
+        try:
+            return con.execute("SELECT count(*) FROM trials").fetchone()[0]
+        finally:
+            con.close()
+    except sqlite3.OperationalError:
+        return 0
+
+
+def without_trial_id(events: list[dict]) -> list[dict]:
+    """An event log with the trial id left out of each record's data: a stored trial against the
+    same seed's run in one process (the end record names its trial)."""
+    return [{**e, "data": {k: v for k, v in e["data"].items() if k != "trial_id"}} for e in events]
+
+
 def comparable_result(res):
     """comparable() of a trial result (run_local / run_zenoh)."""
     return comparable(res.summary, res.events)

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -214,3 +215,65 @@ class LocalCluster:
         if self.secrets:
             shutil.rmtree(self.secrets, ignore_errors=True)
         return False
+
+
+class WorkerProcesses:
+    """A router with logins and named workers, each a `gazelab` process of its own that its owner
+    may kill, freeze (SIGSTOP) or start again under the same name: the pool's fault tests
+    (tests/orchestrator/test_pool.py) and benchmarks/chaos.py. Unlike `LocalCluster`, nothing
+    restarts a process by itself. `capture`: each worker's stdout lines are read into `lines`."""
+
+    def __init__(self, folder: Path, lease_ms: int = 1000, capture: bool = False, command=None, env=None):
+        self.secrets = str(make_secrets(Path(folder) / "secrets"))
+        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self.lease_ms, self.capture = lease_ms, capture
+        self.command = list(command) if command else _cmd()
+        self.env = env
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.kinds: dict[str, str] = {}
+        self.lines: dict[str, list[str]] = {}
+        self.router = None
+        self.start_router()
+
+    def _popen(self, *args, stdout=subprocess.DEVNULL) -> subprocess.Popen:
+        return subprocess.Popen([*self.command, *args], env=self.env, text=True, stdout=stdout,
+                                stderr=subprocess.DEVNULL)
+
+    def start_router(self):
+        self.router = self._popen("router", "--listen", self.endpoint, "--secrets", self.secrets)
+
+    def start(self, name: str, kind: str) -> subprocess.Popen:
+        """Worker `name` of `kind` (a role's login), started (again)."""
+        p = self._popen("serve", kind, "--connect", self.endpoint, "--secrets", self.secrets, "--id", name,
+                        "--lease-ms", str(self.lease_ms), stdout=subprocess.PIPE if self.capture else subprocess.DEVNULL)
+        self.kinds[name], self.procs[name] = kind, p
+        if self.capture:
+            import threading
+            lines = self.lines.setdefault(name, [])
+            threading.Thread(target=lambda: [lines.append(ln) for ln in p.stdout], daemon=True).start()
+        return p
+
+    def start_sets(self, n: int, needed: dict[str, int]):
+        """`n` full sets of workers, `needed[kind]` of each kind a set, named KIND-SET-J."""
+        for i in range(n):
+            for kind, k in needed.items():
+                for j in range(k):
+                    self.start(f"{kind}-{i}-{j}", kind)
+
+    def close(self):
+        end_processes([*self.procs.values(), self.router])
+
+
+def end_processes(procs, grace_s: float = 10.0):
+    """SIGTERM each process still running (SIGCONT first: a frozen one must run to take it), then
+    wait for each, SIGKILL after `grace_s`."""
+    procs = [p for p in procs if p is not None]
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGCONT)
+            p.terminate()
+    for p in procs:
+        try:
+            p.wait(timeout=grace_s)
+        except subprocess.TimeoutExpired:
+            p.kill()

@@ -21,7 +21,7 @@ import time
 import pytest
 
 from tests.deploy import netns
-from tests.helpers import GAZELAB, REPO, comparable
+from tests.helpers import GAZELAB, REPO, comparable, stored_trials, without_trial_id
 
 pytestmark = pytest.mark.slow
 
@@ -128,21 +128,11 @@ def mesh(tmp_path_factory):
         assert not left, f"namespaces left behind: {left}"
 
 
-def stored(db) -> int:
-    if not os.path.exists(db):
-        return 0
-    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
-    try:
-        return con.execute("SELECT count(*) FROM trials").fetchone()[0]
-    except sqlite3.OperationalError:
-        return 0
-    finally:
-        con.close()
 
 
 def wait_stored(db, n, proc, timeout=120):
     deadline = time.monotonic() + timeout
-    while stored(db) < n:
+    while stored_trials(db) < n:
         assert proc.popen.poll() is None, proc.text()[-3000:]
         assert time.monotonic() < deadline, f"fewer than {n} trials stored in {timeout} s"
         time.sleep(0.1)
@@ -162,13 +152,12 @@ def check_against_undisturbed(db, sweep, n):
         assert {r[3] for r in rows} == {"completed"}
         assert not con.execute("SELECT count(*) FROM duplicate_trials").fetchone()[0] \
             if con.execute("SELECT name FROM sqlite_master WHERE name='duplicate_trials'").fetchone() else True
-        strip = lambda ev: [{**e, "data": {k: v for k, v in e["data"].items() if k != "trial_id"}} for e in ev]  # noqa: E731
         for tid, cfg, _, _, summary in rows:
             ref = run_local(TrialConfig.from_dict(json.loads(cfg)))
             got_s, got_e = comparable(json.loads(summary), trial_events(con, tid))
             ref_s, ref_e = comparable(ref.summary, ref.events)
             assert got_s == ref_s, (tid, json.loads(cfg)["seed"])
-            assert strip(got_e) == strip(ref_e), (tid, json.loads(cfg)["seed"])
+            assert without_trial_id(got_e) == without_trial_id(ref_e), (tid, json.loads(cfg)["seed"])
         return {r[0]: r[2] for r in rows}
     finally:
         con.close()

@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from orchestrator.run.cluster import free_port
+from orchestrator.run.cluster import end_processes, free_port
 from tests.helpers import GAZELAB
 
 
@@ -49,13 +49,7 @@ def test_a_sweep_on_one_router_runs_on_the_workers_of_a_linked_router(tmp_path):
         assert sweep.returncode == 0, sweep.stderr[-2000:]
         assert [p.poll() for p in procs] == [None] * len(procs), "a router or worker died"
     finally:
-        for p in procs:
-            p.terminate()
-        for p in procs:
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        end_processes(procs)
     with sqlite3.connect(db) as c:
         rows = c.execute("SELECT config, status, summary FROM trials ORDER BY seed").fetchall()
     assert [(json.loads(cfg)["seed"], status) for cfg, status, _ in rows] == [(1, "completed"), (2, "completed")]

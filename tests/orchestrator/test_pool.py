@@ -7,15 +7,14 @@ import os
 import signal
 import sqlite3
 import subprocess
-import threading
 import time
 
 import pytest
 
-from orchestrator.run.cluster import free_port
+from orchestrator.run.cluster import WorkerProcesses
 from orchestrator.run.pool import NEEDED, SET_MEMORY_MB, TRIALS_PER_CORE, Pool, Retries, default_sets
 from orchestrator.run.services import ROLES
-from tests.helpers import GAZELAB
+from tests.helpers import GAZELAB, stored_trials, without_trial_id
 
 
 # -- bookkeeping (fast) --------------------------------------------------------------------------
@@ -179,35 +178,14 @@ def gz(*args, **kw):
     return subprocess.Popen([*GAZELAB, *args], env=ENV, text=True, **kw)
 
 
-class Cluster:
+class Cluster(WorkerProcesses):
     """A router and named workers as separate processes, each worker's stdout read into `lines`."""
 
     def __init__(self, tmp_path):
-        from orchestrator.run.security import make_secrets
-        self.secrets = str(make_secrets(tmp_path / "secrets"))
-        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
-        self.procs: dict[str, subprocess.Popen] = {}
-        self.lines: dict[str, list[str]] = {}
-        self.router = None
-        self.start_router()
-
-    def start_router(self):
-        self.router = gz("router", "--listen", self.endpoint, "--secrets", self.secrets,
-                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-
-    def start(self, name, kind):
-        p = gz("serve", kind, "--connect", self.endpoint, "--secrets", self.secrets, "--id", name,
-               "--lease-ms", "1000", stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
-        self.procs[name] = p
-        self.lines.setdefault(name, [])
-        threading.Thread(target=lambda: [self.lines[name].append(ln) for ln in p.stdout], daemon=True).start()
-        return p
+        super().__init__(tmp_path, lease_ms=1000, capture=True, command=GAZELAB, env=ENV)
 
     def start_sets(self, n):
-        for i in range(n):
-            for kind, k in NEEDED.items():
-                for j in range(k):
-                    self.start(f"{kind}-{i}-{j}", kind)
+        super().start_sets(n, NEEDED)
 
     def said(self, name, text):
         return [ln for ln in self.lines[name] if text in ln]
@@ -222,17 +200,6 @@ class Cluster:
         return gz("sweep", "quick", "--transport", "zenoh", "--router", self.endpoint, "--secrets", self.secrets,
                   "--db", str(db), "--quiet", *extra, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
-    def close(self):
-        for p in [*self.procs.values(), self.router]:
-            if p.poll() is None:
-                p.send_signal(signal.SIGCONT)
-                p.terminate()
-        for p in [*self.procs.values(), self.router]:
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-
 
 @pytest.fixture
 def cluster(tmp_path):
@@ -241,21 +208,11 @@ def cluster(tmp_path):
     c.close()
 
 
-def stored(db):
-    if not os.path.exists(db):
-        return 0
-    con = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
-    try:
-        return con.execute("SELECT count(*) FROM trials").fetchone()[0]
-    except sqlite3.OperationalError:
-        return 0
-    finally:
-        con.close()
 
 
 def wait_stored(db, n, proc, timeout=180):
     deadline = time.monotonic() + timeout
-    while stored(db) < n:
+    while stored_trials(db) < n:
         assert proc.poll() is None, proc.communicate()
         assert time.monotonic() < deadline, f"fewer than {n} trials stored in {timeout} s"
         time.sleep(0.1)
@@ -324,8 +281,7 @@ def test_a_worker_killed_and_another_frozen_mid_trial_still_store_each_trial_onc
     con = sqlite3.connect(db)
     got = trial_events(con, tid)
     con.close()
-    strip = lambda ev: [{**e, "data": {k: v for k, v in e["data"].items() if k != "trial_id"}} for e in ev]  # noqa: E731
-    assert strip(got) == strip(ref.events)
+    assert without_trial_id(got) == without_trial_id(ref.events)
 
 
 @pytest.mark.slow
@@ -387,7 +343,7 @@ def test_results_over_zenoh_during_a_sweep_then_orchestrator_killed_and_resumed(
         out, err = fetch.communicate(timeout=60)
         assert fetch.returncode == 0, err
         reply = json.loads(out)
-        assert reply["ok"] and 1 <= len(reply["result"]["trials"]) <= stored(db)
+        assert reply["ok"] and 1 <= len(reply["result"]["trials"]) <= stored_trials(db)
         assert sweep.poll() is None                          # answered by the running sweep
         wait_stored(db, 3, sweep)
         sweep.send_signal(signal.SIGKILL)                    # the orchestrator dies mid-sweep

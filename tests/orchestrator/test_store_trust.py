@@ -20,6 +20,7 @@ import time
 import pytest
 
 from orchestrator.results.store import SCHEMA_VERSION, open_store, store_trial
+from orchestrator.run.cluster import end_processes
 from orchestrator.run.sweep import MAX_TRIALS, SweepTooLarge, resolve
 from protocol.config import TrialConfig
 from tests.helpers import GAZELAB, gazelab
@@ -332,10 +333,4 @@ def test_an_external_router_that_dies_is_waited_for_and_the_sweep_goes_on(tmp_pa
         assert "waiting for the router" in err or "the router was away" in err, err
         assert counts(db) == (6, 6)
     finally:
-        for q in procs:
-            q.terminate()
-        for q in procs:
-            try:
-                q.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                q.kill()
+        end_processes(procs)
