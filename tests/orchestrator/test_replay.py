@@ -48,6 +48,7 @@ def _close(a, b, tol=1e-9):
     return a.shape == b.shape and np.allclose(a, b, rtol=0, atol=tol)
 
 
+@pytest.mark.slow     # draws a GIF and an MP4 of several pictures: in `make test-slow`
 def test_a_stored_trial_renders_as_png_gif_and_mp4(stored, tmp_path):
     db, tid = stored
     p = gazelab("replay", tid, "--db", db, "--out", tmp_path / "a.png", "--at", "20")
