@@ -31,6 +31,25 @@ def comparable(summary: dict, events: list[dict]):
     return s, ev
 
 
+def published_payloads(configs) -> list[bytes]:
+    """Every payload the local bus carried in local trials of `configs` (each must complete)."""
+    from orchestrator.run.trial import run_local
+    from services.runtime import bus as busmod
+    seen: list[bytes] = []
+    original = busmod.LocalBus.publish
+
+    def publish(self, key, payload):
+        seen.append(bytes(payload))
+        original(self, key, payload)
+    busmod.LocalBus.publish = publish
+    try:
+        for cfg in configs:
+            assert run_local(cfg).summary["status"] == "completed"
+    finally:
+        busmod.LocalBus.publish = original
+    return seen
+
+
 def stored_trials(db) -> int:
     """How many trials a store holds now (0 before it exists), read without a write lock."""
     import os

@@ -98,7 +98,7 @@ def test_a_request_decoded_by_rosbags_gives_back_the_call():
         "start_action", "Request", rr.request("start_action", "right", "graspObject", 0.5, None, None)),
         "gazelab_msgs/srv/StartAction_Request"))
     assert none[3] is None and none[4] is None
-    assert rr.result("landmarks" if False else "get_landmarks", typestore().deserialize_cdr(
+    assert rr.result("get_landmarks", typestore().deserialize_cdr(
         rr.serialize("get_landmarks", "Response", rr.response("get_landmarks", [("obj-1", "object", np.array([.1, .2, .3]))])),
         "gazelab_msgs/srv/GetLandmarks_Response"))[0][2].tolist() == [.1, .2, .3]
 

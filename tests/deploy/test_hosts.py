@@ -186,22 +186,20 @@ def test_linked_routers_check_logins_and_rules_across_hosts_over_tls_only(mesh):
     assert {w.split("-", 1)[0] for w in mesh.seen_workers()} == set(HOSTS)
     # the rules hold across the link, each at the router its sender logged in to: c's sim may
     # publish a summary that a's orchestrator hears; c's perception may not (dropped at c)
-    key = "gazelab/tmesh/sim/summary"
-    listen = mesh.h.run("a", [*PROBE, "listen", LOCAL, secrets, "orchestrator", key, 7], stdout=subprocess.PIPE)
-    time.sleep(2.5)
-    assert mesh.probe("c", "say", LOCAL, secrets, "sim", key) == "said"
-    assert mesh.probe("c", "say", LOCAL, secrets, "perception", key) == "said"
-    listen.wait(timeout=60)
-    heard = json.loads(listen.popen.stdout.read())
+    def heard_across(key, listener, speaker, allowed, denied):
+        """What `listener` (host, login) hears on `key` when `allowed` and `denied` (logins on
+        host `speaker`) each say it: the senders' logins, one per sample."""
+        listen = mesh.h.run(listener[0], [*PROBE, "listen", LOCAL, secrets, listener[1], key, 7], stdout=subprocess.PIPE)
+        time.sleep(2.5)
+        assert mesh.probe(speaker, "say", LOCAL, secrets, allowed, key) == "said"
+        assert mesh.probe(speaker, "say", LOCAL, secrets, denied, key) == "said"
+        listen.wait(timeout=60)
+        return json.loads(listen.popen.stdout.read())
+
+    heard = heard_across("gazelab/tmesh/sim/summary", ("a", "orchestrator"), "c", "sim", "perception")
     assert sorted(set(h.rsplit("-", 1)[0] for h in heard)) == ["sim"] and len(heard) == 10, heard
     # and the other way: a's orchestrator starts trials on b (@control reaches b's sim)
-    key = "gazelab/tmesh/@control"
-    listen = mesh.h.run("b", [*PROBE, "listen", LOCAL, secrets, "sim", key, 7], stdout=subprocess.PIPE)
-    time.sleep(2.5)
-    assert mesh.probe("a", "say", LOCAL, secrets, "orchestrator", key) == "said"
-    assert mesh.probe("a", "say", LOCAL, secrets, "gaze", key) == "said"
-    listen.wait(timeout=60)
-    heard = json.loads(listen.popen.stdout.read())
+    heard = heard_across("gazelab/tmesh/@control", ("b", "sim"), "a", "orchestrator", "gaze")
     assert sorted(set(h.rsplit("-", 1)[0] for h in heard)) == ["orchestrator"] and len(heard) == 10, heard
     # what another host reaches of a: a plain TCP client is refused on the TLS port, and nothing
     # answers on the local port (loopback only), even with a valid login

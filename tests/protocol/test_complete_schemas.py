@@ -10,12 +10,11 @@ import math
 import jsonschema
 import pytest
 
-from orchestrator.run.trial import run_local
 from protocol import document, schema
 from protocol.codec import decode, receive
 from protocol.config import TrialConfig
 from robots.description import load_robot, shipped_robot, shipped_robots
-from services.runtime import bus as busmod
+from tests.helpers import published_payloads
 
 
 @pytest.fixture(scope="module")
@@ -33,21 +32,10 @@ def part(doc, name):
 @pytest.fixture(scope="module")
 def kinematic_traffic():
     """Every payload of short kinematic trials: pick & place (a model with search, the oracle) and Johansson's task."""
-    seen: list[bytes] = []
-    original = busmod.LocalBus.publish
-
-    def publish(self, key, payload):
-        seen.append(bytes(payload))
-        original(self, key, payload)
-    busmod.LocalBus.publish = publish
-    try:
-        for cfg in (TrialConfig(strategy="rug", seed=3, duration_s=40, visual_search="on", fov=(25.0, 20.0),
-                                driver="kinematic"),
-                    TrialConfig(strategy="oracle", seed=2, duration_s=60, driver="kinematic"),
-                    TrialConfig(task="johansson", strategy="rug", seed=1, duration_s=60, driver="sapien")):
-            assert run_local(cfg).summary["status"] == "completed"
-    finally:
-        busmod.LocalBus.publish = original
+    seen = published_payloads((
+        TrialConfig(strategy="rug", seed=3, duration_s=40, visual_search="on", fov=(25.0, 20.0), driver="kinematic"),
+        TrialConfig(strategy="oracle", seed=2, duration_s=60, driver="kinematic"),
+        TrialConfig(task="johansson", strategy="rug", seed=1, duration_s=60, driver="sapien")))
     return [document.jsonable(receive(p, decode(p)["type"])) for p in seen]
 
 

@@ -10,13 +10,12 @@ import numpy as np
 import pytest
 
 from orchestrator import cli
-from orchestrator.run.trial import run_local
 from protocol import document, schema
 from protocol.codec import DecodeError, encode, receive
 from protocol.config import TrialConfig
 from protocol.messages import InvalidMessage
-from services.runtime import bus as busmod
 from tests.samples import VALID, paths, set_path
+from tests.helpers import published_payloads
 
 
 @pytest.fixture(scope="module")
@@ -29,20 +28,8 @@ def validator():
 @pytest.fixture(scope="module")
 def traffic():
     """Every payload of a short local trial of a model strategy (decision, search) and of the oracle (truth)."""
-    seen: list[bytes] = []
-    original = busmod.LocalBus.publish
-
-    def publish(self, key, payload):
-        seen.append(bytes(payload))
-        original(self, key, payload)
-    busmod.LocalBus.publish = publish
-    try:
-        for cfg in (TrialConfig(strategy="rug", seed=1, duration_s=20, visual_search="on"),
-                    TrialConfig(strategy="oracle", seed=2, duration_s=10)):
-            assert run_local(cfg).summary["status"] == "completed"
-    finally:
-        busmod.LocalBus.publish = original
-    return seen
+    return published_payloads((TrialConfig(strategy="rug", seed=1, duration_s=20, visual_search="on"),
+                               TrialConfig(strategy="oracle", seed=2, duration_s=10)))
 
 
 def test_real_messages_validate_against_the_exported_schema(validator, traffic):

@@ -114,31 +114,17 @@ def test_forged_summary_commands_stop_and_errors_change_nothing():
 
 
 @pytest.mark.slow
-def test_the_tap_login_reads_every_event_and_forges_nothing():
-    """The tap (`gazelab tap`, issue 20) logs in, hears every event (the attack answers each one)
-    and puts forged commands, a summary, a stop and fatal errors: the router drops them all, so
+@pytest.mark.parametrize("login", ["tap", "bridge"])
+def test_an_observers_login_reads_every_event_and_forges_nothing(login):
+    """The observers' logins (protocol/graph.py OBSERVERS: `gazelab tap`, and the ROS 2 bridge,
+    docs/ros2.md) log in and hear every event (the attack answers each one with forged commands, a
+    summary, a stop and fatal errors, even under its own name): the router drops them all, so
     nothing reaches a service to be rejected and the trial equals the undisturbed one."""
     from orchestrator.run.trial import run_local
     from tests.security.attacks import attacked_trial
 
     undisturbed = run_local(CFG)
-    res, said = attacked_trial(CFG, [("tap", "everything")])
-    assert len(said[0]["answered"]) >= 5, said                 # it received the trial's events while it ran
-    assert comparable(res.summary, res.events) == comparable(undisturbed.summary, undisturbed.events)
-    assert not res.summary.get("rejected") and not res.summary.get("interference"), res.summary
-
-
-@pytest.mark.slow
-def test_the_ros2_bridges_login_reads_events_and_forges_nothing():
-    """The attack above with the bridge's login (docs/ros2.md): it joins and receives the trial's
-    events (each one it answers with forged commands, summary, stop and errors), and nothing it
-    sends gets past the router: it may publish nothing, not even errors under its own name, so
-    nothing reaches a service to be rejected and the trial equals the undisturbed one."""
-    from orchestrator.run.trial import run_local
-    from tests.security.attacks import attacked_trial
-
-    undisturbed = run_local(CFG)
-    res, said = attacked_trial(CFG, [("bridge", "everything")])
+    res, said = attacked_trial(CFG, [(login, "everything")])
     assert len(said[0]["answered"]) >= 5, said                 # it received the trial's events while it ran
     assert comparable(res.summary, res.events) == comparable(undisturbed.summary, undisturbed.events)
     assert not res.summary.get("rejected") and not res.summary.get("interference"), res.summary
