@@ -22,6 +22,7 @@ docs/results.md, 'Pictures of a trial', has the measured size.
 """
 from __future__ import annotations
 
+import functools
 import zlib
 
 import msgspec
@@ -33,18 +34,33 @@ MAX_BYTES = 1 << 20             # snapshots kept per trial, compressed bytes (1 
 _LIMIT = 32767 / SCALE
 
 
+@functools.lru_cache(maxsize=64)
+def _thin(j: int, n: int) -> np.ndarray:
+    idx = np.arange(j) if j <= n else np.round(np.linspace(0, j - 1, n)).astype(int)
+    idx.flags.writeable = False         # shared by every snapshot of a cloud of j
+    return idx
+
+
 def thin_indices(j: int, n: int = THIN) -> np.ndarray:
     """The particles kept of a cloud of j: n spread evenly through it by index (all if j <= n)."""
-    if j <= n:
-        return np.arange(j)
-    return np.round(np.linspace(0, j - 1, n)).astype(int)
+    return _thin(j, n)
+
+
+def _cov(p: np.ndarray) -> np.ndarray:
+    """np.cov(p.T, bias=True) of particles p (J, 2), J > 1, by its own steps (a C-ordered copy of
+    the rows, their means taken out, X Xᵀ times 1/J) without its argument handling: the same bits."""
+    x = np.array(p.T, dtype=float)
+    x -= x.mean(axis=1)[:, None]
+    c = np.dot(x, x.T.conj())
+    c *= np.true_divide(1, x.shape[1])
+    return c
 
 
 def landmark_entry(lid: str, kind: str, particles, last_seen: float) -> dict:
     """One landmark of a snapshot: mean and covariance of the whole cloud, and its thinned particles."""
     p = np.asarray(particles, dtype=float).reshape(-1, 2)
     mean = p.mean(axis=0) if len(p) else np.zeros(2)
-    cov = np.cov(p.T, bias=True) if len(p) > 1 else np.zeros((2, 2))
+    cov = _cov(p) if len(p) > 1 else np.zeros((2, 2))
     kept = np.clip(p[thin_indices(len(p))], -_LIMIT, _LIMIT)
     return {"id": lid, "kind": kind, "last_seen": float(last_seen), "n": int(len(p)),
             "mean": [float(mean[0]), float(mean[1])],

@@ -345,6 +345,7 @@ class World(TabletopWorld):
         arms = tuple(self.arms.values())
         busy_until = self._busy_until()
         held = self._held_ids()
+        calm = False        # every free object settled at the last check and nothing able to wake one since
         while self._k < k_end:
             if self._k * self.dt >= busy_until and self._quiet(held):
                 self.steps_skipped += k_end - self._k
@@ -355,6 +356,7 @@ class World(TabletopWorld):
                 if a.trigger is not None and a.trigger_t <= t:
                     self._fire(a)       # a new path, and maybe a grasp or a release
                     busy_until, held = self._busy_until(), self._held_ids()
+                    calm = False
             k = self._k
             for a in arms:
                 if a.planned is not a.path or k >= a.plan_k1 or a.held != a.plan_held:
@@ -372,22 +374,31 @@ class World(TabletopWorld):
                 a.body.set_kinematic_target(sapien.Pose(a.plan32[i]))
                 if p[2] < self.z_hover - 1e-6:
                     self._wake_near(a, p, held)
+                    calm = False
                 if a.held is not None:
                     self._objects[a.held].body.set_kinematic_target(
                         sapien.Pose(a.plan_held32[i], a.plan_held_q32))
             self._physx.step()
             self._k += 1
             self.steps_simulated += 1
-            self._check_objects(t, events, held)
+            if not calm:
+                calm = self._check_objects(t, events, held)
         self._clock = max(self._clock, float(t_end))
         return events
 
-    def _check_objects(self, t: float, events: list[dict], held: set[str]) -> None:
+    def _check_objects(self, t: float, events: list[dict], held: set[str]) -> bool:
         """Remove objects that fell below fall_z or came to rest inside a container. A settled
-        object (asleep, neither fallen nor placed) costs one question, whether it still sleeps."""
+        object (asleep, neither fallen nor placed) costs one question, whether it still sleeps.
+
+        Returns whether every free object is settled. Until something can wake one, the next
+        steps' checks would find just that, and `advance` skips them: a sleeping body is woken
+        only by an awake body touching it (there is none), by a wake call (a low hand's
+        `_wake_near`, a release in `_fire`) or by a hand moving into it (a hand above the hover
+        height touches no free object), and each of those makes `advance` check again."""
         rim = self.robot.containers.size[2]
         fall_z = self.robot.fall_z
         gone = None
+        calm = True
         for oid, o in self._objects.items():
             if oid in held:
                 continue
@@ -398,7 +409,7 @@ class World(TabletopWorld):
                 p = o.entity.get_pose().p
                 resting = True
             else:
-                o.settled = False
+                o.settled = calm = False
                 p = o.entity.get_pose().p
                 if p[2] >= fall_z and p[2] >= rim:
                     continue
@@ -414,8 +425,10 @@ class World(TabletopWorld):
             else:
                 o.settled = body.is_sleeping
                 o.rest_p = p
+                calm = calm and o.settled
                 continue
             gone = [oid] if gone is None else [*gone, oid]
         for oid in gone or ():
             self.scene.remove_entity(self._objects[oid].entity)
             del self._objects[oid]
+        return calm and gone is None

@@ -179,6 +179,28 @@ def test_a_settled_object_is_checked_again_once_it_wakes():
     assert [(e["kind"], e["landmark"], e["container"]) for e in events] == [("placed", oid, cid)]
 
 
+def test_settle_checks_wait_while_nothing_can_wake_and_resume_when_something_can():
+    """Issue 21: with every free object asleep and the hands above the hover height, a step's settle
+    check would find nothing, and is not made; a hand going low, a grasp or a release makes it again."""
+    w, ids = make_world(seed=4, n=3)
+    w.advance(w.time + 2.0)
+    assert all(w._objects[i].settled for i in ids)
+    checks = []
+    check = w._check_objects
+    w._check_objects = lambda t, ev, held: checks.append(t) or check(t, ev, held)
+    step0 = w.steps_simulated
+    arm, r1, r2 = pick(w, ids[0])
+    assert r1["outcome"] and r2["outcome"]
+    steps = w.steps_simulated - step0
+    assert 0 < len(checks) < steps                       # some steps were checked, not all
+    w._check_objects = check
+    cid = w.robot.arms[arm].container                    # and the release is still seen to land
+    do(w, arm, "moveToContainer", w.containers[cid][:2])
+    do(w, arm, "releaseObject")
+    w.advance(w.time + 3.0)
+    assert ("placed", ids[0], cid) in [(e["kind"], e["landmark"], e["container"]) for e in w.events_seen]
+
+
 @pytest.mark.parametrize("offset, reach, arrives, placed", [
     ((0.0, 0.049), "physics", True, False),    # over the container's wall: it arrives, the drop rests on the wall
     ((0.0, 0.03), "physics", True, True),      # inside the catch radius: physics drops it in

@@ -137,6 +137,19 @@ def test_the_stored_clouds_are_thinned_deterministic_and_bounded(stored):
     assert len(rec.rows) == 3 and rec.dropped == 7 and rec.bytes <= 3 * len(a)
 
 
+def test_the_snapshots_covariance_is_np_cov_to_the_bit():
+    """snapshots._cov takes np.cov's own steps without its argument handling (issue 21): the same
+    bits for clouds of every size, tight and wide, float32 particles and float64."""
+    rng = np.random.default_rng(1)
+    for k in range(400):
+        j = int(rng.integers(2, 700))
+        p = rng.normal(rng.normal(0, 0.3, 2), rng.uniform(1e-4, 0.05), (j, 2))
+        if k % 2:
+            p = p.astype(np.float32).astype(float)
+        assert snap._cov(p).tobytes() == np.cov(p.T, bias=True).tobytes()
+    assert not snap.thin_indices(300).flags.writeable        # cached, shared: nobody may change it
+
+
 @pytest.mark.parametrize("args, says", [
     (["tnosuchtrial", "--out", "x.png"], "no trial 'tnosuchtrial'"),
     (["TID", "--out", "x.png", "--at", "999"], "--at 999 is outside"),
