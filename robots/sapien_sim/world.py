@@ -312,10 +312,17 @@ class World(TabletopWorld):
         r = self.robot.hand.radius + self.robot.objects.diameter + 0.01
         if a.held is not None:
             r += math.hypot(a.held_offset[0], a.held_offset[1]) + self.robot.objects.diameter / 2
+        x, y = p[0], p[1]
         for oid, o in self._objects.items():
-            if oid not in held and o.body.is_sleeping:
-                q = o.rest_p if o.settled else o.entity.pose.p
-                if math.hypot(q[0] - p[0], q[1] - p[1]) < r:
+            if oid in held:
+                continue
+            if o.settled:               # its distance first: most are far, and then PhysX is not asked
+                q = o.rest_p
+                if math.hypot(q[0] - x, q[1] - y) < r and o.body.is_sleeping:
+                    o.body.wake_up()
+            elif o.body.is_sleeping:
+                q = o.entity.pose.p
+                if math.hypot(q[0] - x, q[1] - y) < r:
                     o.body.wake_up()
 
     def _plan(self, a: _Arm, k: int, k_end: int) -> None:
