@@ -280,14 +280,20 @@ class JohanssonTaskWorld:
         if t_end < self._clock - 1e-12:
             raise ValueError(f"advance({t_end}): the world is already at t = {self._clock}")
         k_end = int(math.floor(t_end / self.dt + 1e-9))
+        # the hand's positions at every step to come, in one call (the path does not change inside
+        # advance; `MinJerkPath.positions` equals `position` bit for bit); past its end it stays there
+        k0 = self._k
+        k1 = min(k_end, max(k0 + 1, int(math.ceil(self.path.t_end / self.dt)) + 1))
+        rows = self.path.positions((np.arange(k0, k1) + 1) * self.dt).tolist() if k0 < k_end else []
+        end = list(self.path.end)
         while self._k < k_end:
             if self._k * self.dt >= self.path.t_end and (self.bar_body.kinematic or self.bar_body.is_sleeping):
                 self.steps_skipped += k_end - self._k
                 self._k = k_end
                 break
-            t = (self._k + 1) * self.dt
-            p = self.path.position(t)
-            self.hand_body.set_kinematic_target(sapien.Pose(list(p)))
+            i = self._k - k0
+            p = rows[i] if i < len(rows) else end
+            self.hand_body.set_kinematic_target(sapien.Pose(p))
             if self.bar_body.kinematic:
                 self.bar_body.set_kinematic_target(self._held_pose(p))
             self._physx.step()
