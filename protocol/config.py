@@ -57,6 +57,16 @@ SWITCHES = {
     "jitter": ("shrink", "h2", "full"),
     "learning_rule": ("sequential-clear", "uniform-start"),
 }
+# how, not what: implementation settings whose other values compute the same model with other
+# floating-point bits (not readings of the paper, so not in SWITCHES: the ablation sweep does not
+# iterate them). At its default such a field is left out of `to_dict` (the start event, the
+# store's config and config_hash), so the trials made before it keep their bytes and --resume.
+IMPLEMENTATION = {
+    # the gaze's look-ahead (Sec. 3.5.1): numpy's batched kernels | compiled ones (numba,
+    # services/gaze/fused.py; the same model, other bits: docs/choices.md, docs/results.md)
+    "lookahead_kernel": ("numpy", "fused"),
+}
+FUSED_JITTER = ("shrink",)         # the resampled update's kernels services/gaze/fused.py implements
 VISUAL_SEARCH = ("on", "off")
 CLOCKS = ("sim", "wall")           # robots/runtime.py: discrete-event sim time, or real time
 # what the camera sends at a fixation's end (docs/architecture.md, "Frames"): the landmarks' pixel
@@ -148,6 +158,7 @@ class TrialConfig:
     forgetting: str = "repeated"            # Sec. 3.4.1's N(0, 1 cm): every full 1.5 s unseen | once until seen again
     forgetting_clock: str = "timer"         # Sec. 3.4.1's "not seen for 1.5 s": since last seen | since the first frame it was absent from
     discount_unit: str = "second"           # Eq. (1)'s gamma^{k_a}: k_a the action's duration in s | 1 per decision (its own Q-table)
+    lookahead_kernel: str = "numpy"         # IMPLEMENTATION: the look-ahead's numpy kernels | fused (numba) ones
     imagined_observations: int = 10         # O, imagined observations per perceptual action (Sec. 3.5.1)
     response_timeout_s: float = 20.0   # wall seconds the sim waits for any answer before failing the trial
     robot: str = ""                    # a robot description's name (shipped, or registered in gazelab.robots) or its file's path; "" = gazebot
@@ -169,6 +180,13 @@ class TrialConfig:
         for name, allowed in SWITCHES.items():
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"{name} must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
+        for name, allowed in IMPLEMENTATION.items():
+            if getattr(self, name) not in allowed:
+                raise ConfigError(f"{name} must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
+        if (self.lookahead_kernel == "fused" and self.imagined_update == "resampled"
+                and self.jitter not in FUSED_JITTER):
+            raise ConfigError(f"lookahead_kernel fused implements jitter {', '.join(FUSED_JITTER)} only, got jitter "
+                              f"{self.jitter!r}: use lookahead_kernel numpy (or imagined_update weighted)")
         for name, (only, why) in TASK_FIELDS[self.task].items():
             if getattr(self, name) != only:
                 raise ConfigError(why)
@@ -213,8 +231,12 @@ class TrialConfig:
                 "visual_search": self.visual_search}
 
     def to_dict(self) -> dict:
+        """Every field, but the IMPLEMENTATION fields at their default (left out: see IMPLEMENTATION)."""
         d = asdict(self)
         d["fov"] = list(self.fov)
+        for name, (default, *_) in IMPLEMENTATION.items():
+            if d[name] == default:
+                del d[name]
         return d
 
     @classmethod
@@ -249,7 +271,7 @@ NaN pass comparisons (NaN < x is false) lets NaN pass both, so `not` rejects it;
 NaN on comparisons already rejects it by the node's own minimum/maximum (protocol/document.py)."""
 _FINITE = 1.7976931348623157e308
 _STRINGS = {"task": TASKS, "strategy": STRATEGIES, "visual_search": VISUAL_SEARCH, "clock": CLOCKS,
-            "frames": FRAMES, **SWITCHES}
+            "frames": FRAMES, **SWITCHES, **IMPLEMENTATION}
 _NOTES = {
     "duration_s": f"s; at most (SPAWN_CAPACITY - initial_objects) x spawn_interval_s, SPAWN_CAPACITY = "
                   f"{SPAWN_CAPACITY}: the spawner's region holds no more (checked by TrialConfig)",

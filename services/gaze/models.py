@@ -219,6 +219,10 @@ class Imagined:
         dx += dy
         return dx
 
+    def within_mean(self, radius) -> np.ndarray:
+        """`within` the posterior's own mean (L, O): Eq. (2)'s success probability after the fixation."""
+        return self.within(self.mean(), radius)
+
     def within(self, target: np.ndarray, radius) -> np.ndarray:
         """Posterior probability that the landmark is within radius (m, scalar or (L, 1)) of target
         (L, O, 2): Eq. (2)'s success probability, per landmark and observation (L, O)."""
@@ -236,6 +240,27 @@ class Imagined:
     def landmark(self, k: int) -> "Imagined":
         """One landmark's posteriors (1, O)."""
         return Imagined(self.x[k:k + 1], self.y[k:k + 1], None if self.weights is None else self.weights[k:k + 1])
+
+
+class FusedImagined(Imagined):
+    """`Imagined` with the mean, spread and within-mean that the fused kernels computed in the same
+    pass as the posterior (services/gaze/fused.py); anything else is computed as `Imagined` does."""
+
+    def __init__(self, x, y, weights, mean, within, spread, radius):
+        super().__init__(x, y, weights)
+        self._mean, self._within, self._spread, self._radius = mean, within, spread, radius
+
+    def mean(self) -> np.ndarray:
+        return self._mean
+
+    def spread(self) -> np.ndarray:
+        return self._spread
+
+    def within_mean(self, radius) -> np.ndarray:
+        r = np.broadcast_to(np.asarray(radius, dtype=float), self._within.shape)
+        if np.array_equal(r, np.broadcast_to(self._radius[:, None], self._within.shape)):
+            return self._within
+        return super().within_mean(radius)
 
 
 def success_now(ids: list[str], clouds: np.ndarray, radius: np.ndarray) -> dict[str, float]:
@@ -286,6 +311,16 @@ class LookAhead(Strategy):
         self.horizon = robot.fixation_cost
         self.project = config.plan_state == "next_decision"
         self.weighted = config.imagined_update == "weighted"
+        # lookahead_kernel (protocol/config.py IMPLEMENTATION): the fused kernels are compiled (or
+        # loaded from numba's cache) here, when the service starts, not at its first decision
+        self.fused = None
+        if getattr(config, "lookahead_kernel", "numpy") == "fused":
+            from services.gaze import fused
+            self.fused = fused
+
+    def radius(self, inp: GazeInput, ids: list[str]) -> np.ndarray:
+        """Each landmark's success radius (L,) m: a container's reach, else the grasp threshold (Eq. 2)."""
+        return np.array([self.container_radius if inp.kinds[i] == "container" else self.threshold for i in ids])
 
     def clouds_then(self, inp: GazeInput) -> dict[str, np.ndarray]:
         """The clouds as memory will hold them when the imagined fixation ends, before its update:
@@ -322,12 +357,31 @@ class LookAhead(Strategy):
         truth = now[np.arange(L)[:, None], self.rng.integers(J, size=(L, O))]            # (L, O, 2)
         ob_bins = np.repeat(bins[:, None], O, 1)                                          # (L, O)
         omega = self.om.sample(self.rng, truth, ob_bins, 1, self.noise)[..., 0, :]       # (L, O, 2)
+        if self.fused is not None:
+            return self._imagine_fused(inp, ids, prior, bins, omega)
         loglik = self.om.log_likelihood(omega, prior[:, None], ob_bins, self.noise)       # (L, O, J)
         x, y = np.ascontiguousarray(prior[:, None, :, 0]), np.ascontiguousarray(prior[:, None, :, 1])  # (L, 1, J)
         if self.weighted:
             return Imagined(x, y, pf.normalised_weights(loglik))
         _, cov = self.om.density(bins[:, None], self.noise)                                # (L, 1, 2, 2)
         return Imagined(*pf.update_xy(self.rng, x, y, loglik, self.kernel, cov))
+
+    def _imagine_fused(self, inp: GazeInput, ids: list[str], prior: np.ndarray, bins: np.ndarray,
+                       omega: np.ndarray) -> FusedImagined:
+        """The rest of `imagine` by the fused kernels (lookahead_kernel fused): the same model, the
+        same random numbers drawn in the same order, other floating-point bits."""
+        offset, _ = self.om.density(bins, self.noise)                                       # (L, 2)
+        centre = omega - offset[:, None]                                                   # ω - μ_b (L, O, 2)
+        inv = self.om.precision(bins, self.noise)                                          # (L, 2, 2)
+        radius = self.radius(inp, ids)
+        x, y = prior[..., 0], prior[..., 1]
+        if self.weighted:
+            w, mean, within, spread = self.fused.weighted(x, y, centre, inv, radius)
+            return FusedImagined(np.ascontiguousarray(x)[:, None], np.ascontiguousarray(y)[:, None], w,
+                                 mean, within, spread, radius)
+        px, py, mean, within, spread = self.fused.resampled(self.rng, x, y, centre, inv, radius,
+                                                            pf.kernel_scale(prior.shape[1]))
+        return FusedImagined(px, py, None, mean, within, spread, radius)
 
     def clouds_stacked(self, inp: GazeInput) -> tuple[list[str], dict[str, np.ndarray], np.ndarray]:
         """`clouds_then` by id and stacked (L, J, 2), in memory order."""
@@ -414,8 +468,8 @@ class RU(LookAhead):
             return Choice(None)
         ids, clouds, stacked = self.clouds_stacked(inp)
         post = self.imagine(inp, ids, stacked)
-        radius = np.array([self.container_radius if inp.kinds[i] == "container" else self.threshold for i in ids])
-        p_new = post.within(post.mean(), radius[:, None])                                 # (L, O), both arms'
+        radius = self.radius(inp, ids)
+        p_new = post.within_mean(radius[:, None])                                         # (L, O), both arms'
         p_now = success_now(ids, stacked, radius)
         candidates = {}
         for v in self.views(inp):

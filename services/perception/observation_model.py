@@ -116,6 +116,12 @@ class ObservationModel:
         f = float(noise_factor)
         return self.mean[b] * f, self.cov[b] * f * f
 
+    def precision(self, bins, noise_factor: float = 1.0) -> np.ndarray:
+        """Σ_b⁻¹ (..., 2, 2) of bins (...), of the OM scaled by the noise factor (Sec. 4.2): the
+        inverse `log_likelihood` weighs with (services/gaze/fused.py's kernels take it whole)."""
+        f = float(noise_factor)
+        return self._inv[np.asarray(bins)] / (f * f)
+
     def log_likelihood(self, omega, particles, bins, noise_factor: float = 1.0) -> np.ndarray:
         """log p(omega | g^j) = log N(omega - g^j; mean_b, cov_b) (Sec. 3.4.1), -> (..., P).
 
