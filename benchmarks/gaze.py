@@ -5,9 +5,15 @@ of each cloud per observation (Sec. 3.5.1), and evaluates Eq. (4)-(8) for both a
 are constructed: L - 2 objects spread over both arms' sides with clouds of 0.3-2 cm, and the two
 containers; the left arm is over an object (a grasp candidate), the right arm on the table.
 Prints the median and 95th percentile of wall time per strategy and size, and the median CPU time
-(steadier on a shared host). Single-threaded BLAS is not needed: nothing here calls BLAS.
+(steadier on a shared host), for each look-ahead kernel (TrialConfig.lookahead_kernel: numpy's,
+the default, and the fused one, services/gaze/fused.py) side by side: the two are timed in turn,
+a block of decisions each, so that the host's drift weighs on both alike, and the ratio of their
+medians is printed with the share of decisions in which both chose the same landmark and arm (the
+same seed: the same random numbers, other floating-point bits). First, what a process pays to
+import and compile the fused kernels, with numba's cache cold and warm. Single-threaded BLAS is
+not needed: nothing here calls BLAS.
 
-    .venv/bin/python benchmarks/gaze.py [--repeats 200] [--strategy rug]
+    .venv/bin/python benchmarks/gaze.py [--repeats 200] [--strategy rug] [--kernels numpy,fused]
     .venv/bin/python benchmarks/gaze.py --against ../other-checkout [--rounds 3]
 
 --against loads a second checkout's gaze code into the same process beside this one's and times
@@ -18,7 +24,10 @@ ratio of this checkout's time to the other's (a before/after that the host's dri
 from __future__ import annotations
 
 import argparse
+import os
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -107,34 +116,71 @@ def against(other: str, strategy: str, repeats: int, rounds: int) -> None:
               f"(rounds {', '.join(f'{r:.2f}' for r in ratios)})")
 
 
+IMPORT = ("import time; t = time.perf_counter(); import services.gaze.fused; "
+          "print(time.perf_counter() - t)")
+
+
+def import_cost() -> None:
+    """Seconds a fresh process spends importing numba and compiling (cold) or loading (warm) the kernels."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        root = str(Path(__file__).resolve().parents[1])
+        cold, warm = (float(subprocess.run([sys.executable, "-c", IMPORT], env=env, cwd=root, check=True,
+                                           capture_output=True, text=True).stdout) for _ in range(2))
+    numba_only = float(subprocess.run([sys.executable, "-c", IMPORT.replace("services.gaze.fused", "numba")],
+                                      check=True, capture_output=True, text=True).stdout)
+    print(f"fused kernels: import numba {numba_only:.2f} s; import + compile {cold:.2f} s (cache cold), "
+          f"{warm:.2f} s (cache warm)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=None,
-                    help="decisions timed per size (default 200; --against: 60 a side a round)")
+                    help="decisions timed per size and kernel (default 200; --against: 60 a side a round)")
     ap.add_argument("--strategy", default="rug", help="unc, ru or rug")
+    ap.add_argument("--kernels", default="numpy,fused", help="look-ahead kernels to time side by side (numpy, fused)")
     ap.add_argument("--against", metavar="CHECKOUT", help="another checkout of gazelab to time this one against")
     ap.add_argument("--rounds", type=int, default=3, help="--against: rounds of both sides in turn")
     args = ap.parse_args()
     if args.against:
         against(args.against, args.strategy, args.repeats or 60, args.rounds)
         return
-    args.repeats = args.repeats or 200
+    kernels = args.kernels.split(",")
+    repeats = args.repeats or 200
+    if "fused" in kernels:
+        import_cost()
     robot = load_robot()
-    print(f"{'strategy':<9}{'landmarks':>10}{'particles':>10}{'obs':>5}{'update':>11}{'median ms':>11}{'p95 ms':>9}{'CPU ms':>10}")
+    print(f"{'strategy':<9}{'landmarks':>10}{'particles':>10}{'obs':>5}{'update':>11}{'kernel':>8}"
+          f"{'median ms':>11}{'p95 ms':>9}{'CPU ms':>9}")
+    block = 20
     for L, J, O, update in SIZES:
-        cfg = TrialConfig(strategy=args.strategy, particles=J, imagined_observations=O, imagined_update=update)
-        strat = make_strategy(args.strategy, cfg.rng("gaze"), robot=robot, config=cfg)     # the service's own generator
+        strats, times, cpu, choices = {}, {}, {}, {}
+        for k in kernels:
+            cfg = TrialConfig(strategy=args.strategy, particles=J, imagined_observations=O, imagined_update=update,
+                              lookahead_kernel=k)
+            strats[k] = make_strategy(args.strategy, cfg.rng("gaze"), robot=robot, config=cfg)   # the service's own generator
+            times[k], cpu[k], choices[k] = [], [], []
         inp = beliefs(L, J, np.random.default_rng(2))
-        for _ in range(10):                       # warm-up: imports, caches
-            strat.choose(inp)
-        times, cpu = [], []
-        for _ in range(args.repeats):
-            t0, c0 = time.perf_counter(), time.process_time()
-            strat.choose(inp)
-            times.append((time.perf_counter() - t0) * 1e3)
-            cpu.append((time.process_time() - c0) * 1e3)
-        print(f"{args.strategy:<9}{L:>10}{J:>10}{O:>5}{update:>11}{np.median(times):>11.2f}{np.percentile(times, 95):>9.2f}"
-              f"{np.median(cpu):>10.2f}")
+        for k in kernels:
+            for _ in range(10):                   # warm-up: imports, caches
+                choices[k].append(strats[k].choose(inp))
+        for start in range(0, repeats, block):    # in turn, a block each
+            for k in kernels:
+                for _ in range(min(block, repeats - start)):
+                    t0, c0 = time.perf_counter(), time.process_time()
+                    c = strats[k].choose(inp)
+                    times[k].append((time.perf_counter() - t0) * 1e3)
+                    cpu[k].append((time.process_time() - c0) * 1e3)
+                    choices[k].append(c)
+        for k in kernels:
+            print(f"{args.strategy:<9}{L:>10}{J:>10}{O:>5}{update:>11}{k:>8}{np.median(times[k]):>11.2f}"
+                  f"{np.percentile(times[k], 95):>9.2f}{np.median(cpu[k]):>9.2f}")
+        if len(kernels) == 2:
+            a, b = kernels
+            same = np.mean([(x.landmark, x.arm) == (y.landmark, y.arm) for x, y in zip(choices[a], choices[b])])
+            print(f"{'':<45}{b}/{a}: wall {np.median(times[b]) / np.median(times[a]):.2f}, "
+                  f"CPU {np.median(cpu[b]) / np.median(cpu[a]):.2f}; same choice {100 * same:.0f}% of "
+                  f"{len(choices[a])} decisions")
 
 
 if __name__ == "__main__":

@@ -32,7 +32,8 @@ def register(sub) -> None:
                         "landmarks with OpenCV (needs Vulkan: deploy/install-lavapipe.sh)")
     t.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                    help="any other trial setting, e.g. --set arm_decisions=on_action_end --set current_value=cached "
-                        "(the readings of the paper kept as switches: docs/choices.md, 'Switches'); repeatable")
+                        "(the readings of the paper kept as switches: docs/choices.md, 'Switches'), or --set lookahead_kernel=fused "
+                        "(the look-ahead's compiled kernels: the same model, other floating-point bits); repeatable")
     t.add_argument("--transport", choices=("local", "zenoh"), default="local",
                    help="local: all services in this process; zenoh: each its own process via a router")
     t.add_argument("--driver", default="sapien",

@@ -346,7 +346,7 @@ def value_label(exp: Experiment, config: dict) -> str:
         return "-"
     parts = []
     for k in exp.vary:
-        v = config[k]
+        v = config.get(k, _FIELDS[k].default)          # an IMPLEMENTATION field is stored only off its default
         text = f"{v[0]:g}x{v[1]:g}" if k == "fov" else (f"{v:g}" if isinstance(v, float) else str(v))
         parts.append(text if len(exp.vary) == 1 else f"{k}={text}")
     return ", ".join(parts)

@@ -2,6 +2,8 @@
 imagined posteriors as the numpy path (Sec. 3.5.1: the OM's likelihood, systematic resampling,
 Liu & West's shrinkage), from the same random numbers, to float32 rounding; in distribution the
 Bayes posterior's mean and covariance; the same seed, the same output; a whole trial with them."""
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -182,3 +184,20 @@ def test_kernels_compile_uncached_where_numba_cannot_cache():
     with pytest.warns(RuntimeWarning, match="uncached"):
         f = fused._jit(fused.numba.float64(fused.numba.float64[::1]))(ns["f"])
     assert f(np.array([2.0])) == 3.0
+
+
+def test_a_default_gaze_never_imports_numba():
+    """numba is imported only with lookahead_kernel = "fused": a default look-ahead decision in a
+    fresh interpreter leaves it out of sys.modules, a fused one brings it in."""
+    import subprocess
+    import sys
+    code = ("import sys, numpy as np; from protocol.config import TrialConfig; "
+            "from robots.description import load_robot; from services.gaze.registry import make_strategy; "
+            "sys.path.insert(0, 'benchmarks'); from gaze import beliefs; "
+            "cfg = TrialConfig(strategy='rug', lookahead_kernel=sys.argv[1]); "
+            "make_strategy('rug', cfg.rng('gaze'), robot=load_robot(), config=cfg).choose(beliefs(8, 300, np.random.default_rng(2))); "
+            "print('numba' in sys.modules)")
+    root = str(Path(__file__).resolve().parents[2])
+    out = {k: subprocess.run([sys.executable, "-c", code, k], capture_output=True, text=True, cwd=root,
+                             check=True).stdout.strip() for k in ("numpy", "fused")}
+    assert out == {"numpy": "False", "fused": "True"}
