@@ -24,10 +24,13 @@ weights, not resampled) is fused the same way: steps 1, 2 and 4 with weighted su
 Random numbers: the component's own numpy Generator draws them, in the same calls and the same
 order as the numpy path (one uniform per row for the resampling, two float32 uniforms per
 posterior particle for the normals), and the kernels transform them: one seeded generator per
-component, the same seed gives the same output. The arithmetic is float32 over the particles as
-in the numpy path, with float64 sums; but scalar libm transcendentals and sequential sums do not
-reproduce numpy's SIMD ones and its pairwise sums bit for bit, so a trial's event log differs
-from the numpy path's: hence a switch, off by default (docs/choices.md, docs/results.md).
+component, the same seed gives the same output, and the same particles are drawn with the same
+normals as on the numpy path. The arithmetic is float32 over the particles as there (the
+moments' sums in float64); exp, log, sin and cos are polynomials within 1e-7 (`_exp_into`,
+`_log_into`, `_cos_sin_2pi`), so that LLVM vectorises the loops (a libm call would keep them
+scalar), and fastmath lets it reorder the sums. None of that reproduces numpy's SIMD functions
+and pairwise sums bit for bit, so a trial's event log differs from the numpy path's: hence a
+switch, off by default (docs/choices.md, docs/results.md). Single-threaded, as the numpy path.
 
 numba is imported only here, and this module only when the switch is on (`LookAhead.__init__`).
 The kernels have explicit signatures, so they are compiled when this module is first imported

@@ -35,6 +35,9 @@ Readings kept as switches (TrialConfig, docs/choices.md):
   state its cached value (Eq. 7) belongs to.
 * container_reach: how far from a container's believed centre a moveToContainer succeeds
   (`Robot.reach_radius`).
+Not a reading but an implementation setting (protocol/config.py IMPLEMENTATION): lookahead_kernel
+"fused" computes the imagined update and what the models read of it (`Imagined.mean`,
+`within_mean`, `spread`) in compiled kernels (services/gaze/fused.py, `FusedImagined`).
 """
 from __future__ import annotations
 
