@@ -36,7 +36,7 @@ RUN if ! ldconfig -p | grep -q 'libX11\.so\.6'; then \
 ARG LOCK_SHA=unknown
 LABEL org.gazelab.lock-sha256=${LOCK_SHA}
 ENV PATH=/opt/gazelab/bin:$PATH VIRTUAL_ENV=/opt/gazelab PYTHONDONTWRITEBYTECODE=1 \
-    PYTHONUNBUFFERED=1 MPLCONFIGDIR=/tmp/matplotlib \
+    PYTHONUNBUFFERED=1 MPLCONFIGDIR=/tmp/matplotlib NUMBA_CACHE_DIR=/tmp/numba \
     PIP_NO_INDEX=1 PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_CACHE_DIR=1
 # The results store and reports go here: bind-mount a host folder on /data to keep them.
 WORKDIR /data
