@@ -134,6 +134,23 @@ def _cos_sin_2pi(u):
     return cs, sn
 
 
+@numba.njit(inline="always", fastmath=True)
+def _weights_into(w, c0, c1, xl, yl, i00, i01, i10, i11, bits):
+    """A row's unnormalised weights into w (J,): exp(q_j - max q), q_j = -(e_j' Σ⁻¹ e_j) / 2 the OM's
+    log-likelihood up to its constant, e_j = (c0, c1) - (x_j, y_j) and c = ω - μ_b (Sec. 3.4.1)."""
+    J = w.shape[0]
+    for j in range(J):
+        e0 = c0 - xl[j]
+        e1 = c1 - yl[j]
+        w[j] = np.float32(-0.5) * (e0 * (i00 * e0 + i01 * e1) + e1 * (i10 * e0 + i11 * e1))
+    qmax = w[0]
+    for j in range(J):
+        qmax = max(qmax, w[j])
+    for j in range(J):
+        w[j] -= qmax
+    _exp_into(w, w, bits)
+
+
 @_jit(RESAMPLED_SIG)
 def _resampled(x, y, cx, cy, inv, r2, u_res, u_norm, h2, out_x, out_y, stats_mean, within, spread):
     """The resampled imagined update of every row, with its mean, within and spread (module doc).
@@ -174,17 +191,9 @@ def _resampled(x, y, cx, cy, inv, r2, u_res, u_norm, h2, out_x, out_y, stats_mea
             ay[j] = a * yl[j]
         i00, i01, i10, i11 = inv[l, 0], inv[l, 1], inv[l, 2], inv[l, 3]
         for o in range(O):
-            # 1: log-likelihood up to its constant
-            c0 = cx[l, o]
-            c1 = cy[l, o]
-            for j in range(J):
-                e0 = c0 - xl[j]
-                e1 = c1 - yl[j]
-                w[j] = np.float32(-0.5) * (e0 * (i00 * e0 + i01 * e1) + e1 * (i10 * e0 + i11 * e1))
-            qmax = w[0]
-            for j in range(J):
-                qmax = max(qmax, w[j])
-            # 2: weights and the weighted cloud's moments
+            # 1: the weights, exp of the log-likelihood less its row maximum
+            _weights_into(w, cx[l, o], cy[l, o], xl, yl, i00, i01, i10, i11, bits)
+            # 2: the weighted cloud's moments
             s = 0.0
             s2 = 0.0
             mx = 0.0
@@ -192,9 +201,6 @@ def _resampled(x, y, cx, cy, inv, r2, u_res, u_norm, h2, out_x, out_y, stats_mea
             mxx = 0.0
             mxy = 0.0
             myy = 0.0
-            for j in range(J):
-                w[j] -= qmax
-            _exp_into(w, w, bits)
             for j in range(J):
                 wj = w[j]
                 s += wj
@@ -289,18 +295,7 @@ def _weighted(x, y, cx, cy, inv, r2, weights, stats_mean, within, spread):
         rr = r2[l]
         for o in range(O):
             wr = weights[l, o]
-            c0 = cx[l, o]
-            c1 = cy[l, o]
-            for j in range(J):
-                e0 = c0 - xl[j]
-                e1 = c1 - yl[j]
-                wr[j] = np.float32(-0.5) * (e0 * (i00 * e0 + i01 * e1) + e1 * (i10 * e0 + i11 * e1))
-            qmax = wr[0]
-            for j in range(J):
-                qmax = max(qmax, wr[j])
-            for j in range(J):
-                wr[j] -= qmax
-            _exp_into(wr, wr, bits)
+            _weights_into(wr, cx[l, o], cy[l, o], xl, yl, i00, i01, i10, i11, bits)
             s = 0.0
             for j in range(J):
                 s += wr[j]
