@@ -177,6 +177,16 @@ def hosts_of(workers: dict) -> set[str]:
     return {w.split("/", 1)[1].split("-", 1)[0] for w in workers.values()}
 
 
+def _ended(mesh, sweep, db, name: str, n: int, tmp_path, t0: float):
+    """After a disturbed sweep: its processes' log dumped, every trial once and equal to the
+    undisturbed run's, and its attempts -> (stderr, attempts, the attempts lost and retried)."""
+    err = sweep.text()
+    mesh.dump(tmp_path / "processes.log", t0)
+    check_against_undisturbed(db, name, n)
+    att = attempts(db, name)
+    return err, att, [a for a in att if a[4] == "retried"]
+
+
 # -- the mesh: logins, rules, TLS ---------------------------------------------------------------
 
 def test_linked_routers_check_logins_and_rules_across_hosts_over_tls_only(mesh):
@@ -249,11 +259,7 @@ def test_a_host_cut_off_mid_sweep_longer_than_the_lease_then_restored(mesh, tmp_
         if sweep.popen.poll() is None:
             sweep.popen.kill()
     out = sweep.popen.stdout.read()
-    err = sweep.text()
-    mesh.dump(tmp_path / "processes.log", t0)
-    check_against_undisturbed(db, "cut", n)
-    att = attempts(db, "cut")
-    lost = [a for a in att if a[4] == "retried"]
+    err, att, lost = _ended(mesh, sweep, db, "cut", n, tmp_path, t0)
     assert lost, f"no attempt was lost to the cut:\n{err}"
     assert all("b" in hosts_of(a[2]) for a in lost), lost      # only trials with a worker on b were lost
     assert all("lost the" in a[3] and "liveliness token" in a[3] for a in lost), lost
@@ -285,11 +291,7 @@ def test_a_host_lost_for_good_mid_sweep(mesh, tmp_path):
     finally:
         if sweep.popen.poll() is None:
             sweep.popen.kill()
-    err = sweep.text()
-    mesh.dump(tmp_path / "processes.log", t0)
-    check_against_undisturbed(db, "lost", n)
-    att = attempts(db, "lost")
-    lost = [a for a in att if a[4] == "retried"]
+    err, att, lost = _ended(mesh, sweep, db, "lost", n, tmp_path, t0)
     assert lost, f"no attempt was lost with c:\n{err}"
     assert all("c" in hosts_of(a[2]) for a in lost), lost
     # every lost trial was stored from an attempt on the hosts that are left
