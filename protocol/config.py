@@ -177,10 +177,7 @@ class TrialConfig:
             raise ConfigError(f"--frames must be one of {', '.join(FRAMES)}, got {self.frames!r}")
         if "frames" in TASK_FIELDS[self.task] and self.frames != TASK_FIELDS[self.task]["frames"][0]:
             raise ConfigError(TASK_FIELDS[self.task]["frames"][1])
-        for name, allowed in SWITCHES.items():
-            if getattr(self, name) not in allowed:
-                raise ConfigError(f"{name} must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
-        for name, allowed in IMPLEMENTATION.items():
+        for name, allowed in {**SWITCHES, **IMPLEMENTATION}.items():
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"{name} must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
         if (self.lookahead_kernel == "fused" and self.imagined_update == "resampled"

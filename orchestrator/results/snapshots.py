@@ -35,15 +35,12 @@ _LIMIT = 32767 / SCALE
 
 
 @functools.lru_cache(maxsize=64)
-def _thin(j: int, n: int) -> np.ndarray:
-    idx = np.arange(j) if j <= n else np.round(np.linspace(0, j - 1, n)).astype(int)
-    idx.flags.writeable = False         # shared by every snapshot of a cloud of j
-    return idx
-
-
 def thin_indices(j: int, n: int = THIN) -> np.ndarray:
-    """The particles kept of a cloud of j: n spread evenly through it by index (all if j <= n)."""
-    return _thin(j, n)
+    """The particles kept of a cloud of j: n spread evenly through it by index (all if j <= n);
+    computed once per size and shared by every snapshot, so read-only."""
+    idx = np.arange(j) if j <= n else np.round(np.linspace(0, j - 1, n)).astype(int)
+    idx.flags.writeable = False
+    return idx
 
 
 def _cov(p: np.ndarray) -> np.ndarray:

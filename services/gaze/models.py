@@ -317,7 +317,7 @@ class LookAhead(Strategy):
         # lookahead_kernel (protocol/config.py IMPLEMENTATION): the fused kernels are compiled (or
         # loaded from numba's cache) here, when the service starts, not at its first decision
         self.fused = None
-        if getattr(config, "lookahead_kernel", "numpy") == "fused":
+        if config.lookahead_kernel == "fused":
             from services.gaze import fused
             self.fused = fused
 
